@@ -1,0 +1,302 @@
+//! `hazardctl`: the operator station's client for the hazard feed.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::process::ExitCode;
+use std::time::{Duration, SystemTime};
+
+use clap::{Parser, Subcommand};
+use hazardd::feed::client::FeedClient;
+use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
+use hazardd::hazard::{Hazard, HazardState};
+use hazardd::health::ComponentReport;
+
+#[derive(Parser)]
+#[command(name = "hazardctl", version, about = "Operator client for the hazardd feed")]
+struct Cli {
+    /// The feed's address.
+    #[arg(long, default_value = "127.0.0.1:7700", global = true)]
+    addr: String,
+    /// Token, when the feed requires one.
+    #[arg(long, env = "HAZARDCTL_TOKEN", global = true)]
+    token: Option<String>,
+    /// Print the raw JSON messages, one per line (for scripts).
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Live table of active hazards and health; reconnects by itself.
+    Watch {
+        /// Exit after this many seconds (for scripts and tests).
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
+    /// Print hazard events from the durable log, then exit.
+    History {
+        /// Only events with a seq greater than this.
+        #[arg(long, default_value_t = 0)]
+        since: u64,
+    },
+    /// Print the current health report, then exit.
+    Health,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("hazardctl: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let r = rt.block_on(async {
+        match cli.command {
+            Command::Watch { duration_s } => watch(&cli.addr, cli.token.as_deref(), cli.json, duration_s).await,
+            Command::History { since } => history(&cli.addr, cli.token.as_deref(), cli.json, since).await,
+            Command::Health => health(&cli.addr, cli.token.as_deref(), cli.json).await,
+        }
+    });
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hazardctl: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn history(addr: &str, token: Option<&str>, json: bool, since: u64) -> anyhow::Result<()> {
+    let mut c = FeedClient::connect(addr, token).await?;
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Hazards],
+        since_seq: Some(since),
+    })
+    .await?;
+    let mut out = std::io::stdout().lock();
+    while let Some((raw, msg)) = c.next().await? {
+        match msg {
+            ServerMsg::Hazard { seq, hazard } => {
+                if json {
+                    writeln!(out, "{raw}")?;
+                } else {
+                    writeln!(
+                        out,
+                        "{seq:>6}  {:<8} {:<24} {:<8} {:<20} {}",
+                        format!("{:?}", hazard.state).to_lowercase(),
+                        hazard.kind.as_str(),
+                        format!("{:?}", hazard.level).to_lowercase(),
+                        value(&hazard),
+                        hazard.last_seen.utc
+                    )?;
+                }
+            }
+            ServerMsg::Subscribed { .. } => return Ok(()),
+            ServerMsg::Error { code, message } => eprintln!("hazardctl: {code}: {message}"),
+            _ => {}
+        }
+    }
+    anyhow::bail!("server closed the connection before the history ended")
+}
+
+async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
+    let mut c = FeedClient::connect(addr, token).await?;
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Health],
+        since_seq: None,
+    })
+    .await?;
+    while let Some((raw, msg)) = c.next().await? {
+        if let ServerMsg::Health { status, components, active_hazards, system, .. } = msg {
+            if json {
+                println!("{raw}");
+            } else {
+                println!("status: {status}, {active_hazards} active hazard(s)");
+                println!("system: {}", serde_json::to_string(&system)?);
+                print!("{}", health_table(&components));
+            }
+            return Ok(());
+        }
+    }
+    anyhow::bail!("server closed the connection before sending health")
+}
+
+fn value(h: &Hazard) -> String {
+    h.value
+        .as_ref()
+        .map(|v| format!("{:.1} {}", v.value, v.unit))
+        .unwrap_or_else(|| "-".into())
+}
+
+fn position(h: &Hazard) -> String {
+    h.position
+        .map(|p| format!("({:.1}, {:.1})", p[0], p[1]))
+        .unwrap_or_else(|| "-".into())
+}
+
+fn age(h: &Hazard) -> String {
+    humantime::parse_rfc3339(&h.last_seen.utc)
+        .ok()
+        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .map(|d| format!("{:.0}s", d.as_secs_f64()))
+        .unwrap_or_else(|| "?".into())
+}
+
+fn health_table(components: &[ComponentReport]) -> String {
+    let mut s = String::new();
+    for c in components {
+        let rate = match c.expected_hz {
+            Some(e) => format!("{:.1}/{:.1} Hz", c.rate_hz, e),
+            None => format!("{:.1} Hz", c.rate_hz),
+        };
+        s += &format!(
+            "  {:<18} {:<9} {:<14} drops {:<5} errors {:<5} {}\n",
+            c.name,
+            format!("{:?}", c.state).to_lowercase(),
+            rate,
+            c.drops,
+            c.parse_errors,
+            c.message
+        );
+    }
+    s
+}
+
+/// What the watch screen shows.
+#[derive(Default)]
+struct Screen {
+    active: BTreeMap<String, Hazard>,
+    health: Option<(String, Vec<ComponentReport>)>,
+    last_seq: Option<u64>,
+    connection: String,
+}
+
+impl Screen {
+    fn apply(&mut self, msg: &ServerMsg) {
+        match msg {
+            ServerMsg::Hazard { seq, hazard } => {
+                self.last_seq = Some(*seq);
+                if hazard.state == HazardState::Cleared {
+                    self.active.remove(&hazard.id);
+                } else {
+                    self.active.insert(hazard.id.clone(), hazard.clone());
+                }
+            }
+            ServerMsg::Subscribed { seq, .. } => self.last_seq = Some(*seq),
+            ServerMsg::Health { status, components, .. } => {
+                self.health = Some((status.clone(), components.clone()))
+            }
+            _ => {}
+        }
+    }
+
+    fn render(&self) -> String {
+        let mut s = String::from("\x1b[H\x1b[2J");
+        s += &format!(
+            "hazardctl watch — {} — seq {}\n\n",
+            self.connection,
+            self.last_seq.map(|s| s.to_string()).unwrap_or_else(|| "-".into())
+        );
+        s += &format!(
+            "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
+            "KIND", "LEVEL", "POSITION", "VALUE", "AGE", "ID"
+        );
+        let mut hs: Vec<&Hazard> = self.active.values().collect();
+        hs.sort_by(|a, b| b.level.cmp(&a.level).then(a.kind.cmp(&b.kind)));
+        for h in &hs {
+            s += &format!(
+                "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
+                h.kind.as_str(),
+                format!("{:?}", h.level).to_lowercase(),
+                position(h),
+                value(h),
+                age(h),
+                h.id
+            );
+        }
+        if hs.is_empty() {
+            s += "(no active hazards)\n";
+        }
+        if let Some((status, comps)) = &self.health {
+            s += &format!("\nhealth: {status}\n{}", health_table(comps));
+        }
+        s
+    }
+}
+
+async fn watch(addr: &str, token: Option<&str>, json: bool, duration_s: Option<f64>) -> anyhow::Result<()> {
+    let deadline = duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+    let mut screen = Screen::default();
+    let mut backoff = Duration::from_millis(200);
+    loop {
+        let session = watch_session(addr, token, json, &mut screen);
+        let r = match deadline {
+            Some(d) => match tokio::time::timeout_at(d, session).await {
+                Ok(r) => r,
+                Err(_) => return Ok(()),
+            },
+            None => session.await,
+        };
+        let why = match r {
+            Ok(()) => "connection closed".to_string(),
+            Err(e) => format!("{e:#}"),
+        };
+        screen.connection = format!("disconnected ({why}); reconnecting");
+        if json {
+            eprintln!("hazardctl: {why}; reconnecting");
+        } else {
+            print!("{}", screen.render());
+            let _ = std::io::stdout().flush();
+        }
+        let sleep = tokio::time::sleep(backoff);
+        match deadline {
+            Some(d) if tokio::time::Instant::now() + backoff >= d => return Ok(()),
+            _ => sleep.await,
+        }
+        backoff = (backoff * 2).min(Duration::from_secs(5));
+    }
+}
+
+async fn watch_session(addr: &str, token: Option<&str>, json: bool, screen: &mut Screen) -> anyhow::Result<()> {
+    let mut c = FeedClient::connect(addr, token).await?;
+    // After a reconnect, resume from the last seq seen: nothing is lost.
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Hazards, Topic::Health],
+        since_seq: screen.last_seq,
+    })
+    .await?;
+    screen.connection = format!("connected to {addr}");
+    let mut ping = tokio::time::interval(Duration::from_secs(10));
+    let mut redraw = tokio::time::interval(Duration::from_millis(250));
+    let mut dirty = true;
+    loop {
+        tokio::select! {
+            _ = ping.tick() => c.send(&ClientMsg::Ping { id: None }).await?,
+            _ = redraw.tick() => {
+                if dirty && !json {
+                    print!("{}", screen.render());
+                    std::io::stdout().flush()?;
+                    dirty = false;
+                }
+            }
+            m = c.next() => {
+                let Some((raw, msg)) = m? else { return Ok(()) };
+                if json {
+                    println!("{raw}");
+                }
+                if let ServerMsg::Error { code, message } = &msg {
+                    screen.connection = format!("server error {code}: {message}");
+                }
+                if let ServerMsg::Goodbye { reason } = &msg {
+                    anyhow::bail!("server said goodbye: {reason}");
+                }
+                screen.apply(&msg);
+                dirty = true;
+            }
+        }
+    }
+}

@@ -1,0 +1,625 @@
+//! The daemon's configuration: one TOML file, every table with
+//! `deny_unknown_fields`, units in key names, defaults for every key.
+//!
+//! Keys are hot-reloadable unless listed in [`RESTART_ONLY`]; `SIGHUP`
+//! re-reads the file (see [`reload`]).
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use crate::config_reload::{RESTART_ONLY, ReloadOutcome, is_restart_only, reload};
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Identity of this robot.
+    pub robot: RobotConfig,
+    /// Process-level settings.
+    pub daemon: DaemonConfig,
+    /// The operator station's TCP feed.
+    pub feed: FeedConfig,
+    /// The durable hazard log.
+    pub hazard_log: HazardLogConfig,
+    /// Detection → hazard lifecycle parameters.
+    pub tracker: TrackerConfig,
+    /// Low-level monitors (deliverable section 3.1).
+    pub monitors: MonitorsConfig,
+}
+
+/// `[robot]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// Shown to the operator in the feed's hello.
+    pub name: String,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            name: "smokebot".into(),
+        }
+    }
+}
+
+/// `[daemon]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Where the hazard log lives (systemd's StateDirectory).
+    pub state_dir: PathBuf,
+    /// How often health is published to the feed.
+    pub health_period_ms: u64,
+    /// A task that has not reported progress for this long is stalled.
+    pub stall_timeout_ms: u64,
+    /// First restart delay after a task failure (doubles up to the max).
+    pub restart_backoff_min_ms: u64,
+    /// Ceiling for the restart delay.
+    pub restart_backoff_max_ms: u64,
+    /// Capacity of the channels between tasks (drop-oldest when full).
+    pub channel_capacity: usize,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig {
+            state_dir: PathBuf::from("/var/lib/hazardd"),
+            health_period_ms: 1000,
+            stall_timeout_ms: 5000,
+            restart_backoff_min_ms: 200,
+            restart_backoff_max_ms: 30_000,
+            channel_capacity: 256,
+        }
+    }
+}
+
+/// `[feed]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeedConfig {
+    /// Bind address; loopback by default, the robot config names the
+    /// operator network explicitly.
+    pub bind: String,
+    /// Connections beyond this are refused with an error message.
+    pub max_clients: usize,
+    /// Longest accepted client line; longer lines get an error and a close.
+    pub max_line_bytes: usize,
+    /// A client that sends nothing (not even `ping`) for this long is closed.
+    pub idle_timeout_ms: u64,
+    /// Messages buffered per client before it is a slow consumer.
+    pub client_queue: usize,
+    /// A write blocked for this long also makes a client a slow consumer.
+    pub write_timeout_ms: u64,
+    /// Heartbeat period.
+    pub heartbeat_period_ms: u64,
+    /// When set, clients must send `auth` with this token first.
+    pub auth_token: Option<String>,
+    /// Kernel send buffer per client socket (0 keeps the kernel default).
+    pub send_buffer_bytes: usize,
+}
+
+impl Default for FeedConfig {
+    fn default() -> Self {
+        FeedConfig {
+            bind: "127.0.0.1:7700".into(),
+            max_clients: 32,
+            max_line_bytes: 64 * 1024,
+            idle_timeout_ms: 60_000,
+            client_queue: 1024,
+            write_timeout_ms: 5000,
+            heartbeat_period_ms: 1000,
+            auth_token: None,
+            send_buffer_bytes: 0,
+        }
+    }
+}
+
+/// `[hazard_log]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HazardLogConfig {
+    /// Rotate the current file beyond this size.
+    pub max_file_bytes: u64,
+    /// Rotated files kept (oldest deleted beyond).
+    pub max_files: usize,
+}
+
+impl Default for HazardLogConfig {
+    fn default() -> Self {
+        HazardLogConfig {
+            max_file_bytes: 16 * 1024 * 1024,
+            max_files: 8,
+        }
+    }
+}
+
+/// `[tracker]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerConfig {
+    /// Consecutive detections before a hazard is raised.
+    pub raise_after: u32,
+    /// A raised hazard with no detection for this long is cleared.
+    pub clear_after_ms: u64,
+    /// Detections of the same kind within this distance are one hazard.
+    pub association_radius_m: f64,
+    /// Minimum time between `updated` events of one hazard (level changes
+    /// are always sent at once).
+    pub update_interval_ms: u64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig {
+            raise_after: 2,
+            clear_after_ms: 5000,
+            association_radius_m: 1.0,
+            update_interval_ms: 1000,
+        }
+    }
+}
+
+/// `[monitors]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorsConfig {
+    /// Internal health (section 3.1 "internal hazards").
+    pub internal: InternalMonitorConfig,
+    /// Wi-Fi dead spots (section 3.1 "communication monitor").
+    pub wifi: WifiMonitorConfig,
+    /// Ambient temperature (section 3.1 "ambient temperature monitor").
+    pub ambient: AmbientMonitorConfig,
+    /// Gas thresholds, fed by `ingest` readings.
+    pub gas: GasMonitorConfig,
+}
+
+/// `[monitors.internal]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InternalMonitorConfig {
+    /// Off disables every internal check but task supervision.
+    pub enabled: bool,
+    /// Sampling period.
+    pub period_ms: u64,
+    /// Directory holding `thermal_zone*/temp` (millidegrees Celsius).
+    pub thermal_dir: PathBuf,
+    /// CPU temperature for a warning.
+    pub cpu_warning_c: f64,
+    /// CPU temperature for a critical hazard.
+    pub cpu_critical_c: f64,
+    /// Hysteresis margin for the CPU thresholds.
+    pub cpu_margin_c: f64,
+    /// `/proc/loadavg`.
+    pub loadavg_path: PathBuf,
+    /// `/proc/meminfo`.
+    pub meminfo_path: PathBuf,
+    /// Available memory below this is a warning.
+    pub min_available_memory_mib: f64,
+    /// Free space in the state directory below this is a disk-full hazard.
+    pub min_free_disk_mib: f64,
+}
+
+impl Default for InternalMonitorConfig {
+    fn default() -> Self {
+        InternalMonitorConfig {
+            enabled: true,
+            period_ms: 1000,
+            thermal_dir: PathBuf::from("/sys/class/thermal"),
+            cpu_warning_c: 85.0,
+            cpu_critical_c: 95.0,
+            cpu_margin_c: 5.0,
+            loadavg_path: PathBuf::from("/proc/loadavg"),
+            meminfo_path: PathBuf::from("/proc/meminfo"),
+            min_available_memory_mib: 200.0,
+            min_free_disk_mib: 100.0,
+        }
+    }
+}
+
+/// `[monitors.wifi]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WifiMonitorConfig {
+    /// Off on machines without Wi-Fi.
+    pub enabled: bool,
+    /// The interface to watch, as named in `/proc/net/wireless`.
+    pub interface: String,
+    /// `/proc/net/wireless`.
+    pub path: PathBuf,
+    /// Sampling period.
+    pub period_ms: u64,
+    /// Signal level at or below which a warning dead spot is raised.
+    pub warning_dbm: f64,
+    /// Signal level at or below which it is critical.
+    pub critical_dbm: f64,
+    /// Hysteresis margin (the signal must recover by this much).
+    pub margin_db: f64,
+}
+
+impl Default for WifiMonitorConfig {
+    fn default() -> Self {
+        WifiMonitorConfig {
+            enabled: true,
+            interface: "wlan0".into(),
+            path: PathBuf::from("/proc/net/wireless"),
+            period_ms: 1000,
+            warning_dbm: -75.0,
+            critical_dbm: -85.0,
+            margin_db: 5.0,
+        }
+    }
+}
+
+/// `[monitors.ambient]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AmbientMonitorConfig {
+    /// Off when no on-board temperature sensor is configured.
+    pub enabled: bool,
+    /// A file holding one integer temperature (hwmon `temp*_input` or a
+    /// thermal zone's `temp`).
+    pub path: PathBuf,
+    /// Multiply the file's number by this to get degrees Celsius
+    /// (0.001 for millidegrees).
+    pub scale: f64,
+    /// Sampling period.
+    pub period_ms: u64,
+    /// Temperature for a warning.
+    pub warning_c: f64,
+    /// Temperature for a critical hazard.
+    pub critical_c: f64,
+    /// Hysteresis margin.
+    pub margin_c: f64,
+}
+
+impl Default for AmbientMonitorConfig {
+    fn default() -> Self {
+        AmbientMonitorConfig {
+            enabled: false,
+            path: PathBuf::from("/sys/class/hwmon/hwmon0/temp1_input"),
+            scale: 0.001,
+            period_ms: 1000,
+            warning_c: 60.0,
+            critical_c: 90.0,
+            margin_c: 3.0,
+        }
+    }
+}
+
+/// `[monitors.gas]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GasMonitorConfig {
+    /// Readings older than this no longer count (the sensor went quiet).
+    pub stale_after_ms: u64,
+    /// Per-species thresholds.
+    pub species: Vec<GasSpecies>,
+}
+
+impl Default for GasMonitorConfig {
+    fn default() -> Self {
+        GasMonitorConfig {
+            stale_after_ms: 10_000,
+            species: vec![
+                GasSpecies {
+                    name: "CO".into(),
+                    harmful_ppm: Some(50.0),
+                    critical_ppm: Some(400.0),
+                    low_visibility_ppm: Some(200.0),
+                    margin_ppm: 5.0,
+                },
+                GasSpecies {
+                    name: "acetone".into(),
+                    harmful_ppm: Some(750.0),
+                    critical_ppm: Some(2500.0),
+                    low_visibility_ppm: None,
+                    margin_ppm: 25.0,
+                },
+                GasSpecies {
+                    name: "propanol".into(),
+                    harmful_ppm: Some(400.0),
+                    critical_ppm: Some(2000.0),
+                    low_visibility_ppm: None,
+                    margin_ppm: 20.0,
+                },
+            ],
+        }
+    }
+}
+
+/// `[[monitors.gas.species]]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GasSpecies {
+    /// Species name as sent in `ingest` readings (case-sensitive).
+    pub name: String,
+    /// Harmful-gas warning threshold.
+    #[serde(default)]
+    pub harmful_ppm: Option<f64>,
+    /// Harmful-gas critical threshold.
+    #[serde(default)]
+    pub critical_ppm: Option<f64>,
+    /// Concentration that indicates smoke, i.e. low visibility nearby.
+    #[serde(default)]
+    pub low_visibility_ppm: Option<f64>,
+    /// Hysteresis margin.
+    #[serde(default)]
+    pub margin_ppm: f64,
+}
+
+/// One validation or parse problem, with the key path and (when found)
+/// the line in the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// Dotted key path, e.g. `feed.max_clients`.
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+    /// 1-based line number in the source, when the key appears in it.
+    pub line: Option<usize>,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "line {l}: {}: {}", self.key, self.message),
+            None => write!(f, "{}: {}", self.key, self.message),
+        }
+    }
+}
+
+/// Why a configuration could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax or type error; toml's message has line, column and a
+    /// caret under the offending snippet.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The rendered parse error.
+        message: String,
+    },
+    /// The file parsed but values are out of range or inconsistent.
+    #[error("{path}: {} problem(s):\n{}", problems.len(), render(problems))]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Every problem found.
+        problems: Vec<Problem>,
+    },
+}
+
+fn render(problems: &[Problem]) -> String {
+    problems
+        .iter()
+        .map(|p| format!("  - {p}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+impl Config {
+    /// Parses and validates `src`; `path` is only used in messages.
+    pub fn from_str_at(src: &str, path: &Path) -> Result<Config, ConfigError> {
+        let cfg: Config = toml::from_str(src).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let mut problems = cfg.validate();
+        if problems.is_empty() {
+            return Ok(cfg);
+        }
+        for p in &mut problems {
+            p.line = locate_key(src, &p.key);
+        }
+        Err(ConfigError::Invalid {
+            path: path.to_path_buf(),
+            problems,
+        })
+    }
+
+    /// Reads, parses and validates the file at `path`.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let src = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Config::from_str_at(&src, path)
+    }
+
+    /// Every range and cross-field problem, with key paths.
+    pub fn validate(&self) -> Vec<Problem> {
+        let mut v = Validator::default();
+        v.check(!self.robot.name.trim().is_empty(), "robot.name", "must not be empty");
+        let d = &self.daemon;
+        v.range("daemon.health_period_ms", d.health_period_ms, 50, 60_000);
+        v.range("daemon.stall_timeout_ms", d.stall_timeout_ms, 100, 600_000);
+        v.range("daemon.restart_backoff_min_ms", d.restart_backoff_min_ms, 1, 60_000);
+        v.check(
+            d.restart_backoff_max_ms >= d.restart_backoff_min_ms,
+            "daemon.restart_backoff_max_ms",
+            "must be at least daemon.restart_backoff_min_ms",
+        );
+        v.range("daemon.channel_capacity", d.channel_capacity as u64, 1, 1 << 20);
+        let f = &self.feed;
+        v.check(
+            f.bind.parse::<std::net::SocketAddr>().is_ok(),
+            "feed.bind",
+            &format!("`{}` is not an IP:port address", f.bind),
+        );
+        v.range("feed.max_clients", f.max_clients as u64, 1, 4096);
+        v.range("feed.max_line_bytes", f.max_line_bytes as u64, 256, 16 << 20);
+        v.range("feed.idle_timeout_ms", f.idle_timeout_ms, 1000, 86_400_000);
+        v.range("feed.client_queue", f.client_queue as u64, 2, 1 << 20);
+        v.range("feed.write_timeout_ms", f.write_timeout_ms, 10, 600_000);
+        v.range("feed.heartbeat_period_ms", f.heartbeat_period_ms, 50, 60_000);
+        if let Some(t) = &f.auth_token {
+            v.check(t.len() >= 8, "feed.auth_token", "must be at least 8 characters");
+        }
+        v.range("hazard_log.max_file_bytes", self.hazard_log.max_file_bytes, 4096, 1 << 40);
+        v.range("hazard_log.max_files", self.hazard_log.max_files as u64, 1, 1000);
+        let t = &self.tracker;
+        v.range("tracker.raise_after", t.raise_after as u64, 1, 1000);
+        v.range("tracker.clear_after_ms", t.clear_after_ms, 1, 86_400_000);
+        v.positive("tracker.association_radius_m", t.association_radius_m);
+        let m = &self.monitors;
+        v.range("monitors.internal.period_ms", m.internal.period_ms, 50, 3_600_000);
+        v.check(
+            m.internal.cpu_critical_c >= m.internal.cpu_warning_c,
+            "monitors.internal.cpu_critical_c",
+            "must be at least monitors.internal.cpu_warning_c",
+        );
+        v.non_negative("monitors.internal.cpu_margin_c", m.internal.cpu_margin_c);
+        v.non_negative("monitors.internal.min_free_disk_mib", m.internal.min_free_disk_mib);
+        v.non_negative(
+            "monitors.internal.min_available_memory_mib",
+            m.internal.min_available_memory_mib,
+        );
+        v.range("monitors.wifi.period_ms", m.wifi.period_ms, 50, 3_600_000);
+        v.check(
+            !m.wifi.interface.is_empty(),
+            "monitors.wifi.interface",
+            "must not be empty",
+        );
+        v.check(
+            m.wifi.critical_dbm <= m.wifi.warning_dbm,
+            "monitors.wifi.critical_dbm",
+            "must be at most monitors.wifi.warning_dbm (lower signal is worse)",
+        );
+        v.non_negative("monitors.wifi.margin_db", m.wifi.margin_db);
+        v.range("monitors.ambient.period_ms", m.ambient.period_ms, 50, 3_600_000);
+        v.check(
+            m.ambient.scale != 0.0 && m.ambient.scale.is_finite(),
+            "monitors.ambient.scale",
+            "must be a non-zero number",
+        );
+        v.check(
+            m.ambient.critical_c >= m.ambient.warning_c,
+            "monitors.ambient.critical_c",
+            "must be at least monitors.ambient.warning_c",
+        );
+        v.non_negative("monitors.ambient.margin_c", m.ambient.margin_c);
+        v.range("monitors.gas.stale_after_ms", m.gas.stale_after_ms, 1, 86_400_000);
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, s) in m.gas.species.iter().enumerate() {
+            let k = format!("monitors.gas.species[{i}]");
+            v.check(!s.name.is_empty(), &format!("{k}.name"), "must not be empty");
+            v.check(
+                seen.insert(s.name.clone()),
+                &format!("{k}.name"),
+                &format!("species `{}` is listed twice", s.name),
+            );
+            if let (Some(w), Some(c)) = (s.harmful_ppm, s.critical_ppm) {
+                v.check(
+                    c >= w,
+                    &format!("{k}.critical_ppm"),
+                    "must be at least harmful_ppm",
+                );
+            }
+            for (name, val) in [
+                ("harmful_ppm", s.harmful_ppm),
+                ("critical_ppm", s.critical_ppm),
+                ("low_visibility_ppm", s.low_visibility_ppm),
+            ] {
+                if let Some(x) = val {
+                    v.positive(&format!("{k}.{name}"), x);
+                }
+            }
+            v.non_negative(&format!("{k}.margin_ppm"), s.margin_ppm);
+        }
+        v.problems
+    }
+}
+
+#[derive(Default)]
+struct Validator {
+    problems: Vec<Problem>,
+}
+
+impl Validator {
+    fn check(&mut self, ok: bool, key: &str, message: &str) {
+        if !ok {
+            self.problems.push(Problem {
+                key: key.into(),
+                message: message.into(),
+                line: None,
+            });
+        }
+    }
+
+    fn range(&mut self, key: &str, value: u64, min: u64, max: u64) {
+        self.check(
+            (min..=max).contains(&value),
+            key,
+            &format!("{value} is out of range {min}..={max}"),
+        );
+    }
+
+    fn positive(&mut self, key: &str, value: f64) {
+        self.check(
+            value.is_finite() && value > 0.0,
+            key,
+            &format!("{value} must be a positive number"),
+        );
+    }
+
+    fn non_negative(&mut self, key: &str, value: f64) {
+        self.check(
+            value.is_finite() && value >= 0.0,
+            key,
+            &format!("{value} must be zero or positive"),
+        );
+    }
+}
+
+/// Finds the 1-based line where a dotted key is set, tracking `[table]`
+/// and `[[array]]` headers. Array indices (`species[1]`) count the
+/// `[[...]]` headers. Good enough for messages; not a TOML parser.
+pub fn locate_key(src: &str, key: &str) -> Option<usize> {
+    let (table, leaf) = match key.rsplit_once('.') {
+        Some((t, l)) => (t.to_string(), l),
+        None => (String::new(), key),
+    };
+    let mut current = String::new();
+    let mut array_counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for (i, raw) in src.lines().enumerate() {
+        let line = raw.trim();
+        if let Some(h) = line.strip_prefix("[[").and_then(|l| l.split("]]").next()) {
+            let h = h.trim().to_string();
+            let n = array_counts.entry(h.clone()).or_insert(0);
+            current = format!("{h}[{n}]");
+            *n += 1;
+            continue;
+        }
+        if let Some(h) = line.strip_prefix('[').and_then(|l| l.split(']').next()) {
+            current = h.trim().to_string();
+            if current == table && leaf.is_empty() {
+                return Some(i + 1);
+            }
+            continue;
+        }
+        if current == table
+            && let Some((k, _)) = line.split_once('=')
+            && k.trim() == leaf
+        {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// The documented default configuration, printed by `hazardd default-config`.
+pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+/// The embedded demo configuration (no hardware needed).
+pub const DEMO_TOML: &str = include_str!("../config/demo.toml");

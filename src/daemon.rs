@@ -1,0 +1,249 @@
+//! Daemon wiring: opens the log, binds the feed, spawns every task under
+//! the supervisor, talks to systemd and handles signals.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use sd_notify::NotifyState;
+use tokio::net::TcpListener;
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::{Mutex, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{self, Config};
+use crate::feed::protocol::{ServerMsg, Topic};
+use crate::hazard::utc_string;
+use crate::hazlog::HazardLog;
+use crate::health::{ComponentKind, Registry, State};
+use crate::hub::{Hub, HubCore, HubInput, TICK};
+use crate::supervisor::{Supervisor, TaskCtx};
+use crate::tracker::Tracker;
+use crate::{channel, monitors};
+
+/// How long shutdown may take before tasks are abandoned (systemd's stop
+/// timeout is longer; the brief asks for 2 s).
+pub const SHUTDOWN_GRACE: Duration = Duration::from_millis(1800);
+
+/// Options from the command line.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// The file SIGHUP re-reads; `None` when running an embedded config.
+    pub config_path: Option<PathBuf>,
+    /// Overrides `feed.bind`.
+    pub feed_addr: Option<String>,
+}
+
+fn notify(states: &[NotifyState]) {
+    // Not under systemd (no NOTIFY_SOCKET) is fine.
+    let _ = sd_notify::notify(states);
+}
+
+/// Runs the daemon until SIGTERM/SIGINT or until `shutdown` is cancelled.
+pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let mut cfg = cfg;
+    if let Some(a) = &opts.feed_addr {
+        cfg.feed.bind = a.clone();
+    }
+    let health = Arc::new(Registry::default());
+    let (log, recovery) = HazardLog::open(&cfg.daemon.state_dir, cfg.hazard_log.clone())
+        .with_context(|| format!("opening the hazard log in {}", cfg.daemon.state_dir.display()))?;
+    if recovery.torn_bytes > 0 || recovery.bad_lines > 0 {
+        tracing::warn!(
+            torn_bytes = recovery.torn_bytes,
+            bad_lines = recovery.bad_lines,
+            "hazard log repaired at start-up"
+        );
+    }
+    let (hub, receivers) = Hub::new(
+        cfg.daemon.state_dir.clone(),
+        cfg.hazard_log.max_files,
+        log.last_seq(),
+        cfg.feed.client_queue,
+        cfg.daemon.channel_capacity,
+        health.clone(),
+    );
+    let id_prefix = format!(
+        "{:x}",
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_millis()
+    );
+    let mut core = HubCore::new(Tracker::new(cfg.tracker.clone(), id_prefix), log);
+    core.adopt(&hub, recovery.active.into_values().collect());
+    tracing::info!(seq = hub.seq(), active = hub.active_count(), "hazard log open");
+
+    let listener = TcpListener::bind(&cfg.feed.bind)
+        .await
+        .with_context(|| format!("binding the feed to {}", cfg.feed.bind))?;
+    let feed_addr = listener.local_addr()?;
+    tracing::info!("feed listening on {feed_addr}");
+    let listener = Arc::new(listener);
+
+    let (cfg_tx, cfg_rx) = watch::channel(Arc::new(cfg.clone()));
+    let sup = Arc::new(Supervisor::new(hub.clone(), cfg_rx.clone(), shutdown.clone()));
+
+    let hub_state = Arc::new(Mutex::new((core, receivers.input)));
+    sup.spawn("hub", ComponentKind::Task, move |ctx| hub_task(ctx, hub_state.clone()));
+    sup.spawn("feed", ComponentKind::Task, move |ctx| {
+        let l = listener.clone();
+        async move {
+            crate::feed::server::serve(l, ctx.hub.clone(), ctx.cfg.clone(), ctx.shutdown.clone(), ctx.health.clone()).await
+        }
+    });
+    sup.spawn("health", ComponentKind::Task, health_task);
+    sup.spawn("monitor.internal", ComponentKind::Monitor, monitors::internal);
+    sup.spawn("monitor.wifi", ComponentKind::Monitor, monitors::wifi);
+    sup.spawn("monitor.ambient", ComponentKind::Monitor, monitors::ambient);
+    let gas_rx = Arc::new(Mutex::new(receivers.readings));
+    sup.spawn("monitor.gas", ComponentKind::Monitor, move |ctx| {
+        monitors::gas::run(ctx, gas_rx.clone())
+    });
+    tokio::spawn(sup.clone().watchdog());
+
+    let config_health = health.component("config", ComponentKind::Task);
+    config_health.set(State::Ok, "loaded");
+    let mut hup = signal(SignalKind::hangup())?;
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    notify(&[
+        NotifyState::Ready,
+        NotifyState::Status(&format!("feed on {feed_addr}, seq {}", hub.seq())),
+    ]);
+    tracing::info!(robot = %cfg.robot.name, "hazardd ready");
+
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = term.recv() => { tracing::info!("SIGTERM: stopping"); break }
+            _ = int.recv() => { tracing::info!("SIGINT: stopping"); break }
+            _ = hup.recv() => reload(&opts, &cfg_tx, &config_health),
+        }
+    }
+    notify(&[NotifyState::Stopping, NotifyState::Status("stopping")]);
+    shutdown.cancel();
+    let tracker = sup.tracker();
+    tracker.close();
+    if tokio::time::timeout(SHUTDOWN_GRACE, tracker.wait()).await.is_err() {
+        tracing::warn!("some tasks did not stop within {SHUTDOWN_GRACE:?}");
+    }
+    tracing::info!("hazardd stopped");
+    Ok(())
+}
+
+/// SIGHUP: re-read the file; keep running on an invalid one.
+fn reload(
+    opts: &RunOptions,
+    cfg_tx: &watch::Sender<Arc<Config>>,
+    config_health: &crate::health::Component,
+) {
+    let Some(path) = &opts.config_path else {
+        tracing::warn!("SIGHUP ignored: running an embedded config, no file to re-read");
+        return;
+    };
+    let mono = NotifyState::monotonic_usec_now().ok();
+    let mut states = vec![NotifyState::Reloading];
+    states.extend(mono);
+    notify(&states);
+    match Config::load(path) {
+        Err(e) => {
+            let msg = format!("reload failed, keeping the running config: {e}");
+            tracing::error!("{msg}");
+            config_health.set(State::Degraded, msg.lines().next().unwrap_or_default().to_string());
+            notify(&[NotifyState::Ready, NotifyState::Status(&msg.replace('\n', " "))]);
+        }
+        Ok(new) => {
+            let running = cfg_tx.borrow().clone();
+            let out = config::reload(&running, &new);
+            cfg_tx.send_replace(Arc::new(out.effective));
+            tracing::info!(applied = ?out.applied, "config reloaded");
+            if !out.needs_restart.is_empty() {
+                tracing::warn!(keys = ?out.needs_restart, "changed keys that need a restart were not applied");
+            }
+            config_health.set(
+                State::Ok,
+                format!(
+                    "reloaded: {} key(s) applied, {} need a restart",
+                    out.applied.len(),
+                    out.needs_restart.len()
+                ),
+            );
+            notify(&[NotifyState::Ready, NotifyState::Status("config reloaded")]);
+        }
+    }
+}
+
+type HubState = Arc<Mutex<(HubCore, channel::Receiver<HubInput>)>>;
+
+async fn hub_task(ctx: TaskCtx, state: HubState) -> anyhow::Result<()> {
+    let mut guard = state.lock().await;
+    let (core, rx) = &mut *guard;
+    let mut tick = tokio::time::interval(TICK);
+    let mut reported = rx.dropped();
+    ctx.health.set(State::Ok, "");
+    loop {
+        tokio::select! {
+            _ = ctx.shutdown.cancelled() => {
+                while let Some(input) = rx.try_recv() {
+                    core.handle(&ctx.hub, input)?;
+                }
+                core.log.flush()?;
+                return Ok(());
+            }
+            _ = tick.tick() => {
+                core.tracker.set_config(ctx.config().tracker.clone());
+                core.tick(&ctx.hub)?;
+                let d = rx.dropped();
+                ctx.health.dropped(d - reported);
+                reported = d;
+                ctx.health.beat();
+            }
+            input = rx.recv() => {
+                let Some(input) = input else { return Ok(()) };
+                core.handle(&ctx.hub, input)?;
+                ctx.health.data(1);
+            }
+        }
+    }
+}
+
+async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
+    ctx.health.set(State::Ok, "");
+    loop {
+        let period = Duration::from_millis(ctx.config().daemon.health_period_ms);
+        let components = ctx.hub.health.snapshot();
+        let bad: Vec<&str> = components
+            .iter()
+            .filter(|c| !matches!(c.state, State::Ok | State::Disabled | State::Starting))
+            .map(|c| c.name.as_str())
+            .collect();
+        let status = if bad.is_empty() { "ok" } else { "degraded" };
+        let active = ctx.hub.active_count();
+        let summary = if bad.is_empty() {
+            format!("ok, {active} active hazard(s), seq {}", ctx.hub.seq())
+        } else {
+            format!("degraded: {}; {active} active hazard(s)", bad.join(", "))
+        };
+        notify(&[NotifyState::Status(&summary)]);
+        let system = ctx
+            .hub
+            .system
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        let msg = ServerMsg::Health {
+            time: utc_string(std::time::SystemTime::now()),
+            status: status.into(),
+            active_hazards: active,
+            components,
+            system,
+        };
+        ctx.hub.publish(Topic::Health, msg.to_line());
+        ctx.health.data(1);
+        if !ctx.sleep(period).await {
+            return Ok(());
+        }
+    }
+}

@@ -1,0 +1,5 @@
+//! The hazard feed: the operator station's TCP protocol (docs/protocol.md).
+
+pub mod client;
+pub mod protocol;
+pub mod server;

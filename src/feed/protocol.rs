@@ -1,0 +1,226 @@
+//! The hazard feed's messages (docs/protocol.md): newline-delimited JSON,
+//! one object per line, a `type` field, snake_case keys.
+
+use serde::{Deserialize, Serialize};
+
+use crate::hazard::Hazard;
+use crate::health::{ComponentReport, SystemReport};
+
+/// Bumped on any incompatible change; sent in `hello`.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Subscribable topics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Topic {
+    /// Hazard events (raised, updated, cleared).
+    Hazards,
+    /// Per-component health, every period.
+    Health,
+}
+
+/// An auxiliary reading (a gas unit, an odometry pose) sent by a client.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reading {
+    /// Which sensor produced it (`gas0`).
+    pub sensor: String,
+    /// Gas species, e.g. `CO`; must match a configured species.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub species: Option<String>,
+    /// Concentration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppm: Option<f64>,
+    /// Where it was measured, if not at the robot's current position.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<[f64; 3]>,
+    /// The sensor's own timestamp.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_time_s: Option<f64>,
+}
+
+/// The robot's pose in the map frame, until SLAM provides one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    /// Metres.
+    pub x: f64,
+    /// Metres.
+    pub y: f64,
+    /// Radians, counter-clockwise from the map's x axis.
+    #[serde(default)]
+    pub yaw: f64,
+}
+
+/// Messages from a client.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMsg {
+    /// Authenticates; required first when a token is configured.
+    Auth {
+        /// The shared token.
+        token: String,
+    },
+    /// Starts streaming topics; `since_seq` replays the durable log after
+    /// that seq first, otherwise the currently active hazards are sent.
+    Subscribe {
+        /// Topics wanted.
+        topics: Vec<Topic>,
+        /// Replay hazard events with a seq greater than this.
+        #[serde(default)]
+        since_seq: Option<u64>,
+    },
+    /// Liveness check; answered with `pong`.
+    Ping {
+        /// Echoed back.
+        #[serde(default)]
+        id: Option<serde_json::Value>,
+    },
+    /// Auxiliary readings.
+    Ingest {
+        /// Gas and other readings.
+        #[serde(default)]
+        readings: Vec<Reading>,
+        /// The robot pose.
+        #[serde(default)]
+        pose: Option<Pose>,
+    },
+}
+
+/// Messages from the server.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMsg {
+    /// First message on every connection.
+    Hello {
+        /// [`PROTOCOL_VERSION`].
+        protocol_version: u32,
+        /// hazardd's version.
+        daemon_version: String,
+        /// `robot.name`.
+        robot: String,
+        /// The newest hazard seq.
+        seq: u64,
+        /// Whether `auth` must come first.
+        auth_required: bool,
+    },
+    /// A hazard event.
+    Hazard {
+        /// Global, monotonic, continues across restarts.
+        seq: u64,
+        /// The hazard as of this event.
+        hazard: Hazard,
+    },
+    /// Health, every `daemon.health_period_ms`.
+    Health {
+        /// UTC, RFC 3339.
+        time: String,
+        /// `ok` or `degraded`.
+        status: String,
+        /// Count of active hazards.
+        active_hazards: usize,
+        /// Per sensor, task and monitor.
+        components: Vec<ComponentReport>,
+        /// Machine figures.
+        system: SystemReport,
+    },
+    /// Sent every `feed.heartbeat_period_ms` to every client.
+    Heartbeat {
+        /// The newest hazard seq.
+        seq: u64,
+        /// UTC, RFC 3339.
+        time: String,
+    },
+    /// Acknowledges `subscribe`, after any replay or snapshot.
+    Subscribed {
+        /// Topics now streaming.
+        topics: Vec<Topic>,
+        /// The newest seq at this point; live events follow it.
+        seq: u64,
+        /// Events sent by the replay or snapshot.
+        replayed: u64,
+    },
+    /// Answers `ping`.
+    Pong {
+        /// The ping's id.
+        #[serde(default)]
+        id: Option<serde_json::Value>,
+    },
+    /// Acknowledges `auth`.
+    Authenticated,
+    /// Acknowledges `ingest`.
+    Ingested {
+        /// Readings accepted.
+        accepted: usize,
+    },
+    /// Something went wrong; `code` is stable, `message` is for humans.
+    Error {
+        /// `bad_request`, `auth_required`, `auth_failed`, `slow_consumer`,
+        /// `line_too_long`, `too_many_clients`, `idle_timeout`,
+        /// `history_truncated`, `unknown_species`.
+        code: String,
+        /// Human-readable explanation.
+        message: String,
+    },
+    /// The server is shutting down; reconnect later with `since_seq`.
+    Goodbye {
+        /// Why.
+        reason: String,
+    },
+}
+
+impl ServerMsg {
+    /// An `error` message.
+    pub fn error(code: &str, message: impl Into<String>) -> ServerMsg {
+        ServerMsg::Error {
+            code: code.into(),
+            message: message.into(),
+        }
+    }
+
+    /// One line of JSON with its trailing newline.
+    pub fn to_line(&self) -> String {
+        let mut s = serde_json::to_string(self).unwrap_or_else(|e| {
+            format!(r#"{{"type":"error","code":"internal","message":"{e}"}}"#)
+        });
+        s.push('\n');
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn client_messages_parse_from_documented_examples() {
+        let m: ClientMsg =
+            serde_json::from_str(r#"{"type":"subscribe","topics":["hazards","health"],"since_seq":41}"#)
+                .unwrap();
+        assert_eq!(
+            m,
+            ClientMsg::Subscribe {
+                topics: vec![Topic::Hazards, Topic::Health],
+                since_seq: Some(41)
+            }
+        );
+        let m: ClientMsg = serde_json::from_str(
+            r#"{"type":"ingest","readings":[{"sensor":"gas0","species":"CO","ppm":120.5}]}"#,
+        )
+        .unwrap();
+        assert!(matches!(m, ClientMsg::Ingest { readings, .. } if readings[0].ppm == Some(120.5)));
+        assert!(serde_json::from_str::<ClientMsg>(r#"{"type":"subscribe","topic":[]}"#).is_err());
+        assert!(serde_json::from_str::<ClientMsg>(r#"{"type":"nope"}"#).is_err());
+    }
+
+    #[test]
+    fn server_lines_are_single_line_json() {
+        let l = ServerMsg::error("bad_request", "a\nb").to_line();
+        assert_eq!(l.matches('\n').count(), 1);
+        assert!(l.starts_with(r#"{"type":"error","code":"bad_request""#));
+        assert_eq!(
+            ServerMsg::Authenticated.to_line(),
+            "{\"type\":\"authenticated\"}\n"
+        );
+    }
+}

@@ -1,0 +1,392 @@
+//! The feed's TCP server: one task per client, bounded in every direction.
+//!
+//! A client's backlog is its broadcast receiver (capacity
+//! `feed.client_queue`); a client that falls behind it, or whose socket
+//! will not take a write within `feed.write_timeout_ms`, gets
+//! `slow_consumer` and is closed. The pipeline never waits for a client.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use futures_util::StreamExt;
+use tokio::io::AsyncWriteExt;
+use tokio::net::tcp::OwnedWriteHalf;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{Semaphore, broadcast, watch};
+use tokio::time::{Instant, sleep_until, timeout};
+use tokio_util::codec::{FramedRead, LinesCodec, LinesCodecError};
+use tokio_util::sync::CancellationToken;
+
+use crate::config::Config;
+use crate::feed::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg, Topic};
+use crate::hazard::utc_string;
+use crate::health::{Component, State};
+use crate::hub::{Hub, IngestBatch};
+
+/// Lines read from the log per replay chunk.
+const REPLAY_CHUNK: usize = 10_000;
+
+/// Accepts clients until `shutdown`; each client gets its own task.
+pub async fn serve(
+    listener: Arc<TcpListener>,
+    hub: Arc<Hub>,
+    cfg: watch::Receiver<Arc<Config>>,
+    shutdown: CancellationToken,
+    health: Arc<Component>,
+) -> anyhow::Result<()> {
+    let max_clients = cfg.borrow().feed.max_clients;
+    let permits = Arc::new(Semaphore::new(max_clients));
+    let clients = tokio_util::task::TaskTracker::new();
+    let mut beat = tokio::time::interval(Duration::from_millis(500));
+    health.set(State::Ok, format!("listening on {}", listener.local_addr()?));
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = beat.tick() => health.beat(),
+            accepted = listener.accept() => {
+                let (stream, peer) = match accepted {
+                    Ok(x) => x,
+                    Err(e) => {
+                        // EMFILE and friends: back off instead of spinning.
+                        tracing::warn!(error = %e, "feed accept failed");
+                        tokio::time::sleep(Duration::from_millis(100)).await;
+                        continue;
+                    }
+                };
+                health.data(1);
+                let _ = stream.set_nodelay(true);
+                let c = cfg.borrow().clone();
+                if c.feed.send_buffer_bytes > 0 {
+                    let _ = socket2::SockRef::from(&stream).set_send_buffer_size(c.feed.send_buffer_bytes);
+                }
+                match permits.clone().try_acquire_owned() {
+                    Ok(permit) => {
+                        let hub = hub.clone();
+                        let cfg = cfg.clone();
+                        let shutdown = shutdown.clone();
+                        clients.spawn(async move {
+                            let _permit = permit;
+                            tracing::debug!(%peer, "feed client connected");
+                            match Client::new(stream, hub, cfg, shutdown).run().await {
+                                Ok(reason) => tracing::info!(%peer, %reason, "feed client closed"),
+                                Err(e) => tracing::info!(%peer, error = %e, "feed client dropped"),
+                            }
+                        });
+                    }
+                    Err(_) => {
+                        tokio::spawn(refuse(stream, max_clients));
+                    }
+                }
+            }
+        }
+    }
+    clients.close();
+    // Clients see the same token and send their goodbye; do not wait on a
+    // client that will not read it.
+    let _ = timeout(Duration::from_millis(1000), clients.wait()).await;
+    Ok(())
+}
+
+async fn refuse(mut stream: TcpStream, max: usize) {
+    let msg = ServerMsg::error(
+        "too_many_clients",
+        format!("the feed serves at most {max} clients"),
+    );
+    let _ = timeout(
+        Duration::from_secs(1),
+        stream.write_all(msg.to_line().as_bytes()),
+    )
+    .await;
+}
+
+/// Compares secrets in time independent of where they differ.
+pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    let mut diff = (a.len() ^ b.len()) as u8 | ((a.len() ^ b.len()) >> 8) as u8;
+    for i in 0..a.len().max(b.len()) {
+        let x = a.get(i).copied().unwrap_or(0);
+        let y = b.get(i).copied().unwrap_or(0xff);
+        diff |= x ^ y;
+    }
+    diff == 0 && a.len() == b.len()
+}
+
+struct Client {
+    lines: FramedRead<tokio::net::tcp::OwnedReadHalf, LinesCodec>,
+    wr: OwnedWriteHalf,
+    hub: Arc<Hub>,
+    cfg: watch::Receiver<Arc<Config>>,
+    shutdown: CancellationToken,
+    authed: bool,
+    topics: Vec<Topic>,
+    live: Option<broadcast::Receiver<Outbound>>,
+    last_seq: u64,
+}
+
+use crate::hub::Outbound;
+
+/// Why the connection ended, for the log.
+type Reason = &'static str;
+
+enum Flow {
+    Continue,
+    Close(Reason),
+}
+
+impl Client {
+    fn new(
+        stream: TcpStream,
+        hub: Arc<Hub>,
+        cfg: watch::Receiver<Arc<Config>>,
+        shutdown: CancellationToken,
+    ) -> Client {
+        let max_line = cfg.borrow().feed.max_line_bytes;
+        let (rd, wr) = stream.into_split();
+        let authed = cfg.borrow().feed.auth_token.is_none();
+        Client {
+            lines: FramedRead::new(rd, LinesCodec::new_with_max_length(max_line)),
+            wr,
+            hub,
+            cfg,
+            shutdown,
+            authed,
+            topics: Vec::new(),
+            live: None,
+            last_seq: 0,
+        }
+    }
+
+    fn feed_cfg(&self) -> crate::config::FeedConfig {
+        self.cfg.borrow().feed.clone()
+    }
+
+    async fn send(&mut self, line: &str) -> anyhow::Result<()> {
+        let t = Duration::from_millis(self.feed_cfg().write_timeout_ms);
+        match timeout(t, self.wr.write_all(line.as_bytes())).await {
+            Ok(r) => Ok(r?),
+            Err(_) => anyhow::bail!("slow consumer: write blocked for {t:?}"),
+        }
+    }
+
+    async fn send_msg(&mut self, msg: &ServerMsg) -> anyhow::Result<()> {
+        self.send(&msg.to_line()).await
+    }
+
+    async fn run(mut self) -> anyhow::Result<Reason> {
+        let c = self.cfg.borrow().clone();
+        self.send_msg(&ServerMsg::Hello {
+            protocol_version: PROTOCOL_VERSION,
+            daemon_version: env!("CARGO_PKG_VERSION").into(),
+            robot: c.robot.name.clone(),
+            seq: self.hub.seq(),
+            auth_required: !self.authed,
+        })
+        .await?;
+        let mut heartbeat = tokio::time::interval(Duration::from_millis(c.feed.heartbeat_period_ms));
+        heartbeat.tick().await;
+        let mut idle_deadline = Instant::now() + Duration::from_millis(c.feed.idle_timeout_ms);
+        loop {
+            tokio::select! {
+                _ = self.shutdown.cancelled() => {
+                    self.send_msg(&ServerMsg::Goodbye { reason: "shutdown".into() }).await?;
+                    return Ok("shutdown");
+                }
+                _ = sleep_until(idle_deadline) => {
+                    let ms = self.feed_cfg().idle_timeout_ms;
+                    self.send_msg(&ServerMsg::error("idle_timeout", format!("nothing received for {ms} ms; send ping to stay connected"))).await?;
+                    return Ok("idle timeout");
+                }
+                _ = heartbeat.tick() => {
+                    let hb = ServerMsg::Heartbeat { seq: self.hub.seq(), time: utc_string(std::time::SystemTime::now()) };
+                    self.send_msg(&hb).await?;
+                }
+                out = recv_live(&mut self.live) => {
+                    match out {
+                        Ok(o) => {
+                            if !self.topics.contains(&o.topic) { continue; }
+                            if let Some(seq) = o.seq {
+                                if seq <= self.last_seq { continue; }
+                                self.last_seq = seq;
+                            }
+                            self.send(&o.line).await?;
+                        }
+                        Err(broadcast::error::RecvError::Lagged(n)) => {
+                            self.send_msg(&ServerMsg::error("slow_consumer", format!("fell {n} messages behind; reconnect with since_seq {}", self.last_seq))).await?;
+                            return Ok("slow consumer");
+                        }
+                        Err(broadcast::error::RecvError::Closed) => return Ok("hub closed"),
+                    }
+                }
+                line = self.lines.next() => {
+                    idle_deadline = Instant::now() + Duration::from_millis(self.feed_cfg().idle_timeout_ms);
+                    match line {
+                        None => return Ok("client closed"),
+                        Some(Err(LinesCodecError::MaxLineLengthExceeded)) => {
+                            let max = self.feed_cfg().max_line_bytes;
+                            self.send_msg(&ServerMsg::error("line_too_long", format!("lines are limited to {max} bytes"))).await?;
+                            return Ok("line too long");
+                        }
+                        Some(Err(LinesCodecError::Io(e))) => return Err(e.into()),
+                        Some(Ok(l)) => {
+                            if let Flow::Close(r) = self.handle_line(&l).await? {
+                                return Ok(r);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    async fn handle_line(&mut self, line: &str) -> anyhow::Result<Flow> {
+        if line.trim().is_empty() {
+            return Ok(Flow::Continue);
+        }
+        let msg: ClientMsg = match serde_json::from_str(line) {
+            Ok(m) => m,
+            Err(e) => {
+                self.send_msg(&ServerMsg::error("bad_request", e.to_string()))
+                    .await?;
+                return Ok(Flow::Continue);
+            }
+        };
+        if !self.authed {
+            let ClientMsg::Auth { token } = msg else {
+                self.send_msg(&ServerMsg::error(
+                    "auth_required",
+                    "send {\"type\":\"auth\",\"token\":...} first",
+                ))
+                .await?;
+                return Ok(Flow::Close("unauthenticated"));
+            };
+            let expected = self.feed_cfg().auth_token.unwrap_or_default();
+            if constant_time_eq(token.as_bytes(), expected.as_bytes()) {
+                self.authed = true;
+                self.send_msg(&ServerMsg::Authenticated).await?;
+                return Ok(Flow::Continue);
+            }
+            self.send_msg(&ServerMsg::error("auth_failed", "wrong token"))
+                .await?;
+            return Ok(Flow::Close("auth failed"));
+        }
+        match msg {
+            ClientMsg::Auth { .. } => self.send_msg(&ServerMsg::Authenticated).await?,
+            ClientMsg::Ping { id } => self.send_msg(&ServerMsg::Pong { id }).await?,
+            ClientMsg::Subscribe { topics, since_seq } => self.subscribe(topics, since_seq).await?,
+            ClientMsg::Ingest { readings, pose } => {
+                if let Some(p) = pose {
+                    self.hub.pose.send_replace(Some(p));
+                }
+                let known: Vec<String> = self
+                    .cfg
+                    .borrow()
+                    .monitors
+                    .gas
+                    .species
+                    .iter()
+                    .map(|s| s.name.clone())
+                    .collect();
+                let (ok, bad): (Vec<_>, Vec<_>) = readings.into_iter().partition(|r| {
+                    r.species.as_ref().is_none_or(|s| known.contains(s)) && r.ppm.is_none_or(f64::is_finite)
+                });
+                let accepted = ok.len();
+                if !ok.is_empty() {
+                    self.hub.readings.send(IngestBatch {
+                        readings: ok,
+                        received: std::time::Instant::now(),
+                    });
+                }
+                if !bad.is_empty() {
+                    let names: Vec<String> = bad.iter().filter_map(|r| r.species.clone()).collect();
+                    self.send_msg(&ServerMsg::error(
+                        "unknown_species",
+                        format!("rejected {} reading(s): unknown species or bad value {names:?}; configured: {known:?}", bad.len()),
+                    ))
+                    .await?;
+                }
+                self.send_msg(&ServerMsg::Ingested { accepted }).await?;
+            }
+        }
+        Ok(Flow::Continue)
+    }
+
+    async fn subscribe(&mut self, topics: Vec<Topic>, since: Option<u64>) -> anyhow::Result<()> {
+        // Subscribe before reading history so nothing falls in between;
+        // the seq check in `run` drops the overlap.
+        self.live = Some(self.hub.subscribe());
+        self.topics = topics.clone();
+        let mut replayed = 0u64;
+        if topics.contains(&Topic::Hazards) {
+            match since {
+                Some(since) => {
+                    let dir = self.hub.log_dir.clone();
+                    let max_files = self.hub.log_max_files;
+                    let mut from = since;
+                    let mut first = true;
+                    loop {
+                        let d = dir.clone();
+                        let (lines, complete) = tokio::task::spawn_blocking(move || {
+                            crate::hazlog::read_since(&d, max_files, from, REPLAY_CHUNK)
+                        })
+                        .await??;
+                        if first && !complete {
+                            self.send_msg(&ServerMsg::error(
+                                "history_truncated",
+                                format!("events after seq {since} were partly rotated out of the log; replaying what is kept"),
+                            ))
+                            .await?;
+                        }
+                        first = false;
+                        let n = lines.len();
+                        for (seq, line) in lines {
+                            self.send(&line).await?;
+                            from = seq;
+                            replayed += 1;
+                        }
+                        if n < REPLAY_CHUNK {
+                            break;
+                        }
+                    }
+                    self.last_seq = from;
+                }
+                None => {
+                    let (seq, active) = self.hub.snapshot();
+                    for (_, line) in active {
+                        self.send(&line).await?;
+                        replayed += 1;
+                    }
+                    self.last_seq = seq;
+                }
+            }
+        }
+        let seq = self.last_seq;
+        self.send_msg(&ServerMsg::Subscribed {
+            topics,
+            seq,
+            replayed,
+        })
+        .await
+    }
+}
+
+async fn recv_live(
+    live: &mut Option<broadcast::Receiver<Outbound>>,
+) -> Result<Outbound, broadcast::error::RecvError> {
+    match live {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::constant_time_eq;
+
+    #[test]
+    fn constant_time_eq_is_equality() {
+        assert!(constant_time_eq(b"secret-token", b"secret-token"));
+        assert!(!constant_time_eq(b"secret-token", b"secret-tokex"));
+        assert!(!constant_time_eq(b"secret", b"secret-token"));
+        assert!(!constant_time_eq(b"", b"x"));
+        assert!(constant_time_eq(b"", b""));
+    }
+}

@@ -1,0 +1,286 @@
+//! The hazard hub: the one place detections become hazard events.
+//!
+//! Detectors send [`HubInput`]s over a drop-oldest channel; the hub task
+//! runs them through the [`Tracker`], appends each event to the durable
+//! [`HazardLog`] (which assigns the seq) and only then broadcasts the stored
+//! line, so anything a client sees live is also in the log for a later
+//! `since_seq` replay.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime};
+
+use tokio::sync::{broadcast, watch};
+
+use crate::channel;
+use crate::feed::protocol::{Pose, Reading, Topic};
+use crate::hazard::{Detection, Hazard, HazardKind, HazardState};
+use crate::hazlog::HazardLog;
+use crate::health::{Registry, SystemReport};
+use crate::tracker::{Now, Tracker, keyed};
+
+/// What detectors send to the hub.
+#[derive(Debug, Clone)]
+pub enum HubInput {
+    /// One observation.
+    Detect(Detection),
+    /// The detector knows the condition is over (a lost sensor is back).
+    Clear {
+        /// Kind of the hazard.
+        kind: HazardKind,
+        /// Its key.
+        key: String,
+    },
+}
+
+/// A line for the feed's clients.
+#[derive(Debug, Clone)]
+pub struct Outbound {
+    /// Which topic it belongs to.
+    pub topic: Topic,
+    /// For hazard events, the seq (clients use it to skip replay overlap).
+    pub seq: Option<u64>,
+    /// The serialized message, with its newline.
+    pub line: Arc<str>,
+}
+
+/// Auxiliary readings from `ingest`.
+#[derive(Debug, Clone)]
+pub struct IngestBatch {
+    /// The readings.
+    pub readings: Vec<Reading>,
+    /// When they arrived.
+    pub received: Instant,
+}
+
+#[derive(Debug, Default)]
+struct Active {
+    seq: u64,
+    hazards: BTreeMap<String, (u64, Arc<str>)>,
+}
+
+/// Shared state between the hub task, the feed and the detectors.
+pub struct Hub {
+    out: broadcast::Sender<Outbound>,
+    active: Mutex<Active>,
+    /// Where the hazard log lives (for replays).
+    pub log_dir: PathBuf,
+    /// `hazard_log.max_files` at start-up.
+    pub log_max_files: usize,
+    /// Health counters of every component.
+    pub health: Arc<Registry>,
+    /// Detections into the hub task.
+    pub input: channel::Sender<HubInput>,
+    /// `ingest` readings, for the gas monitor.
+    pub readings: channel::Sender<IngestBatch>,
+    /// The latest robot pose (from `ingest` until SLAM provides it).
+    pub pose: watch::Sender<Option<Pose>>,
+    /// Latest machine figures from the internal monitor.
+    pub system: Mutex<SystemReport>,
+}
+
+/// The receiving ends the hub's tasks consume.
+pub struct HubReceivers {
+    /// Detections for the hub task.
+    pub input: channel::Receiver<HubInput>,
+    /// Readings for the gas monitor.
+    pub readings: channel::Receiver<IngestBatch>,
+}
+
+impl Hub {
+    /// Creates the hub; `client_queue` sizes the per-client backlog.
+    pub fn new(
+        log_dir: PathBuf,
+        log_max_files: usize,
+        last_seq: u64,
+        client_queue: usize,
+        channel_capacity: usize,
+        health: Arc<Registry>,
+    ) -> (Arc<Hub>, HubReceivers) {
+        let (out, _) = broadcast::channel(client_queue.max(2));
+        let (input, input_rx) = channel::channel(channel_capacity);
+        let (readings, readings_rx) = channel::channel(channel_capacity);
+        let (pose, _) = watch::channel(None);
+        let hub = Arc::new(Hub {
+            out,
+            active: Mutex::new(Active {
+                seq: last_seq,
+                hazards: BTreeMap::new(),
+            }),
+            log_dir,
+            log_max_files,
+            health,
+            input,
+            readings,
+            pose,
+            system: Mutex::new(SystemReport::default()),
+        });
+        (
+            hub,
+            HubReceivers {
+                input: input_rx,
+                readings: readings_rx,
+            },
+        )
+    }
+
+    /// The newest seq.
+    pub fn seq(&self) -> u64 {
+        self.active.lock().unwrap_or_else(|p| p.into_inner()).seq
+    }
+
+    /// A live receiver of everything broadcast from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<Outbound> {
+        self.out.subscribe()
+    }
+
+    /// Broadcasts a non-hazard line (health). Nobody listening is fine.
+    pub fn publish(&self, topic: Topic, line: String) {
+        let _ = self.out.send(Outbound {
+            topic,
+            seq: None,
+            line: line.into(),
+        });
+    }
+
+    /// The active hazards' latest events and the seq they are current at.
+    pub fn snapshot(&self) -> (u64, Vec<(u64, Arc<str>)>) {
+        let a = self.active.lock().unwrap_or_else(|p| p.into_inner());
+        let mut v: Vec<_> = a.hazards.values().cloned().collect();
+        v.sort_by_key(|x| x.0);
+        (a.seq, v)
+    }
+
+    /// Count of active hazards.
+    pub fn active_count(&self) -> usize {
+        self.active
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .hazards
+            .len()
+    }
+
+    /// The current robot position, when known.
+    pub fn position(&self) -> Option<[f64; 3]> {
+        self.pose.borrow().map(|p| [p.x, p.y, 0.0])
+    }
+
+    /// Sends a detection to the hub task (never blocks).
+    pub fn detect(&self, det: Detection) {
+        self.input.send(HubInput::Detect(det));
+    }
+
+    /// Tells the hub a condition is over.
+    pub fn clear(&self, kind: HazardKind, key: &str) {
+        self.input.send(HubInput::Clear {
+            kind,
+            key: key.to_string(),
+        });
+    }
+
+    fn record(&self, seq: u64, hazard: &Hazard, line: String) {
+        let line: Arc<str> = line.into();
+        {
+            let mut a = self.active.lock().unwrap_or_else(|p| p.into_inner());
+            a.seq = seq;
+            if hazard.state == HazardState::Cleared {
+                a.hazards.remove(&hazard.id);
+            } else {
+                a.hazards.insert(hazard.id.clone(), (seq, line.clone()));
+            }
+        }
+        let _ = self.out.send(Outbound {
+            topic: Topic::Hazards,
+            seq: Some(seq),
+            line,
+        });
+    }
+}
+
+/// Runs blocking file I/O without stalling the other tasks on this worker.
+fn blocking<R>(f: impl FnOnce() -> R) -> R {
+    use tokio::runtime::{Handle, RuntimeFlavor};
+    match Handle::try_current() {
+        Ok(h) if h.runtime_flavor() == RuntimeFlavor::MultiThread => tokio::task::block_in_place(f),
+        _ => f(),
+    }
+}
+
+/// The hub's processing state, owned by the hub task.
+pub struct HubCore {
+    /// The tracker.
+    pub tracker: Tracker,
+    /// The log.
+    pub log: HazardLog,
+    origin: Instant,
+}
+
+impl HubCore {
+    /// Wraps a tracker and an open log.
+    pub fn new(tracker: Tracker, log: HazardLog) -> HubCore {
+        HubCore {
+            tracker,
+            log,
+            origin: Instant::now(),
+        }
+    }
+
+    /// Now, for the tracker.
+    pub fn now(&self) -> Now {
+        Now {
+            mono: self.origin.elapsed(),
+            utc: SystemTime::now(),
+        }
+    }
+
+    /// Processes one input; events are logged then broadcast.
+    pub fn handle(&mut self, hub: &Hub, input: HubInput) -> std::io::Result<()> {
+        let now = self.now();
+        let event = match input {
+            HubInput::Detect(d) => self.tracker.observe(keyed(d), now),
+            HubInput::Clear { kind, key } => self.tracker.clear_key(kind, &key),
+        };
+        if let Some(h) = event {
+            self.emit(hub, &h)?;
+        }
+        Ok(())
+    }
+
+    /// Ages tracks and emits clears.
+    pub fn tick(&mut self, hub: &Hub) -> std::io::Result<()> {
+        let now = self.now();
+        for h in self.tracker.tick(now) {
+            self.emit(hub, &h)?;
+        }
+        Ok(())
+    }
+
+    /// Logs and broadcasts one event.
+    pub fn emit(&mut self, hub: &Hub, h: &Hazard) -> std::io::Result<()> {
+        let (seq, line) = blocking(|| self.log.append(h))?;
+        hub.record(seq, h, line);
+        Ok(())
+    }
+
+    /// Puts hazards that were active at the last stop back in place.
+    pub fn adopt(&mut self, hub: &Hub, active: Vec<(u64, Hazard)>) {
+        let now = self.now();
+        for (seq, h) in active {
+            let line = crate::feed::protocol::ServerMsg::Hazard {
+                seq,
+                hazard: h.clone(),
+            }
+            .to_line();
+            hub.active
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .hazards
+                .insert(h.id.clone(), (seq, line.into()));
+            self.tracker.adopt(h, now);
+        }
+    }
+}
+
+/// How often the hub ages its tracks.
+pub const TICK: Duration = Duration::from_millis(100);

@@ -1,0 +1,146 @@
+//! Gas monitor: per-species thresholds for harmful gas and for low
+//! visibility from gas (deliverable Table 1), fed by `ingest` readings
+//! until the gas unit has a driver.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::Mutex;
+
+use crate::channel::Receiver;
+use crate::config::GasSpecies;
+use crate::feed::protocol::Reading;
+use crate::hazard::{Detection, HazardKind, Hysteresis, Level, LevelBands};
+use crate::health::State;
+use crate::hub::IngestBatch;
+use crate::supervisor::TaskCtx;
+
+/// Thresholding state of one (sensor, species) pair.
+#[derive(Debug, Default)]
+pub struct GasState {
+    harmful: LevelBands,
+    visibility: Hysteresis,
+}
+
+/// Classifies one reading; pure so it can be tested without a daemon.
+pub fn classify(
+    st: &mut GasState,
+    species: &GasSpecies,
+    r: &Reading,
+    robot: Option<[f64; 3]>,
+) -> Vec<Detection> {
+    let mut out = Vec::new();
+    let (Some(name), Some(ppm)) = (&r.species, r.ppm) else {
+        return out;
+    };
+    let key = format!("{}/{}", r.sensor, name);
+    let position = r.position.or(robot);
+    let base = |kind, level| {
+        let mut d = Detection::new(kind, key.clone(), level)
+            .with_value(ppm, "ppm")
+            .with_source(r.sensor.clone())
+            .with_detail("species", name.clone())
+            .at(position);
+        d.sensor_time_s = r.sensor_time_s;
+        d
+    };
+    if let Some(warn) = species.harmful_ppm {
+        let crit = species.critical_ppm.unwrap_or(f64::INFINITY);
+        if let Some(level) = st.harmful.high(ppm, warn, crit, species.margin_ppm) {
+            out.push(base(HazardKind::HarmfulGas, level).with_detail("threshold_ppm", warn));
+        }
+    }
+    if let Some(v) = species.low_visibility_ppm
+        && st.visibility.high(ppm, v, species.margin_ppm)
+    {
+        out.push(base(HazardKind::GasLowVisibility, Level::Warning).with_detail("threshold_ppm", v));
+    }
+    out
+}
+
+/// The gas task; the receiver is shared so a restarted task picks it up.
+pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow::Result<()> {
+    let mut rx = rx.lock().await;
+    let mut states: BTreeMap<String, (GasState, Instant)> = BTreeMap::new();
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    let mut reported = rx.dropped();
+    ctx.health.set(State::Ok, "waiting for ingest readings");
+    loop {
+        tokio::select! {
+            _ = ctx.shutdown.cancelled() => return Ok(()),
+            _ = tick.tick() => {
+                ctx.health.beat();
+                let stale = Duration::from_millis(ctx.config().monitors.gas.stale_after_ms);
+                states.retain(|_, (_, t)| t.elapsed() < stale);
+                let d = rx.dropped();
+                ctx.health.dropped(d.saturating_sub(reported));
+                reported = d;
+            }
+            batch = rx.recv() => {
+                let Some(batch) = batch else { return Ok(()) };
+                let cfg = ctx.config();
+                let robot = ctx.hub.position();
+                for r in &batch.readings {
+                    let Some(species) = cfg.monitors.gas.species.iter().find(|s| Some(&s.name) == r.species.as_ref()) else {
+                        continue;
+                    };
+                    let key = format!("{}/{}", r.sensor, species.name);
+                    let (st, seen) = states.entry(key).or_insert_with(|| (GasState::default(), batch.received));
+                    *seen = batch.received;
+                    for d in classify(st, species, r, robot) {
+                        ctx.hub.detect(d);
+                    }
+                }
+                ctx.health.data(batch.readings.len() as u64);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn co() -> GasSpecies {
+        GasSpecies {
+            name: "CO".into(),
+            harmful_ppm: Some(50.0),
+            critical_ppm: Some(400.0),
+            low_visibility_ppm: Some(200.0),
+            margin_ppm: 5.0,
+        }
+    }
+
+    fn reading(ppm: f64) -> Reading {
+        Reading {
+            sensor: "gas0".into(),
+            species: Some("CO".into()),
+            ppm: Some(ppm),
+            position: None,
+            sensor_time_s: None,
+        }
+    }
+
+    #[test]
+    fn thresholds_levels_and_visibility() {
+        let mut st = GasState::default();
+        assert!(classify(&mut st, &co(), &reading(10.0), None).is_empty());
+        let d = classify(&mut st, &co(), &reading(60.0), Some([1.0, 2.0, 0.0]));
+        assert_eq!(d.len(), 1);
+        assert_eq!((d[0].kind, d[0].level), (HazardKind::HarmfulGas, Level::Warning));
+        assert_eq!(d[0].key, "gas0/CO");
+        assert_eq!(d[0].position, Some([1.0, 2.0, 0.0]));
+        let d = classify(&mut st, &co(), &reading(450.0), None);
+        let kinds: Vec<_> = d.iter().map(|d| (d.kind, d.level)).collect();
+        assert_eq!(
+            kinds,
+            vec![
+                (HazardKind::HarmfulGas, Level::Critical),
+                (HazardKind::GasLowVisibility, Level::Warning)
+            ]
+        );
+        assert_eq!(classify(&mut st, &co(), &reading(47.0), None).len(), 1, "hysteresis");
+        assert!(classify(&mut st, &co(), &reading(44.0), None).is_empty());
+    }
+}
