@@ -42,6 +42,11 @@ fn notify(states: &[NotifyState]) {
 
 /// Runs the daemon until SIGTERM/SIGINT or until `shutdown` is cancelled.
 pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> anyhow::Result<()> {
+    // Handlers first: SIGHUP's default action is to terminate, and a reload
+    // may arrive while we are still starting.
+    let mut hup = signal(SignalKind::hangup())?;
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
     let mut cfg = cfg;
     if let Some(a) = &opts.feed_addr {
         cfg.feed.bind = a.clone();
@@ -105,9 +110,6 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
 
     let config_health = health.component("config", ComponentKind::Task);
     config_health.set(State::Ok, "loaded");
-    let mut hup = signal(SignalKind::hangup())?;
-    let mut term = signal(SignalKind::terminate())?;
-    let mut int = signal(SignalKind::interrupt())?;
     notify(&[
         NotifyState::Ready,
         NotifyState::Status(&format!("feed on {feed_addr}, seq {}", hub.seq())),
@@ -147,7 +149,12 @@ fn reload(
     let mut states = vec![NotifyState::Reloading];
     states.extend(mono);
     notify(&states);
-    match Config::load(path) {
+    match Config::load(path).map(|mut c| {
+        if let Some(a) = &opts.feed_addr {
+            c.feed.bind = a.clone();
+        }
+        c
+    }) {
         Err(e) => {
             let msg = format!("reload failed, keeping the running config: {e}");
             tracing::error!("{msg}");
@@ -211,6 +218,7 @@ async fn hub_task(ctx: TaskCtx, state: HubState) -> anyhow::Result<()> {
 
 async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
     ctx.health.set(State::Ok, "");
+    let mut last_status = String::new();
     loop {
         let period = Duration::from_millis(ctx.config().daemon.health_period_ms);
         let components = ctx.hub.health.snapshot();
@@ -226,7 +234,11 @@ async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
         } else {
             format!("degraded: {}; {active} active hazard(s)", bad.join(", "))
         };
-        notify(&[NotifyState::Status(&summary)]);
+        // Only on change: the notify socket is a small datagram queue.
+        if summary != last_status {
+            notify(&[NotifyState::Status(&summary)]);
+            last_status = summary;
+        }
         let system = ctx
             .hub
             .system

@@ -58,6 +58,23 @@ impl FeedClient {
         Ok(c)
     }
 
+    /// Reads `hello` but does not authenticate, even when asked (tests of
+    /// the auth gate).
+    pub async fn from_stream_unauthenticated(stream: TcpStream) -> anyhow::Result<FeedClient> {
+        let (rd, wr) = stream.into_split();
+        let mut c = FeedClient {
+            lines: FramedRead::new(rd, LinesCodec::new_with_max_length(MAX_SERVER_LINE)),
+            wr,
+            hello: ServerMsg::Authenticated,
+        };
+        c.hello = c
+            .next()
+            .await?
+            .map(|m| m.1)
+            .ok_or_else(|| anyhow::anyhow!("server closed before hello"))?;
+        Ok(c)
+    }
+
     /// Sends one message.
     pub async fn send(&mut self, msg: &ClientMsg) -> anyhow::Result<()> {
         let mut line = serde_json::to_string(msg)?;

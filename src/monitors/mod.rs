@@ -55,9 +55,6 @@ pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
             Some(t) => t,
             None => return Ok(()),
         };
-        if cpu_temp.is_none() {
-            problems.push(format!("no thermal zone in {}", m.thermal_dir.display()));
-        }
         let Some(load) = read_or_shutdown(&ctx, &m.loadavg_path).await else {
             return Ok(());
         };
@@ -105,8 +102,20 @@ pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
                     .with_detail("path", cfg.daemon.state_dir.display().to_string()),
             );
         }
+        if load1.is_none() {
+            problems.push(format!("cannot read {}", m.loadavg_path.display()));
+        }
+        if mem_mib.is_none() {
+            problems.push(format!("cannot read {}", m.meminfo_path.display()));
+        }
         if problems.is_empty() {
-            ctx.health.set(State::Ok, "");
+            // Machines without thermal zones (VMs) cannot report CPU
+            // temperature; that is a fact about the machine, not a fault.
+            let note = match cpu_temp {
+                Some(t) => format!("cpu {t:.1} °C"),
+                None => format!("no thermal zone in {}", m.thermal_dir.display()),
+            };
+            ctx.health.set(State::Ok, note);
         } else {
             ctx.health.set(State::Degraded, problems.join("; "));
         }

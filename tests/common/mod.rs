@@ -1,0 +1,265 @@
+//! Shared harness for end-to-end tests: starts the real `hazardd` binary on
+//! 127.0.0.1 port 0 with a config in a temporary directory.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use hazardd::feed::client::FeedClient;
+use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
+
+/// A running daemon.
+pub struct Daemon {
+    pub child: Child,
+    pub addr: String,
+    pub dir: PathBuf,
+    pub config_path: PathBuf,
+    pub log: Arc<Mutex<Vec<String>>>,
+}
+
+/// Paths of the fixture files a test config points the monitors at.
+pub struct Fixtures {
+    pub dir: PathBuf,
+    pub wireless: PathBuf,
+    pub thermal_dir: PathBuf,
+    pub state_dir: PathBuf,
+}
+
+impl Fixtures {
+    /// Creates fixture files with healthy values in `dir`.
+    pub fn new(dir: &Path) -> Fixtures {
+        let thermal_dir = dir.join("thermal");
+        std::fs::create_dir_all(thermal_dir.join("thermal_zone0")).unwrap();
+        let f = Fixtures {
+            dir: dir.to_path_buf(),
+            wireless: dir.join("wireless"),
+            thermal_dir,
+            state_dir: dir.join("state"),
+        };
+        f.set_wifi_dbm(-50.0);
+        f.set_cpu_c(45.0);
+        f
+    }
+
+    /// Writes `/proc/net/wireless` with this signal level for wlan0.
+    pub fn set_wifi_dbm(&self, dbm: f64) {
+        let text = format!(
+            "Inter-| sta-|   Quality        |   Discarded packets               | Missed | WE\n face | tus | link level noise |  nwid  crypt   frag  retry   misc | beacon | 22\n  wlan0: 0000   40.  {dbm:.0}.  -256        0      0      0      0      0        0\n"
+        );
+        write_atomic(&self.wireless, &text);
+    }
+
+    /// Writes thermal_zone0/temp in millidegrees.
+    pub fn set_cpu_c(&self, c: f64) {
+        write_atomic(
+            &self.thermal_dir.join("thermal_zone0/temp"),
+            &format!("{}\n", (c * 1000.0) as i64),
+        );
+    }
+
+    /// A config for these fixtures, with `extra` TOML appended.
+    pub fn config(&self, extra: &str) -> String {
+        format!(
+            r#"
+[robot]
+name = "test-robot"
+[daemon]
+state_dir = "{state}"
+health_period_ms = 200
+stall_timeout_ms = 1500
+[feed]
+bind = "127.0.0.1:0"
+heartbeat_period_ms = 200
+[tracker]
+raise_after = 2
+clear_after_ms = 800
+update_interval_ms = 0
+[monitors.internal]
+period_ms = 100
+thermal_dir = "{thermal}"
+[monitors.wifi]
+interface = "wlan0"
+path = "{wireless}"
+period_ms = 100
+{extra}
+"#,
+            state = self.state_dir.display(),
+            thermal = self.thermal_dir.display(),
+            wireless = self.wireless.display(),
+        )
+    }
+}
+
+/// Replace a file in one step so the monitor never reads half of it.
+pub fn write_atomic(path: &Path, text: &str) {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).unwrap();
+    std::fs::rename(&tmp, path).unwrap();
+}
+
+pub fn bin(name: &str) -> PathBuf {
+    match name {
+        "hazardd" => PathBuf::from(env!("CARGO_BIN_EXE_hazardd")),
+        "hazardctl" => PathBuf::from(env!("CARGO_BIN_EXE_hazardctl")),
+        other => panic!("unknown binary {other}"),
+    }
+}
+
+impl Daemon {
+    /// Writes `config` to `dir/hazardd.toml` and starts the daemon.
+    pub fn start(dir: &Path, config: &str) -> Daemon {
+        Self::start_with_env(dir, config, &[])
+    }
+
+    /// Like [`Daemon::start`] with extra environment variables.
+    pub fn start_with_env(dir: &Path, config: &str, env: &[(&str, &str)]) -> Daemon {
+        let config_path = dir.join("hazardd.toml");
+        std::fs::write(&config_path, config).unwrap();
+        let mut cmd = Command::new(bin("hazardd"));
+        cmd.arg("run")
+            .arg("--config")
+            .arg(&config_path)
+            .arg("--feed-addr")
+            .arg("127.0.0.1:0")
+            .env("RUST_LOG", "info")
+            .env("NO_COLOR", "1")
+            .env_remove("NOTIFY_SOCKET")
+            .env_remove("WATCHDOG_USEC")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd.spawn().expect("start hazardd");
+        let stderr = child.stderr.take().unwrap();
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let log2 = log.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if let Some(i) = line.find("feed listening on ") {
+                    let addr = line[i + "feed listening on ".len()..].trim().to_string();
+                    let _ = tx.send(addr);
+                }
+                log2.lock().unwrap().push(line);
+            }
+        });
+        let addr = match rx.recv_timeout(Duration::from_secs(10)) {
+            Ok(a) => a,
+            Err(_) => {
+                let _ = child.kill();
+                panic!("daemon did not start: {:?}", log.lock().unwrap());
+            }
+        };
+        Daemon {
+            child,
+            addr,
+            dir: dir.to_path_buf(),
+            config_path,
+            log,
+        }
+    }
+
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(self.child.id().to_string())
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -{sig} failed");
+    }
+
+    /// Waits until a log line contains `needle`.
+    pub fn wait_log(&self, needle: &str, timeout: Duration) -> String {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(l) = self.log.lock().unwrap().iter().find(|l| l.contains(needle)) {
+                return l.clone();
+            }
+            if Instant::now() > end {
+                panic!("no log line with {needle:?}: {:#?}", self.log.lock().unwrap());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits for the process to exit.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return Some(s);
+            }
+            if Instant::now() > end {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub async fn client(&self) -> FeedClient {
+        FeedClient::connect(&self.addr, None).await.expect("connect")
+    }
+
+    /// A client subscribed to hazards (and health), after the ack.
+    pub async fn subscriber(&self, since: Option<u64>) -> FeedClient {
+        let mut c = self.client().await;
+        c.send(&ClientMsg::Subscribe {
+            topics: vec![Topic::Hazards, Topic::Health],
+            since_seq: since,
+        })
+        .await
+        .unwrap();
+        c
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Reads messages until `pred` matches one, or panics after `timeout`.
+pub async fn wait_for<F>(c: &mut FeedClient, timeout: Duration, mut pred: F) -> ServerMsg
+where
+    F: FnMut(&ServerMsg) -> bool,
+{
+    let r = tokio::time::timeout(timeout, async {
+        loop {
+            match c.next().await {
+                Ok(Some((_, m))) if pred(&m) => return m,
+                Ok(Some(_)) => {}
+                Ok(None) => panic!("server closed while waiting"),
+                Err(e) => panic!("read error while waiting: {e}"),
+            }
+        }
+    })
+    .await;
+    r.expect("timed out waiting for a message")
+}
+
+/// Waits for a hazard event of `kind` in `state`.
+pub async fn wait_hazard(
+    c: &mut FeedClient,
+    kind: &str,
+    state: &str,
+    timeout: Duration,
+) -> (u64, hazardd::hazard::Hazard) {
+    match wait_for(c, timeout, |m| {
+        matches!(m, ServerMsg::Hazard { hazard, .. }
+            if hazard.kind.as_str() == kind
+            && serde_json::to_value(hazard.state).unwrap() == state)
+    })
+    .await
+    {
+        ServerMsg::Hazard { seq, hazard } => (seq, hazard),
+        _ => unreachable!(),
+    }
+}

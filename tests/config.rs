@@ -1,0 +1,164 @@
+//! Config: the shipped files parse, the documented default is complete and
+//! exact, and a table of invalid cases gives the message each must produce.
+
+mod common;
+
+use std::path::Path;
+
+use hazardd::config::{Config, ConfigError, DEFAULT_TOML, DEMO_TOML, locate_key};
+
+#[test]
+fn documented_default_is_exactly_the_built_in_default() {
+    let parsed = Config::from_str_at(DEFAULT_TOML, Path::new("default.toml")).unwrap();
+    let mut expected = Config::default();
+    // Option keys are documented as comments (TOML has no null).
+    expected.feed.auth_token = None;
+    assert_eq!(parsed, expected);
+    // Every key of the default appears in the document (nothing undocumented).
+    let flat = toml::Value::try_from(Config::default()).unwrap();
+    fn keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
+        if let toml::Value::Table(t) = v {
+            for (k, v) in t {
+                keys(&format!("{prefix}{k}."), v, out);
+                out.push(format!("{prefix}{k}"));
+            }
+        }
+    }
+    let mut all = vec![];
+    keys("", &flat, &mut all);
+    for k in all {
+        let leaf = k.rsplit('.').next().unwrap();
+        assert!(DEFAULT_TOML.contains(leaf), "{k} is not documented in config/default.toml");
+    }
+    assert!(DEFAULT_TOML.contains("auth_token"));
+}
+
+#[test]
+fn shipped_configs_parse_and_validate() {
+    for (name, src) in [
+        ("config/demo.toml", DEMO_TOML.to_string()),
+        ("config/hazardd.toml", std::fs::read_to_string("config/hazardd.toml").unwrap()),
+    ] {
+        let c = Config::from_str_at(&src, Path::new(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(c.validate().is_empty());
+    }
+    let robot = Config::load(Path::new("config/hazardd.toml")).unwrap();
+    assert_ne!(robot.feed.bind, "127.0.0.1:7700", "the robot config names the operator network");
+    assert!(robot.feed.auth_token.is_some(), "the robot config requires a token");
+}
+
+/// (config text, expected fragments of the error, expected line)
+const INVALID: &[(&str, &[&str], Option<usize>)] = &[
+    (
+        "[feed]\nmax_clients = 0\n",
+        &["feed.max_clients", "0 is out of range 1..=4096"],
+        Some(2),
+    ),
+    ("[feed]\nbind = \"localhost\"\n", &["feed.bind", "not an IP:port"], Some(2)),
+    (
+        "[feed]\nmax_clints = 3\n",
+        &["line 2, column 1", "unknown field `max_clints`", "max_clients"],
+        None,
+    ),
+    (
+        "[daemon]\nstall_timeout_ms = \"soon\"\n",
+        &["line 2", "invalid type: string \"soon\"", "expected u64"],
+        None,
+    ),
+    ("[robot\nname = 1\n", &["TOML parse error at line 1"], None),
+    (
+        "[monitors.internal]\ncpu_warning_c = 90.0\ncpu_critical_c = 80.0\n",
+        &["monitors.internal.cpu_critical_c", "must be at least monitors.internal.cpu_warning_c"],
+        Some(3),
+    ),
+    (
+        "[monitors.wifi]\nwarning_dbm = -90.0\ncritical_dbm = -80.0\n",
+        &["monitors.wifi.critical_dbm", "lower signal is worse"],
+        Some(3),
+    ),
+    (
+        "[[monitors.gas.species]]\nname = \"CO\"\n[[monitors.gas.species]]\nname = \"CO\"\nharmful_ppm = -1.0\n",
+        &["monitors.gas.species[1].name", "listed twice", "monitors.gas.species[1].harmful_ppm", "positive"],
+        Some(4),
+    ),
+    (
+        "[feed]\nauth_token = \"short\"\n",
+        &["feed.auth_token", "at least 8 characters"],
+        Some(2),
+    ),
+    (
+        "[daemon]\nrestart_backoff_min_ms = 500\nrestart_backoff_max_ms = 100\n",
+        &["daemon.restart_backoff_max_ms"],
+        Some(3),
+    ),
+    ("[unknown_table]\nx = 1\n", &["unknown field `unknown_table`"], None),
+];
+
+#[test]
+fn invalid_configs_name_the_key_and_the_line() {
+    for (src, fragments, line) in INVALID {
+        let err = Config::from_str_at(src, Path::new("case.toml")).expect_err(src);
+        let text = err.to_string();
+        for f in *fragments {
+            assert!(text.contains(f), "case {src:?}: {f:?} not in:\n{text}");
+        }
+        if let ConfigError::Invalid { problems, .. } = &err {
+            assert_eq!(problems[0].line, *line, "case {src:?}: {text}");
+        } else {
+            assert!(line.is_none(), "case {src:?} should be a validation error: {text}");
+        }
+    }
+}
+
+#[test]
+fn valid_partial_configs_fill_in_defaults() {
+    let c = Config::from_str_at("[tracker]\nraise_after = 4\n", Path::new("x")).unwrap();
+    assert_eq!(c.tracker.raise_after, 4);
+    assert_eq!(c.tracker.clear_after_ms, Config::default().tracker.clear_after_ms);
+    let c = Config::from_str_at("", Path::new("x")).unwrap();
+    assert_eq!(c, Config::default());
+}
+
+#[test]
+fn locate_key_follows_tables_and_arrays() {
+    let src = "[a]\nx = 1\n[b.c]\n y = 2\n[[s]]\nn = 1\n[[s]]\nn = 2\n";
+    assert_eq!(locate_key(src, "a.x"), Some(2));
+    assert_eq!(locate_key(src, "b.c.y"), Some(4));
+    assert_eq!(locate_key(src, "s[1].n"), Some(8));
+    assert_eq!(locate_key(src, "a.z"), None);
+}
+
+#[test]
+fn check_config_and_default_config_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[feed]\nmax_clients = 0\n[tracker]\nraise_after = 0\n").unwrap();
+    let out = std::process::Command::new(common::bin("hazardd"))
+        .arg("check-config")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("2 problem(s)"), "{text}");
+    assert!(text.contains("line 2: feed.max_clients"), "{text}");
+    assert!(text.contains("line 4: tracker.raise_after"), "{text}");
+    let out = std::process::Command::new(common::bin("hazardd"))
+        .args(["check-config", "config/hazardd.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stdout));
+    let out = std::process::Command::new(common::bin("hazardd"))
+        .arg("default-config")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let printed = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(printed, DEFAULT_TOML);
+    let missing = std::process::Command::new(common::bin("hazardd"))
+        .args(["check-config", "/nonexistent/hazardd.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stdout).contains("cannot read"));
+}
