@@ -441,17 +441,31 @@ impl Config {
     /// Every range and cross-field problem, with key paths.
     pub fn validate(&self) -> Vec<Problem> {
         let mut v = Validator::default();
-        v.check(!self.robot.name.trim().is_empty(), "robot.name", "must not be empty");
+        v.check(
+            !self.robot.name.trim().is_empty(),
+            "robot.name",
+            "must not be empty",
+        );
         let d = &self.daemon;
         v.range("daemon.health_period_ms", d.health_period_ms, 50, 60_000);
         v.range("daemon.stall_timeout_ms", d.stall_timeout_ms, 100, 600_000);
-        v.range("daemon.restart_backoff_min_ms", d.restart_backoff_min_ms, 1, 60_000);
+        v.range(
+            "daemon.restart_backoff_min_ms",
+            d.restart_backoff_min_ms,
+            1,
+            60_000,
+        );
         v.check(
             d.restart_backoff_max_ms >= d.restart_backoff_min_ms,
             "daemon.restart_backoff_max_ms",
             "must be at least daemon.restart_backoff_min_ms",
         );
-        v.range("daemon.channel_capacity", d.channel_capacity as u64, 1, 1 << 20);
+        v.range(
+            "daemon.channel_capacity",
+            d.channel_capacity as u64,
+            1,
+            1 << 20,
+        );
         let f = &self.feed;
         v.check(
             f.bind.parse::<std::net::SocketAddr>().is_ok(),
@@ -459,29 +473,61 @@ impl Config {
             &format!("`{}` is not an IP:port address", f.bind),
         );
         v.range("feed.max_clients", f.max_clients as u64, 1, 4096);
-        v.range("feed.max_line_bytes", f.max_line_bytes as u64, 256, 16 << 20);
+        v.range(
+            "feed.max_line_bytes",
+            f.max_line_bytes as u64,
+            256,
+            16 << 20,
+        );
         v.range("feed.idle_timeout_ms", f.idle_timeout_ms, 1000, 86_400_000);
         v.range("feed.client_queue", f.client_queue as u64, 2, 1 << 20);
         v.range("feed.write_timeout_ms", f.write_timeout_ms, 10, 600_000);
-        v.range("feed.heartbeat_period_ms", f.heartbeat_period_ms, 50, 60_000);
+        v.range(
+            "feed.heartbeat_period_ms",
+            f.heartbeat_period_ms,
+            50,
+            60_000,
+        );
         if let Some(t) = &f.auth_token {
-            v.check(t.len() >= 8, "feed.auth_token", "must be at least 8 characters");
+            v.check(
+                t.len() >= 8,
+                "feed.auth_token",
+                "must be at least 8 characters",
+            );
         }
-        v.range("hazard_log.max_file_bytes", self.hazard_log.max_file_bytes, 4096, 1 << 40);
-        v.range("hazard_log.max_files", self.hazard_log.max_files as u64, 1, 1000);
+        v.range(
+            "hazard_log.max_file_bytes",
+            self.hazard_log.max_file_bytes,
+            4096,
+            1 << 40,
+        );
+        v.range(
+            "hazard_log.max_files",
+            self.hazard_log.max_files as u64,
+            1,
+            1000,
+        );
         let t = &self.tracker;
         v.range("tracker.raise_after", t.raise_after as u64, 1, 1000);
         v.range("tracker.clear_after_ms", t.clear_after_ms, 1, 86_400_000);
         v.positive("tracker.association_radius_m", t.association_radius_m);
         let m = &self.monitors;
-        v.range("monitors.internal.period_ms", m.internal.period_ms, 50, 3_600_000);
+        v.range(
+            "monitors.internal.period_ms",
+            m.internal.period_ms,
+            50,
+            3_600_000,
+        );
         v.check(
             m.internal.cpu_critical_c >= m.internal.cpu_warning_c,
             "monitors.internal.cpu_critical_c",
             "must be at least monitors.internal.cpu_warning_c",
         );
         v.non_negative("monitors.internal.cpu_margin_c", m.internal.cpu_margin_c);
-        v.non_negative("monitors.internal.min_free_disk_mib", m.internal.min_free_disk_mib);
+        v.non_negative(
+            "monitors.internal.min_free_disk_mib",
+            m.internal.min_free_disk_mib,
+        );
         v.non_negative(
             "monitors.internal.min_available_memory_mib",
             m.internal.min_available_memory_mib,
@@ -498,7 +544,12 @@ impl Config {
             "must be at most monitors.wifi.warning_dbm (lower signal is worse)",
         );
         v.non_negative("monitors.wifi.margin_db", m.wifi.margin_db);
-        v.range("monitors.ambient.period_ms", m.ambient.period_ms, 50, 3_600_000);
+        v.range(
+            "monitors.ambient.period_ms",
+            m.ambient.period_ms,
+            50,
+            3_600_000,
+        );
         v.check(
             m.ambient.scale != 0.0 && m.ambient.scale.is_finite(),
             "monitors.ambient.scale",
@@ -510,11 +561,20 @@ impl Config {
             "must be at least monitors.ambient.warning_c",
         );
         v.non_negative("monitors.ambient.margin_c", m.ambient.margin_c);
-        v.range("monitors.gas.stale_after_ms", m.gas.stale_after_ms, 1, 86_400_000);
+        v.range(
+            "monitors.gas.stale_after_ms",
+            m.gas.stale_after_ms,
+            1,
+            86_400_000,
+        );
         let mut seen = std::collections::BTreeSet::new();
         for (i, s) in m.gas.species.iter().enumerate() {
             let k = format!("monitors.gas.species[{i}]");
-            v.check(!s.name.is_empty(), &format!("{k}.name"), "must not be empty");
+            v.check(
+                !s.name.is_empty(),
+                &format!("{k}.name"),
+                "must not be empty",
+            );
             v.check(
                 seen.insert(s.name.clone()),
                 &format!("{k}.name"),

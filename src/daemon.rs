@@ -53,7 +53,12 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     }
     let health = Arc::new(Registry::default());
     let (log, recovery) = HazardLog::open(&cfg.daemon.state_dir, cfg.hazard_log.clone())
-        .with_context(|| format!("opening the hazard log in {}", cfg.daemon.state_dir.display()))?;
+        .with_context(|| {
+            format!(
+                "opening the hazard log in {}",
+                cfg.daemon.state_dir.display()
+            )
+        })?;
     if recovery.torn_bytes > 0 || recovery.bad_lines > 0 {
         tracing::warn!(
             torn_bytes = recovery.torn_bytes,
@@ -78,7 +83,11 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     );
     let mut core = HubCore::new(Tracker::new(cfg.tracker.clone(), id_prefix), log);
     core.adopt(&hub, recovery.active.into_values().collect());
-    tracing::info!(seq = hub.seq(), active = hub.active_count(), "hazard log open");
+    tracing::info!(
+        seq = hub.seq(),
+        active = hub.active_count(),
+        "hazard log open"
+    );
 
     let listener = TcpListener::bind(&cfg.feed.bind)
         .await
@@ -88,18 +97,35 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     let listener = Arc::new(listener);
 
     let (cfg_tx, cfg_rx) = watch::channel(Arc::new(cfg.clone()));
-    let sup = Arc::new(Supervisor::new(hub.clone(), cfg_rx.clone(), shutdown.clone()));
+    let sup = Arc::new(Supervisor::new(
+        hub.clone(),
+        cfg_rx.clone(),
+        shutdown.clone(),
+    ));
 
     let hub_state = Arc::new(Mutex::new((core, receivers.input)));
-    sup.spawn("hub", ComponentKind::Task, move |ctx| hub_task(ctx, hub_state.clone()));
+    sup.spawn("hub", ComponentKind::Task, move |ctx| {
+        hub_task(ctx, hub_state.clone())
+    });
     sup.spawn("feed", ComponentKind::Task, move |ctx| {
         let l = listener.clone();
         async move {
-            crate::feed::server::serve(l, ctx.hub.clone(), ctx.cfg.clone(), ctx.shutdown.clone(), ctx.health.clone()).await
+            crate::feed::server::serve(
+                l,
+                ctx.hub.clone(),
+                ctx.cfg.clone(),
+                ctx.shutdown.clone(),
+                ctx.health.clone(),
+            )
+            .await
         }
     });
     sup.spawn("health", ComponentKind::Task, health_task);
-    sup.spawn("monitor.internal", ComponentKind::Monitor, monitors::internal);
+    sup.spawn(
+        "monitor.internal",
+        ComponentKind::Monitor,
+        monitors::internal,
+    );
     sup.spawn("monitor.wifi", ComponentKind::Monitor, monitors::wifi);
     sup.spawn("monitor.ambient", ComponentKind::Monitor, monitors::ambient);
     let gas_rx = Arc::new(Mutex::new(receivers.readings));
@@ -128,7 +154,10 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     shutdown.cancel();
     let tracker = sup.tracker();
     tracker.close();
-    if tokio::time::timeout(SHUTDOWN_GRACE, tracker.wait()).await.is_err() {
+    if tokio::time::timeout(SHUTDOWN_GRACE, tracker.wait())
+        .await
+        .is_err()
+    {
         tracing::warn!("some tasks did not stop within {SHUTDOWN_GRACE:?}");
     }
     tracing::info!("hazardd stopped");
@@ -158,8 +187,14 @@ fn reload(
         Err(e) => {
             let msg = format!("reload failed, keeping the running config: {e}");
             tracing::error!("{msg}");
-            config_health.set(State::Degraded, msg.lines().next().unwrap_or_default().to_string());
-            notify(&[NotifyState::Ready, NotifyState::Status(&msg.replace('\n', " "))]);
+            config_health.set(
+                State::Degraded,
+                msg.lines().next().unwrap_or_default().to_string(),
+            );
+            notify(&[
+                NotifyState::Ready,
+                NotifyState::Status(&msg.replace('\n', " ")),
+            ]);
         }
         Ok(new) => {
             let running = cfg_tx.borrow().clone();

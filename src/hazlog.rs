@@ -280,7 +280,8 @@ mod tests {
         };
         let (mut log, _) = HazardLog::open(dir.path(), cfg.clone()).unwrap();
         for i in 0..100 {
-            log.append(&hz(&format!("h{i}"), HazardState::Updated)).unwrap();
+            log.append(&hz(&format!("h{i}"), HazardState::Updated))
+                .unwrap();
         }
         assert!(rotated(dir.path(), 2).exists());
         assert!(!rotated(dir.path(), 3).exists());

@@ -114,6 +114,11 @@ impl Component {
         self.status.lock().unwrap_or_else(|p| p.into_inner()).0
     }
 
+    /// Restarts so far.
+    pub fn snapshot_restarts(&self) -> u64 {
+        self.restarts.load(Ordering::Relaxed)
+    }
+
     /// Milliseconds since the last heartbeat, `None` if it never beat.
     pub fn beat_age_ms(&self) -> Option<u64> {
         let b = self.last_beat_ms.load(Ordering::Relaxed);
@@ -269,7 +274,10 @@ mod tests {
     fn snapshot_reports_counters_and_ages() {
         let r = Registry::default();
         let c = r.component("lidar", ComponentKind::Sensor);
-        assert!(Arc::ptr_eq(&c, &r.component("lidar", ComponentKind::Sensor)));
+        assert!(Arc::ptr_eq(
+            &c,
+            &r.component("lidar", ComponentKind::Sensor)
+        ));
         assert_eq!(r.snapshot()[0].last_data_age_ms, None);
         c.data(5);
         c.dropped(2);

@@ -181,7 +181,10 @@ impl Supervisor {
                 alive = false;
                 if state != State::Stalled {
                     tracing::error!(task = %t.name, ?age, "task stalled");
-                    t.set(State::Stalled, format!("no progress for {} ms", stall.as_millis()));
+                    t.set(
+                        State::Stalled,
+                        format!("no progress for {} ms", stall.as_millis()),
+                    );
                 }
                 self.hub.detect(
                     Detection::new(HazardKind::TaskFailure, t.name.clone(), Level::Critical)
@@ -219,5 +222,71 @@ impl Supervisor {
                 last_ping = Instant::now();
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::health::Registry;
+    use crate::hub::HubInput;
+    use std::sync::atomic::{AtomicU32, Ordering};
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_panicking_task_becomes_a_hazard_and_is_restarted() {
+        let dir = tempfile::tempdir().unwrap();
+        let (hub, mut rx) = Hub::new(
+            dir.path().into(),
+            2,
+            0,
+            8,
+            64,
+            Arc::new(Registry::default()),
+        );
+        let mut cfg = Config::default();
+        cfg.daemon.restart_backoff_min_ms = 10;
+        let (_tx, cfg_rx) = watch::channel(Arc::new(cfg));
+        let token = CancellationToken::new();
+        let sup = Supervisor::new(hub.clone(), cfg_rx, token.clone());
+        let runs = Arc::new(AtomicU32::new(0));
+        let r = runs.clone();
+        sup.spawn("flaky", ComponentKind::Task, move |ctx| {
+            let n = r.fetch_add(1, Ordering::SeqCst);
+            async move {
+                if n == 0 {
+                    panic!("boom");
+                }
+                if n == 1 {
+                    anyhow::bail!("broken pipe");
+                }
+                ctx.shutdown.cancelled().await;
+                Ok(())
+            }
+        });
+        let mut errors = vec![];
+        while errors.len() < 2 {
+            let input = tokio::time::timeout(Duration::from_secs(5), rx.input.recv())
+                .await
+                .unwrap()
+                .unwrap();
+            if let HubInput::Detect(d) = input {
+                assert_eq!(d.kind, HazardKind::TaskFailure);
+                assert_eq!(d.key, "flaky");
+                errors.push(d.details["error"].as_str().unwrap().to_string());
+            }
+        }
+        assert_eq!(
+            errors,
+            vec!["panicked: boom".to_string(), "broken pipe".to_string()]
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert_eq!(runs.load(Ordering::SeqCst), 3, "restarted twice, then ran");
+        let c = hub.health.component("flaky", ComponentKind::Task);
+        assert_eq!(c.snapshot_restarts(), 2);
+        token.cancel();
+        sup.tracker().close();
+        tokio::time::timeout(Duration::from_secs(2), sup.tracker().wait())
+            .await
+            .unwrap();
     }
 }

@@ -288,7 +288,9 @@ mod tests {
         let mut tr = Tracker::new(cfg(), "t");
         assert!(tr.observe(hot(1.0, 80.0), at(0)).is_none());
         assert!(tr.observe(hot(1.1, 80.0), at(100)).is_none());
-        let raised = tr.observe(hot(1.2, 80.0), at(200)).expect("raised on third");
+        let raised = tr
+            .observe(hot(1.2, 80.0), at(200))
+            .expect("raised on third");
         assert_eq!(raised.state, HazardState::Raised);
         assert_eq!(raised.first_seen.utc, "1970-01-01T00:00:00.000Z");
         assert!(tr.tick(at(2100)).is_empty(), "1.9 s quiet is not enough");
@@ -304,7 +306,10 @@ mod tests {
         let mut tr = Tracker::new(cfg(), "t");
         tr.observe(hot(1.0, 80.0), at(0));
         tr.observe(hot(1.0, 80.0), at(100));
-        assert!(tr.tick(at(3000)).is_empty(), "pending tracks vanish quietly");
+        assert!(
+            tr.tick(at(3000)).is_empty(),
+            "pending tracks vanish quietly"
+        );
         assert!(tr.observe(hot(1.0, 80.0), at(3100)).is_none());
     }
 
@@ -332,7 +337,9 @@ mod tests {
         assert!(tr.observe(hot(1.0, 81.0), at(100)).is_none(), "too soon");
         let mut crit = hot(1.0, 200.0);
         crit.level = Level::Critical;
-        let u = tr.observe(crit, at(150)).expect("level change is immediate");
+        let u = tr
+            .observe(crit, at(150))
+            .expect("level change is immediate");
         assert_eq!(u.state, HazardState::Updated);
         assert_eq!(u.level, Level::Critical);
         let mut crit2 = hot(1.0, 210.0);
@@ -343,7 +350,11 @@ mod tests {
     #[test]
     fn event_kinds_raise_at_once() {
         let mut tr = Tracker::new(cfg(), "t");
-        let d = keyed(Detection::new(HazardKind::TaskFailure, "feed", Level::Critical));
+        let d = keyed(Detection::new(
+            HazardKind::TaskFailure,
+            "feed",
+            Level::Critical,
+        ));
         assert!(tr.observe(d, at(0)).is_some());
     }
 
@@ -356,8 +367,16 @@ mod tests {
             },
             "t",
         );
-        let a = keyed(Detection::new(HazardKind::HarmfulGas, "gas0/CO", Level::Warning));
-        let b = keyed(Detection::new(HazardKind::HarmfulGas, "gas0/H2S", Level::Warning));
+        let a = keyed(Detection::new(
+            HazardKind::HarmfulGas,
+            "gas0/CO",
+            Level::Warning,
+        ));
+        let b = keyed(Detection::new(
+            HazardKind::HarmfulGas,
+            "gas0/H2S",
+            Level::Warning,
+        ));
         let ha = tr.observe(a.clone(), at(0)).unwrap();
         let hb = tr.observe(b, at(0)).unwrap();
         assert_ne!(ha.id, hb.id);
@@ -376,7 +395,11 @@ mod tests {
             },
             "old",
         );
-        let d = keyed(Detection::new(HazardKind::CpuOverheat, "cpu", Level::Warning));
+        let d = keyed(Detection::new(
+            HazardKind::CpuOverheat,
+            "cpu",
+            Level::Warning,
+        ));
         let h = tr_old.observe(d.clone(), at(0)).unwrap();
         tr.adopt(h.clone(), at(0));
         assert_eq!(tr.active().next().unwrap().id, h.id);

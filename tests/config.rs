@@ -28,7 +28,10 @@ fn documented_default_is_exactly_the_built_in_default() {
     keys("", &flat, &mut all);
     for k in all {
         let leaf = k.rsplit('.').next().unwrap();
-        assert!(DEFAULT_TOML.contains(leaf), "{k} is not documented in config/default.toml");
+        assert!(
+            DEFAULT_TOML.contains(leaf),
+            "{k} is not documented in config/default.toml"
+        );
     }
     assert!(DEFAULT_TOML.contains("auth_token"));
 }
@@ -37,14 +40,24 @@ fn documented_default_is_exactly_the_built_in_default() {
 fn shipped_configs_parse_and_validate() {
     for (name, src) in [
         ("config/demo.toml", DEMO_TOML.to_string()),
-        ("config/hazardd.toml", std::fs::read_to_string("config/hazardd.toml").unwrap()),
+        (
+            "config/hazardd.toml",
+            std::fs::read_to_string("config/hazardd.toml").unwrap(),
+        ),
     ] {
-        let c = Config::from_str_at(&src, Path::new(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let c =
+            Config::from_str_at(&src, Path::new(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(c.validate().is_empty());
     }
     let robot = Config::load(Path::new("config/hazardd.toml")).unwrap();
-    assert_ne!(robot.feed.bind, "127.0.0.1:7700", "the robot config names the operator network");
-    assert!(robot.feed.auth_token.is_some(), "the robot config requires a token");
+    assert_ne!(
+        robot.feed.bind, "127.0.0.1:7700",
+        "the robot config names the operator network"
+    );
+    assert!(
+        robot.feed.auth_token.is_some(),
+        "the robot config requires a token"
+    );
 }
 
 /// (config text, expected fragments of the error, expected line)
@@ -54,10 +67,18 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
         &["feed.max_clients", "0 is out of range 1..=4096"],
         Some(2),
     ),
-    ("[feed]\nbind = \"localhost\"\n", &["feed.bind", "not an IP:port"], Some(2)),
+    (
+        "[feed]\nbind = \"localhost\"\n",
+        &["feed.bind", "not an IP:port"],
+        Some(2),
+    ),
     (
         "[feed]\nmax_clints = 3\n",
-        &["line 2, column 1", "unknown field `max_clints`", "max_clients"],
+        &[
+            "line 2, column 1",
+            "unknown field `max_clints`",
+            "max_clients",
+        ],
         None,
     ),
     (
@@ -68,7 +89,10 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
     ("[robot\nname = 1\n", &["TOML parse error at line 1"], None),
     (
         "[monitors.internal]\ncpu_warning_c = 90.0\ncpu_critical_c = 80.0\n",
-        &["monitors.internal.cpu_critical_c", "must be at least monitors.internal.cpu_warning_c"],
+        &[
+            "monitors.internal.cpu_critical_c",
+            "must be at least monitors.internal.cpu_warning_c",
+        ],
         Some(3),
     ),
     (
@@ -78,7 +102,12 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
     ),
     (
         "[[monitors.gas.species]]\nname = \"CO\"\n[[monitors.gas.species]]\nname = \"CO\"\nharmful_ppm = -1.0\n",
-        &["monitors.gas.species[1].name", "listed twice", "monitors.gas.species[1].harmful_ppm", "positive"],
+        &[
+            "monitors.gas.species[1].name",
+            "listed twice",
+            "monitors.gas.species[1].harmful_ppm",
+            "positive",
+        ],
         Some(4),
     ),
     (
@@ -91,7 +120,11 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
         &["daemon.restart_backoff_max_ms"],
         Some(3),
     ),
-    ("[unknown_table]\nx = 1\n", &["unknown field `unknown_table`"], None),
+    (
+        "[unknown_table]\nx = 1\n",
+        &["unknown field `unknown_table`"],
+        None,
+    ),
 ];
 
 #[test]
@@ -105,7 +138,10 @@ fn invalid_configs_name_the_key_and_the_line() {
         if let ConfigError::Invalid { problems, .. } = &err {
             assert_eq!(problems[0].line, *line, "case {src:?}: {text}");
         } else {
-            assert!(line.is_none(), "case {src:?} should be a validation error: {text}");
+            assert!(
+                line.is_none(),
+                "case {src:?} should be a validation error: {text}"
+            );
         }
     }
 }
@@ -114,7 +150,10 @@ fn invalid_configs_name_the_key_and_the_line() {
 fn valid_partial_configs_fill_in_defaults() {
     let c = Config::from_str_at("[tracker]\nraise_after = 4\n", Path::new("x")).unwrap();
     assert_eq!(c.tracker.raise_after, 4);
-    assert_eq!(c.tracker.clear_after_ms, Config::default().tracker.clear_after_ms);
+    assert_eq!(
+        c.tracker.clear_after_ms,
+        Config::default().tracker.clear_after_ms
+    );
     let c = Config::from_str_at("", Path::new("x")).unwrap();
     assert_eq!(c, Config::default());
 }
@@ -132,7 +171,11 @@ fn locate_key_follows_tables_and_arrays() {
 fn check_config_and_default_config_commands() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
-    std::fs::write(&bad, "[feed]\nmax_clients = 0\n[tracker]\nraise_after = 0\n").unwrap();
+    std::fs::write(
+        &bad,
+        "[feed]\nmax_clients = 0\n[tracker]\nraise_after = 0\n",
+    )
+    .unwrap();
     let out = std::process::Command::new(common::bin("hazardd"))
         .arg("check-config")
         .arg(&bad)
@@ -147,7 +190,12 @@ fn check_config_and_default_config_commands() {
         .args(["check-config", "config/hazardd.toml"])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stdout));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     let out = std::process::Command::new(common::bin("hazardd"))
         .arg("default-config")
         .output()

@@ -19,7 +19,12 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
     let d = Daemon::start(dir.path(), &fx.config(""));
     let mut c = d.subscriber(None).await;
     match &c.hello {
-        ServerMsg::Hello { protocol_version, robot, auth_required, .. } => {
+        ServerMsg::Hello {
+            protocol_version,
+            robot,
+            auth_required,
+            ..
+        } => {
             assert_eq!(*protocol_version, 1);
             assert_eq!(robot, "test-robot");
             assert!(!auth_required);
@@ -32,13 +37,24 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
     let start = Instant::now();
     while healths < 3 || heartbeats < 3 {
         match wait_for(&mut c, T, |_| true).await {
-            ServerMsg::Health { components, system, .. } => {
+            ServerMsg::Health {
+                components, system, ..
+            } => {
                 healths += 1;
                 let names: Vec<&str> = components.iter().map(|c| c.name.as_str()).collect();
-                for n in ["hub", "feed", "monitor.internal", "monitor.wifi", "monitor.gas"] {
+                for n in [
+                    "hub",
+                    "feed",
+                    "monitor.internal",
+                    "monitor.wifi",
+                    "monitor.gas",
+                ] {
                     assert!(names.contains(&n), "{n} missing from {names:?}");
                 }
-                let internal = components.iter().find(|c| c.name == "monitor.internal").unwrap();
+                let internal = components
+                    .iter()
+                    .find(|c| c.name == "monitor.internal")
+                    .unwrap();
                 assert_eq!(internal.state, State::Ok, "{internal:?}");
                 assert_eq!(system.cpu_temp_c, Some(45.0));
             }
@@ -57,7 +73,11 @@ async fn wifi_dead_spot_is_raised_with_position_and_cleared_with_hysteresis() {
     let mut c = d.subscriber(None).await;
     c.send(&ClientMsg::Ingest {
         readings: vec![],
-        pose: Some(Pose { x: 3.5, y: -1.0, yaw: 0.0 }),
+        pose: Some(Pose {
+            x: 3.5,
+            y: -1.0,
+            yaw: 0.0,
+        }),
     })
     .await
     .unwrap();
@@ -141,44 +161,72 @@ async fn gas_ingest_raises_harmful_gas_and_unknown_species_is_refused() {
 async fn protocol_errors_are_answered_not_fatal() {
     let dir = tempfile::tempdir().unwrap();
     let fx = Fixtures::new(dir.path());
-    let cfg = fx.config("").replace("[feed]\n", "[feed]\nmax_line_bytes = 1024\n");
+    let cfg = fx
+        .config("")
+        .replace("[feed]\n", "[feed]\nmax_line_bytes = 1024\n");
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.client().await;
     c.send_raw("this is not json\n").await.unwrap();
     let e = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Error { .. })).await;
     assert!(matches!(e, ServerMsg::Error { code, .. } if code == "bad_request"));
-    c.send(&ClientMsg::Ping { id: Some(7.into()) }).await.unwrap();
+    c.send(&ClientMsg::Ping { id: Some(7.into()) })
+        .await
+        .unwrap();
     let p = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Pong { .. })).await;
     assert_eq!(p, ServerMsg::Pong { id: Some(7.into()) });
     let long = format!("{}\n", "x".repeat(2000));
     c.send_raw(&long).await.unwrap();
     let e = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Error { .. })).await;
-    assert!(matches!(&e, ServerMsg::Error { code, .. } if code == "line_too_long"), "{e:?}");
+    assert!(
+        matches!(&e, ServerMsg::Error { code, .. } if code == "line_too_long"),
+        "{e:?}"
+    );
 }
 
 #[tokio::test]
 async fn auth_token_gates_everything_and_max_clients_is_enforced() {
     let dir = tempfile::tempdir().unwrap();
     let fx = Fixtures::new(dir.path());
-    let cfg = fx
-        .config("")
-        .replace("[feed]\n", "[feed]\nauth_token = \"s3cret-token\"\nmax_clients = 2\n");
+    let cfg = fx.config("").replace(
+        "[feed]\n",
+        "[feed]\nauth_token = \"s3cret-token\"\nmax_clients = 2\n",
+    );
     let d = Daemon::start(dir.path(), &cfg);
     // Nothing but auth first.
     let mut raw = FeedClient::connect(&d.addr, None).await;
-    assert!(raw.is_err(), "connect without token must fail when auth is required");
+    assert!(
+        raw.is_err(),
+        "connect without token must fail when auth is required"
+    );
     let stream = tokio::net::TcpStream::connect(&d.addr).await.unwrap();
-    let mut c = FeedClient::from_stream_unauthenticated(stream).await.unwrap();
-    c.send(&ClientMsg::Subscribe { topics: vec![Topic::Hazards], since_seq: None })
+    let mut c = FeedClient::from_stream_unauthenticated(stream)
         .await
         .unwrap();
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Hazards],
+        since_seq: None,
+    })
+    .await
+    .unwrap();
     let e = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Error { .. })).await;
     assert!(matches!(e, ServerMsg::Error { code, .. } if code == "auth_required"));
-    assert!(c.next().await.unwrap().is_none(), "closed after auth_required");
+    assert!(
+        c.next().await.unwrap().is_none(),
+        "closed after auth_required"
+    );
     raw = FeedClient::connect(&d.addr, Some("wrong-token!")).await;
-    assert!(raw.err().expect("wrong token refused").to_string().contains("auth_failed"));
-    let a = FeedClient::connect(&d.addr, Some("s3cret-token")).await.unwrap();
-    let b = FeedClient::connect(&d.addr, Some("s3cret-token")).await.unwrap();
+    assert!(
+        raw.err()
+            .expect("wrong token refused")
+            .to_string()
+            .contains("auth_failed")
+    );
+    let a = FeedClient::connect(&d.addr, Some("s3cret-token"))
+        .await
+        .unwrap();
+    let b = FeedClient::connect(&d.addr, Some("s3cret-token"))
+        .await
+        .unwrap();
     let third = FeedClient::connect(&d.addr, Some("s3cret-token")).await;
     let msg = third.err().expect("third client refused").to_string();
     assert!(msg.contains("too_many_clients"), "{msg}");
@@ -195,10 +243,19 @@ async fn sigterm_sends_goodbye_and_exits_quickly() {
     let t0 = Instant::now();
     d.signal("TERM");
     let g = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Goodbye { .. })).await;
-    assert_eq!(g, ServerMsg::Goodbye { reason: "shutdown".into() });
+    assert_eq!(
+        g,
+        ServerMsg::Goodbye {
+            reason: "shutdown".into()
+        }
+    );
     let status = d.wait_exit(Duration::from_secs(3)).expect("exited");
     assert!(status.success(), "{status:?}");
-    assert!(t0.elapsed() < Duration::from_secs(2), "took {:?}", t0.elapsed());
+    assert!(
+        t0.elapsed() < Duration::from_secs(2),
+        "took {:?}",
+        t0.elapsed()
+    );
 }
 
 #[tokio::test]
@@ -210,13 +267,17 @@ async fn sighup_applies_hot_keys_reports_restart_keys_and_survives_bad_files() {
     std::fs::write(
         &d.config_path,
         cfg.replace("name = \"test-robot\"", "name = \"renamed\"")
-            .replace("bind = \"127.0.0.1:0\"", "bind = \"127.0.0.1:1\""),
+            .replace("[feed]\n", "[feed]\nmax_clients = 5\n"),
     )
     .unwrap();
     d.signal("HUP");
     d.wait_log("config reloaded", T);
     let l = d.wait_log("need a restart were not applied", T);
-    assert!(l.contains("feed.bind"), "{l}");
+    assert!(l.contains("feed.max_clients"), "{l}");
+    assert!(
+        !l.contains("feed.bind"),
+        "the --feed-addr override is not a change: {l}"
+    );
     let c = d.client().await;
     assert!(matches!(&c.hello, ServerMsg::Hello { robot, .. } if robot == "renamed"));
     std::fs::write(&d.config_path, "[feed]\nmax_clients = 0\nbogus = 1\n").unwrap();
@@ -226,7 +287,9 @@ async fn sighup_applies_hot_keys_reports_restart_keys_and_survives_bad_files() {
     d.wait_log("unknown field `bogus`", T);
     let mut c = d.subscriber(None).await;
     let h = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Health { .. })).await;
-    let ServerMsg::Health { components, .. } = h else { unreachable!() };
+    let ServerMsg::Health { components, .. } = h else {
+        unreachable!()
+    };
     let cfg_c = components.iter().find(|c| c.name == "config").unwrap();
     assert_eq!(cfg_c.state, State::Degraded);
     assert!(matches!(&c.hello, ServerMsg::Hello { robot, .. } if robot == "renamed"));
@@ -252,7 +315,8 @@ async fn hazard_log_survives_kill_9_and_seq_continues() {
         .append(true)
         .open(fx.state_dir.join("hazards.jsonl"))
         .unwrap();
-    f.write_all(b"{\"type\":\"hazard\",\"seq\":99999,\"haz").unwrap();
+    f.write_all(b"{\"type\":\"hazard\",\"seq\":99999,\"haz")
+        .unwrap();
     drop(f);
     fx.set_cpu_c(40.0);
     let d = Daemon::start(dir.path(), &cfg);
@@ -260,7 +324,9 @@ async fn hazard_log_survives_kill_9_and_seq_continues() {
     // The hazard that was active at the crash is still listed...
     let mut c = d.subscriber(None).await;
     let first = wait_for(&mut c, T, |m| matches!(m, ServerMsg::Hazard { .. })).await;
-    assert!(matches!(&first, ServerMsg::Hazard { seq, hazard } if *seq == raised_seq && hazard.id == raised_id));
+    assert!(
+        matches!(&first, ServerMsg::Hazard { seq, hazard } if *seq == raised_seq && hazard.id == raised_id)
+    );
     // ...and cleared with the next seq once it is not re-detected.
     let (seq, h) = wait_hazard(&mut c, "cpu_overheat", "cleared", T).await;
     assert_eq!(h.id, raised_id);
@@ -297,9 +363,12 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
     sock.set_nonblocking(true).unwrap();
     let stream = tokio::net::TcpStream::from_std(sock.into()).unwrap();
     let mut slow = FeedClient::from_stream(stream, None).await.unwrap();
-    slow.send(&ClientMsg::Subscribe { topics: vec![Topic::Hazards], since_seq: None })
-        .await
-        .unwrap();
+    slow.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Hazards],
+        since_seq: None,
+    })
+    .await
+    .unwrap();
     wait_for(&mut slow, T, |m| matches!(m, ServerMsg::Subscribed { .. })).await;
     let mut last_seen = 0;
     // The producer floods updates (update_interval_ms = 0, changing values).
@@ -325,11 +394,15 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
     // Let the hub work through the flood.
     let target = loop {
         let mut probe = d.client().await;
-        let ServerMsg::Hello { seq, .. } = probe.hello.clone() else { unreachable!() };
+        let ServerMsg::Hello { seq, .. } = probe.hello.clone() else {
+            unreachable!()
+        };
         drop(probe.send(&ClientMsg::Ping { id: None }).await);
         tokio::time::sleep(Duration::from_millis(300)).await;
         let mut again = d.client().await;
-        let ServerMsg::Hello { seq: seq2, .. } = again.hello.clone() else { unreachable!() };
+        let ServerMsg::Hello { seq: seq2, .. } = again.hello.clone() else {
+            unreachable!()
+        };
         drop(again.send(&ClientMsg::Ping { id: None }).await);
         if seq2 == seq && seq > 100 {
             break seq;
@@ -366,7 +439,7 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
             _ => {}
         }
     }
-    assert!(expect - 1 >= target, "replayed up to {} of {target}", expect - 1);
+    assert!(expect > target, "replayed up to {} of {target}", expect - 1);
     let _ = d.wait_log("slow consumer", T);
 }
 
@@ -387,7 +460,11 @@ async fn hazardctl_watch_history_and_health_show_monitor_hazards() {
             .args(args)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         String::from_utf8(out.stdout).unwrap()
     };
     let screen = run(&["watch", "--duration-s", "1.5"]);
@@ -399,7 +476,12 @@ async fn hazardctl_watch_history_and_health_show_monitor_hazards() {
     let hist = run(&["--json", "history", "--since", "0"]);
     let kinds: Vec<String> = hist
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["hazard"]["kind"].as_str().unwrap().to_string())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["hazard"]["kind"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
         .collect();
     assert!(kinds.contains(&"wifi_dead_spot".to_string()), "{hist}");
     let health = run(&["health"]);
@@ -415,7 +497,10 @@ async fn hazardctl_watch_reconnects_after_a_restart() {
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         l.local_addr().unwrap().port()
     };
-    let cfg = fx.config("").replace("bind = \"127.0.0.1:0\"", &format!("bind = \"127.0.0.1:{port}\""));
+    let cfg = fx.config("").replace(
+        "bind = \"127.0.0.1:0\"",
+        &format!("bind = \"127.0.0.1:{port}\""),
+    );
     let cfg_path = dir.path().join("fixed.toml");
     std::fs::write(&cfg_path, &cfg).unwrap();
     let start = || {
@@ -428,7 +513,14 @@ async fn hazardctl_watch_reconnects_after_a_restart() {
     };
     let mut first = start();
     let watch = std::process::Command::new(common::bin("hazardctl"))
-        .args(["--addr", &format!("127.0.0.1:{port}"), "--json", "watch", "--duration-s", "6"])
+        .args([
+            "--addr",
+            &format!("127.0.0.1:{port}"),
+            "--json",
+            "watch",
+            "--duration-s",
+            "6",
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -438,12 +530,74 @@ async fn hazardctl_watch_reconnects_after_a_restart() {
     first.wait().unwrap();
     fx.set_cpu_c(99.0);
     let mut second = start();
-    let out = tokio::task::spawn_blocking(move || watch.wait_with_output().unwrap()).await.unwrap();
+    let out = tokio::task::spawn_blocking(move || watch.wait_with_output().unwrap())
+        .await
+        .unwrap();
     second.kill().unwrap();
     second.wait().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("reconnecting"), "{stderr}");
-    assert!(stdout.contains("cpu_overheat"), "after the reconnect: {stdout}");
-    assert!(stdout.matches("\"type\":\"subscribed\"").count() >= 2, "{stdout}");
+    assert!(
+        stdout.contains("cpu_overheat"),
+        "after the reconnect: {stdout}"
+    );
+    assert!(
+        stdout.matches("\"type\":\"subscribed\"").count() >= 2,
+        "{stdout}"
+    );
+}
+
+#[tokio::test]
+async fn high_ambient_temperature_from_a_hwmon_fixture() {
+    let dir = tempfile::tempdir().unwrap();
+    let fx = Fixtures::new(dir.path());
+    let hwmon = dir.path().join("temp1_input");
+    common::write_atomic(&hwmon, "25000\n");
+    let extra = format!(
+        "[monitors.ambient]\nenabled = true\npath = \"{}\"\nperiod_ms = 100\nwarning_c = 60.0\ncritical_c = 90.0\n",
+        hwmon.display()
+    );
+    let d = Daemon::start(dir.path(), &fx.config(&extra));
+    let mut c = d.subscriber(None).await;
+    common::write_atomic(&hwmon, "65500\n");
+    let (_, h) = wait_hazard(&mut c, "high_ambient_temperature", "raised", T).await;
+    assert_eq!(h.value.unwrap().value, 65.5);
+    assert_eq!(serde_json::to_value(h.level).unwrap(), "warning");
+}
+
+#[test]
+fn json_log_format_is_one_json_object_per_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let fx = Fixtures::new(dir.path());
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, fx.config("")).unwrap();
+    let mut child = std::process::Command::new(common::bin("hazardd"))
+        .args(["--log-format", "json", "run", "--config"])
+        .arg(&cfg)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
+    let mut found = false;
+    for _ in 0..5 {
+        let line = lines.next().unwrap().unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line}: {e}"));
+        assert!(
+            v["level"].is_string() && v["timestamp"].is_string(),
+            "{line}"
+        );
+        if v["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("feed listening on 127.0.0.1:"))
+        {
+            found = true;
+            break;
+        }
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(found);
 }

@@ -21,7 +21,10 @@ impl Manager {
         std::thread::spawn(move || {
             let mut buf = [0u8; 4096];
             while let Ok(n) = sock.recv(&mut buf) {
-                if tx.send(String::from_utf8_lossy(&buf[..n]).to_string()).is_err() {
+                if tx
+                    .send(String::from_utf8_lossy(&buf[..n]).to_string())
+                    .is_err()
+                {
                     return;
                 }
             }
@@ -69,23 +72,46 @@ async fn ready_watchdog_and_watchdog_withheld_while_a_task_stalls() {
             ("WATCHDOG_USEC", "400000"),
         ],
     );
-    let mut msgs: Vec<String> = sock.rx.recv_timeout(Duration::from_secs(5)).into_iter().collect();
-    eprintln!("first notification {:?} after spawning the daemon", t0.elapsed());
+    let mut msgs: Vec<String> = sock
+        .rx
+        .recv_timeout(Duration::from_secs(5))
+        .into_iter()
+        .collect();
+    eprintln!(
+        "first notification {:?} after spawning the daemon",
+        t0.elapsed()
+    );
     let end = Instant::now() + Duration::from_millis(1500);
     while let Some(left) = end.checked_duration_since(Instant::now()) {
         msgs.extend(sock.rx.recv_timeout(left));
     }
-    let ready_at = msgs.iter().position(|m| m.contains("READY=1")).expect("READY=1");
+    let ready_at = msgs
+        .iter()
+        .position(|m| m.contains("READY=1"))
+        .expect("READY=1");
     let pings = msgs.iter().filter(|m| m.contains("WATCHDOG=1")).count();
     assert!(pings >= 3, "watchdog pings while healthy: {msgs:?}");
-    assert!(msgs[..ready_at].iter().all(|m| !m.contains("WATCHDOG=1")), "no ping before READY");
+    assert!(
+        msgs[..ready_at].iter().all(|m| !m.contains("WATCHDOG=1")),
+        "no ping before READY"
+    );
     assert!(msgs.iter().any(|m| m.contains("STATUS=")), "{msgs:?}");
 
     // Point the ambient monitor at a FIFO with no writer: its read never
     // returns, like a wedged hwmon driver.
     let fifo = dir.path().join("wedged");
-    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-    std::fs::write(&d.config_path, cfg.replace(ambient.to_str().unwrap(), fifo.to_str().unwrap())).unwrap();
+    assert!(
+        std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::fs::write(
+        &d.config_path,
+        cfg.replace(ambient.to_str().unwrap(), fifo.to_str().unwrap()),
+    )
+    .unwrap();
     let mut c = d.subscriber(None).await;
     d.signal("HUP");
     d.wait_log("task stalled", Duration::from_secs(5));
@@ -101,11 +127,18 @@ async fn ready_watchdog_and_watchdog_withheld_while_a_task_stalls() {
     // Unwedge it: the read completes, the task beats again, pings resume.
     std::fs::write(&fifo, "31000\n").unwrap();
     let msgs = sock.recv_for(Duration::from_millis(1500));
-    assert!(msgs.iter().any(|m| m.contains("WATCHDOG=1")), "pings resume: {msgs:?}");
+    assert!(
+        msgs.iter().any(|m| m.contains("WATCHDOG=1")),
+        "pings resume: {msgs:?}"
+    );
     sock.drain();
     d.signal("HUP");
     let msgs = sock.recv_for(Duration::from_millis(300));
-    assert!(msgs.iter().any(|m| m.contains("RELOADING=1")), "{msgs:?} {:#?}", d.log.lock().unwrap());
+    assert!(
+        msgs.iter().any(|m| m.contains("RELOADING=1")),
+        "{msgs:?} {:#?}",
+        d.log.lock().unwrap()
+    );
     sock.drain();
     d.signal("TERM");
     let msgs = sock.recv_for(Duration::from_millis(500));

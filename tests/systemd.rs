@@ -22,9 +22,16 @@ fn unit_verifies_and_is_hardened() {
     }
     let dir = tempfile::tempdir().unwrap();
     let unit = unit_with_built_binary(dir.path());
-    let out = Command::new("systemd-analyze").arg("verify").arg(&unit).output().unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&unit)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && stderr.trim().is_empty(), "verify: {stderr}");
+    assert!(
+        out.status.success() && stderr.trim().is_empty(),
+        "verify: {stderr}"
+    );
     let out = Command::new("systemd-analyze")
         .args(["security", "--offline=true"])
         .arg(&unit)
@@ -36,7 +43,9 @@ fn unit_verifies_and_is_hardened() {
         .find(|l| l.contains("Overall exposure level"))
         .unwrap_or_else(|| panic!("no verdict in: {text}"));
     assert!(
-        ["PERFECT", "SAFE", "OK"].iter().any(|v| verdict.contains(v)),
+        ["PERFECT", "SAFE", "OK"]
+            .iter()
+            .any(|v| verdict.contains(v)),
         "{verdict}"
     );
     eprintln!("{verdict}");

@@ -12,7 +12,11 @@ use hazardd::hazard::{Hazard, HazardState};
 use hazardd::health::ComponentReport;
 
 #[derive(Parser)]
-#[command(name = "hazardctl", version, about = "Operator client for the hazardd feed")]
+#[command(
+    name = "hazardctl",
+    version,
+    about = "Operator client for the hazardd feed"
+)]
 struct Cli {
     /// The feed's address.
     #[arg(long, default_value = "127.0.0.1:7700", global = true)]
@@ -47,7 +51,10 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("hazardctl: {e}");
@@ -56,8 +63,12 @@ fn main() -> ExitCode {
     };
     let r = rt.block_on(async {
         match cli.command {
-            Command::Watch { duration_s } => watch(&cli.addr, cli.token.as_deref(), cli.json, duration_s).await,
-            Command::History { since } => history(&cli.addr, cli.token.as_deref(), cli.json, since).await,
+            Command::Watch { duration_s } => {
+                watch(&cli.addr, cli.token.as_deref(), cli.json, duration_s).await
+            }
+            Command::History { since } => {
+                history(&cli.addr, cli.token.as_deref(), cli.json, since).await
+            }
             Command::Health => health(&cli.addr, cli.token.as_deref(), cli.json).await,
         }
     });
@@ -111,7 +122,14 @@ async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
     })
     .await?;
     while let Some((raw, msg)) = c.next().await? {
-        if let ServerMsg::Health { status, components, active_hazards, system, .. } = msg {
+        if let ServerMsg::Health {
+            status,
+            components,
+            active_hazards,
+            system,
+            ..
+        } = msg
+        {
             if json {
                 println!("{raw}");
             } else {
@@ -187,9 +205,9 @@ impl Screen {
                 }
             }
             ServerMsg::Subscribed { seq, .. } => self.last_seq = Some(*seq),
-            ServerMsg::Health { status, components, .. } => {
-                self.health = Some((status.clone(), components.clone()))
-            }
+            ServerMsg::Health {
+                status, components, ..
+            } => self.health = Some((status.clone(), components.clone())),
             _ => {}
         }
     }
@@ -199,7 +217,9 @@ impl Screen {
         s += &format!(
             "hazardctl watch — {} — seq {}\n\n",
             self.connection,
-            self.last_seq.map(|s| s.to_string()).unwrap_or_else(|| "-".into())
+            self.last_seq
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "-".into())
         );
         s += &format!(
             "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
@@ -228,7 +248,12 @@ impl Screen {
     }
 }
 
-async fn watch(addr: &str, token: Option<&str>, json: bool, duration_s: Option<f64>) -> anyhow::Result<()> {
+async fn watch(
+    addr: &str,
+    token: Option<&str>,
+    json: bool,
+    duration_s: Option<f64>,
+) -> anyhow::Result<()> {
     let deadline = duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
     let mut screen = Screen::default();
     let mut backoff = Duration::from_millis(200);
@@ -261,7 +286,12 @@ async fn watch(addr: &str, token: Option<&str>, json: bool, duration_s: Option<f
     }
 }
 
-async fn watch_session(addr: &str, token: Option<&str>, json: bool, screen: &mut Screen) -> anyhow::Result<()> {
+async fn watch_session(
+    addr: &str,
+    token: Option<&str>,
+    json: bool,
+    screen: &mut Screen,
+) -> anyhow::Result<()> {
     let mut c = FeedClient::connect(addr, token).await?;
     // After a reconnect, resume from the last seq seen: nothing is lost.
     c.send(&ClientMsg::Subscribe {

@@ -10,7 +10,11 @@ use hazardd::daemon::{self, RunOptions};
 use tokio_util::sync::CancellationToken;
 
 #[derive(Parser)]
-#[command(name = "hazardd", version, about = "Hazard detection daemon for a firefighting robot")]
+#[command(
+    name = "hazardd",
+    version,
+    about = "Hazard detection daemon for a firefighting robot"
+)]
 struct Cli {
     /// Log format on stderr (journald captures it under systemd).
     #[arg(long, value_enum, default_value_t = LogFormat::Human, global = true)]

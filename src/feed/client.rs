@@ -42,13 +42,19 @@ impl FeedClient {
             .ok_or_else(|| anyhow::anyhow!("server closed before hello"))?;
         let auth_required = match &hello {
             ServerMsg::Hello { auth_required, .. } => *auth_required,
-            ServerMsg::Error { code, message } => anyhow::bail!("server refused: {code}: {message}"),
+            ServerMsg::Error { code, message } => {
+                anyhow::bail!("server refused: {code}: {message}")
+            }
             other => anyhow::bail!("expected hello, got {other:?}"),
         };
         c.hello = hello;
         if auth_required {
-            let token = token.ok_or_else(|| anyhow::anyhow!("the server requires a token (--token)"))?;
-            c.send(&ClientMsg::Auth { token: token.into() }).await?;
+            let token =
+                token.ok_or_else(|| anyhow::anyhow!("the server requires a token (--token)"))?;
+            c.send(&ClientMsg::Auth {
+                token: token.into(),
+            })
+            .await?;
             match c.next().await? {
                 Some((_, ServerMsg::Authenticated)) => {}
                 Some((_, ServerMsg::Error { code, message })) => anyhow::bail!("{code}: {message}"),

@@ -180,9 +180,8 @@ impl ServerMsg {
 
     /// One line of JSON with its trailing newline.
     pub fn to_line(&self) -> String {
-        let mut s = serde_json::to_string(self).unwrap_or_else(|e| {
-            format!(r#"{{"type":"error","code":"internal","message":"{e}"}}"#)
-        });
+        let mut s = serde_json::to_string(self)
+            .unwrap_or_else(|e| format!(r#"{{"type":"error","code":"internal","message":"{e}"}}"#));
         s.push('\n');
         s
     }
@@ -194,9 +193,10 @@ mod tests {
 
     #[test]
     fn client_messages_parse_from_documented_examples() {
-        let m: ClientMsg =
-            serde_json::from_str(r#"{"type":"subscribe","topics":["hazards","health"],"since_seq":41}"#)
-                .unwrap();
+        let m: ClientMsg = serde_json::from_str(
+            r#"{"type":"subscribe","topics":["hazards","health"],"since_seq":41}"#,
+        )
+        .unwrap();
         assert_eq!(
             m,
             ClientMsg::Subscribe {

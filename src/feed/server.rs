@@ -38,7 +38,10 @@ pub async fn serve(
     let permits = Arc::new(Semaphore::new(max_clients));
     let clients = tokio_util::task::TaskTracker::new();
     let mut beat = tokio::time::interval(Duration::from_millis(500));
-    health.set(State::Ok, format!("listening on {}", listener.local_addr()?));
+    health.set(
+        State::Ok,
+        format!("listening on {}", listener.local_addr()?),
+    );
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
@@ -181,7 +184,8 @@ impl Client {
             auth_required: !self.authed,
         })
         .await?;
-        let mut heartbeat = tokio::time::interval(Duration::from_millis(c.feed.heartbeat_period_ms));
+        let mut heartbeat =
+            tokio::time::interval(Duration::from_millis(c.feed.heartbeat_period_ms));
         heartbeat.tick().await;
         let mut idle_deadline = Instant::now() + Duration::from_millis(c.feed.idle_timeout_ms);
         loop {
@@ -286,7 +290,8 @@ impl Client {
                     .map(|s| s.name.clone())
                     .collect();
                 let (ok, bad): (Vec<_>, Vec<_>) = readings.into_iter().partition(|r| {
-                    r.species.as_ref().is_none_or(|s| known.contains(s)) && r.ppm.is_none_or(f64::is_finite)
+                    r.species.as_ref().is_none_or(|s| known.contains(s))
+                        && r.ppm.is_none_or(f64::is_finite)
                 });
                 let accepted = ok.len();
                 if !ok.is_empty() {

@@ -54,7 +54,9 @@ pub fn classify(
     if let Some(v) = species.low_visibility_ppm
         && st.visibility.high(ppm, v, species.margin_ppm)
     {
-        out.push(base(HazardKind::GasLowVisibility, Level::Warning).with_detail("threshold_ppm", v));
+        out.push(
+            base(HazardKind::GasLowVisibility, Level::Warning).with_detail("threshold_ppm", v),
+        );
     }
     out
 }
@@ -128,7 +130,10 @@ mod tests {
         assert!(classify(&mut st, &co(), &reading(10.0), None).is_empty());
         let d = classify(&mut st, &co(), &reading(60.0), Some([1.0, 2.0, 0.0]));
         assert_eq!(d.len(), 1);
-        assert_eq!((d[0].kind, d[0].level), (HazardKind::HarmfulGas, Level::Warning));
+        assert_eq!(
+            (d[0].kind, d[0].level),
+            (HazardKind::HarmfulGas, Level::Warning)
+        );
         assert_eq!(d[0].key, "gas0/CO");
         assert_eq!(d[0].position, Some([1.0, 2.0, 0.0]));
         let d = classify(&mut st, &co(), &reading(450.0), None);
@@ -140,7 +145,11 @@ mod tests {
                 (HazardKind::GasLowVisibility, Level::Warning)
             ]
         );
-        assert_eq!(classify(&mut st, &co(), &reading(47.0), None).len(), 1, "hysteresis");
+        assert_eq!(
+            classify(&mut st, &co(), &reading(47.0), None).len(),
+            1,
+            "hysteresis"
+        );
         assert!(classify(&mut st, &co(), &reading(44.0), None).is_empty());
     }
 }

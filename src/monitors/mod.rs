@@ -62,7 +62,9 @@ pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
         let Some(meminfo) = read_or_shutdown(&ctx, &m.meminfo_path).await else {
             return Ok(());
         };
-        let mem_mib = meminfo.ok().and_then(|t| parse::parse_mem_available_mib(&t));
+        let mem_mib = meminfo
+            .ok()
+            .and_then(|t| parse::parse_mem_available_mib(&t));
         let disk_mib = free_disk_mib(&cfg.daemon.state_dir);
         {
             let mut s = ctx.hub.system.lock().unwrap_or_else(|p| p.into_inner());
@@ -84,7 +86,11 @@ pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
             );
         }
         if let Some(mib) = mem_mib
-            && mem.low(mib, m.min_available_memory_mib, m.min_available_memory_mib * 0.1)
+            && mem.low(
+                mib,
+                m.min_available_memory_mib,
+                m.min_available_memory_mib * 0.1,
+            )
         {
             ctx.hub.detect(
                 Detection::new(HazardKind::MemoryLow, "memory", Level::Warning)
@@ -182,8 +188,10 @@ pub async fn wifi(ctx: TaskCtx) -> anyhow::Result<()> {
         match text {
             Err(e) => {
                 bands.reset();
-                ctx.health
-                    .set(State::Degraded, format!("cannot read {}: {e}", w.path.display()));
+                ctx.health.set(
+                    State::Degraded,
+                    format!("cannot read {}: {e}", w.path.display()),
+                );
             }
             Ok(text) => match parse::parse_wireless(&text, &w.interface) {
                 None => {
@@ -193,16 +201,23 @@ pub async fn wifi(ctx: TaskCtx) -> anyhow::Result<()> {
                         format!("{} not listed in {}", w.interface, w.path.display()),
                     );
                     ctx.hub.detect(
-                        Detection::new(HazardKind::WifiDeadSpot, w.interface.clone(), Level::Critical)
-                            .with_source(w.interface.clone())
-                            .with_detail("reason", "interface absent")
-                            .at(pos),
+                        Detection::new(
+                            HazardKind::WifiDeadSpot,
+                            w.interface.clone(),
+                            Level::Critical,
+                        )
+                        .with_source(w.interface.clone())
+                        .with_detail("reason", "interface absent")
+                        .at(pos),
                     );
                 }
                 Some(line) => {
                     ctx.health.set(
                         State::Ok,
-                        format!("{}: {} dBm, quality {}", w.interface, line.signal_dbm, line.link_quality),
+                        format!(
+                            "{}: {} dBm, quality {}",
+                            w.interface, line.signal_dbm, line.link_quality
+                        ),
                     );
                     if let Some(level) =
                         bands.low(line.signal_dbm, w.warning_dbm, w.critical_dbm, w.margin_db)
@@ -255,12 +270,15 @@ pub async fn ambient(ctx: TaskCtx) -> anyhow::Result<()> {
             }
             Ok(None) => {
                 ctx.health.parse_error();
-                ctx.health
-                    .set(State::Degraded, format!("{} holds no number", a.path.display()));
+                ctx.health.set(
+                    State::Degraded,
+                    format!("{} holds no number", a.path.display()),
+                );
             }
-            Err(e) => ctx
-                .health
-                .set(State::Degraded, format!("cannot read {}: {e}", a.path.display())),
+            Err(e) => ctx.health.set(
+                State::Degraded,
+                format!("cannot read {}: {e}", a.path.display()),
+            ),
         }
         ctx.health.data(1);
         if !ctx.sleep(Duration::from_millis(a.period_ms)).await {

@@ -31,7 +31,10 @@ pub fn parse_wireless(text: &str, iface: &str) -> Option<WirelessLine> {
         if name.trim() != iface {
             continue;
         }
-        let mut f = rest.split_whitespace().skip(1).map(|t| t.trim_end_matches('.').parse::<f64>());
+        let mut f = rest
+            .split_whitespace()
+            .skip(1)
+            .map(|t| t.trim_end_matches('.').parse::<f64>());
         let link_quality = f.next()?.ok()?;
         let level = f.next()?.ok()?;
         let noise = f.next()?.ok()?;
@@ -73,7 +76,10 @@ mod tests {
     #[test]
     fn wireless_lines() {
         let w = parse_wireless(WIRELESS, "wlan0").unwrap();
-        assert_eq!((w.link_quality, w.signal_dbm, w.noise_dbm), (54.0, -56.0, -256.0));
+        assert_eq!(
+            (w.link_quality, w.signal_dbm, w.noise_dbm),
+            (54.0, -56.0, -256.0)
+        );
         let u = parse_wireless(WIRELESS, "wlp3s0").unwrap();
         assert_eq!(u.signal_dbm, -56.0, "unsigned-byte encoding");
         assert!(parse_wireless(WIRELESS, "wlan1").is_none());

@@ -182,7 +182,10 @@ impl Daemon {
                 return l.clone();
             }
             if Instant::now() > end {
-                panic!("no log line with {needle:?}: {:#?}", self.log.lock().unwrap());
+                panic!(
+                    "no log line with {needle:?}: {:#?}",
+                    self.log.lock().unwrap()
+                );
             }
             std::thread::sleep(Duration::from_millis(20));
         }
@@ -203,7 +206,9 @@ impl Daemon {
     }
 
     pub async fn client(&self) -> FeedClient {
-        FeedClient::connect(&self.addr, None).await.expect("connect")
+        FeedClient::connect(&self.addr, None)
+            .await
+            .expect("connect")
     }
 
     /// A client subscribed to hazards (and health), after the ack.

@@ -49,7 +49,10 @@ pub fn real_file(rel: &str) -> Option<PathBuf> {
             p.display()
         );
     }
-    eprintln!("SKIPPED: real data file {} not found (set HAZARDD_REAL_DATA)", p.display());
+    eprintln!(
+        "SKIPPED: real data file {} not found (set HAZARDD_REAL_DATA)",
+        p.display()
+    );
     None
 }
 
