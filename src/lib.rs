@@ -15,5 +15,6 @@ pub mod hazlog;
 pub mod health;
 pub mod hub;
 pub mod monitors;
+pub mod pcd;
 pub mod supervisor;
 pub mod tracker;

@@ -36,8 +36,8 @@ impl Model {
     pub fn elevations_deg(self) -> [f64; 16] {
         match self {
             Model::Vlp16 => [
-                -15.0, 1.0, -13.0, 3.0, -11.0, 5.0, -9.0, 7.0, -7.0, 9.0, -5.0, 11.0, -3.0, 13.0, -1.0,
-                15.0,
+                -15.0, 1.0, -13.0, 3.0, -11.0, 5.0, -9.0, 7.0, -7.0, 9.0, -5.0, 11.0, -3.0, 13.0,
+                -1.0, 15.0,
             ],
             Model::Vlp16Hires => [
                 -10.0, 0.67, -8.67, 2.0, -7.33, 3.33, -6.0, 4.67, -4.67, 6.0, -3.33, 7.33, -2.0,
@@ -70,7 +70,11 @@ impl Model {
     pub fn rings(self) -> [u8; 16] {
         let mut r = [0u8; 16];
         for (i, r) in r.iter_mut().enumerate() {
-            *r = if i % 2 == 0 { (i / 2) as u8 } else { 8 + (i / 2) as u8 };
+            *r = if i % 2 == 0 {
+                (i / 2) as u8
+            } else {
+                8 + (i / 2) as u8
+            };
         }
         r
     }
@@ -89,7 +93,10 @@ mod tests {
             for i in 0..16 {
                 by_ring[rings[i] as usize] = el[i];
             }
-            assert!(by_ring.windows(2).all(|w| w[0] < w[1]), "{m:?}: {by_ring:?}");
+            assert!(
+                by_ring.windows(2).all(|w| w[0] < w[1]),
+                "{m:?}: {by_ring:?}"
+            );
         }
     }
 

@@ -22,6 +22,8 @@
 //!   previous Δ, the result rounded to 0.01°. Reproduces Nebula's cloud.
 //! - [`Interpolation::VeloView`]: one Δ per packet, the 7th smallest of the
 //!   11 block differences, rounded; reproduces VeloView's stored points.
+//! - [`Interpolation::Nebula`]: PerBlock with Nebula's dual-mode quirk (the
+//!   last pair keeps its block azimuth); reproduces Nebula's ground truth.
 
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +63,12 @@ pub enum Interpolation {
     PerBlock,
     /// 7th smallest block difference, rounded (VeloView).
     VeloView,
+    /// Nebula's decoder as it is (tier4/nebula `vlp16_decoder.cpp`): like
+    /// [`Interpolation::PerBlock`], but the last block (pair) is not
+    /// interpolated, and in dual mode an odd block takes the *next* pair's
+    /// azimuth without interpolation. A compare mode for its reference
+    /// clouds, never for production.
+    Nebula,
 }
 
 /// Return label of a point.
@@ -213,8 +221,17 @@ impl Decoder {
         }
     }
 
-    /// Per-block azimuth increment (0.01°) for the configured variant.
-    fn deltas(&self, p: &DataPacket, dual: bool, out: &mut [f32; BLOCKS]) {
+    /// Per-block base azimuth and increment (0.01°) for the configured variant.
+    fn deltas(
+        &self,
+        p: &DataPacket,
+        dual: bool,
+        base: &mut [f32; BLOCKS],
+        out: &mut [f32; BLOCKS],
+    ) {
+        for (b, a) in base.iter_mut().enumerate() {
+            *a = p.azimuth(b) as f32;
+        }
         let diff = |a: u16, b: u16| ((b as i32 - a as i32).rem_euclid(36000)) as f32;
         match self.cfg.interpolation {
             Interpolation::Rate => {
@@ -237,6 +254,19 @@ impl Decoder {
                     };
                 }
             }
+            Interpolation::Nebula => {
+                let step = if dual { 2 } else { 1 };
+                for b in 0..BLOCKS {
+                    if dual && b % 2 == 1 {
+                        base[b] = p.azimuth((b + 1).min(BLOCKS - 1)) as f32;
+                        out[b] = 0.0;
+                    } else if b + step < BLOCKS {
+                        out[b] = diff(p.azimuth(b), p.azimuth(b + step));
+                    } else {
+                        out[b] = 0.0;
+                    }
+                }
+            }
             Interpolation::VeloView => {
                 let mut d = [0f32; BLOCKS - 1];
                 for (b, d) in d.iter_mut().enumerate() {
@@ -249,8 +279,9 @@ impl Decoder {
         }
     }
 
-    /// Decodes every channel of `p` (384), calling `f` for each in packet,
-    /// block, channel order; invalid channels come with `valid == false`.
+    /// Decodes every channel of `p` (384), calling `f` for each in block,
+    /// channel order (dual mode: pair, channel, block); invalid channels
+    /// come with `valid == false`.
     #[inline]
     pub fn decode(&self, p: &DataPacket, mut f: impl FnMut(&Point)) {
         let dual = p.return_mode() == ReturnMode::Dual;
@@ -260,60 +291,98 @@ impl Decoder {
             ReturnType::Strongest
         };
         let mut deltas = [0f32; BLOCKS];
-        self.deltas(p, dual, &mut deltas);
+        let mut base = [0f32; BLOCKS];
+        self.deltas(p, dual, &mut base, &mut deltas);
         let rounded = self.cfg.interpolation != Interpolation::Rate;
         let ros = self.cfg.frame == Frame::Ros;
         let mut pt = Point::default();
-        for b in 0..BLOCKS {
-            let az_b = p.azimuth(b) as f32;
-            let firing_block = if dual { b / 2 } else { b };
-            pt.block = b as u8;
+        // Dual mode interleaves a pair's two returns channel by channel, so
+        // that a consumer cutting rotations at point granularity sees both
+        // returns of a firing before the next firing.
+        let (pairs, per_pair) = if dual { (BLOCKS / 2, 2) } else { (BLOCKS, 1) };
+        for pair in 0..pairs {
             for c in 0..CHANNELS {
-                let laser = c % LASERS;
-                let t = tau(c);
-                let mut az = az_b + deltas[b] * t / BLOCK_US;
-                if rounded {
-                    az = az.round();
+                for k in 0..per_pair {
+                    let b = pair * per_pair + k;
+                    self.point(
+                        p,
+                        b,
+                        c,
+                        dual,
+                        single_type,
+                        (base[b], deltas[b]),
+                        rounded,
+                        ros,
+                        &mut pt,
+                    );
+                    f(&pt);
                 }
-                if az >= 36000.0 {
-                    az -= 36000.0;
-                }
-                let raw = p.distance(b, c) as u32;
-                let (return_type, duplicate) = if dual {
-                    let other = p.distance(b ^ 1, c) as u32;
-                    if b % 2 == 0 {
-                        let rt = if other == raw { ReturnType::Both } else { ReturnType::Last };
-                        (rt, false)
-                    } else {
-                        (ReturnType::Strongest, other == raw)
-                    }
-                } else {
-                    (single_type, false)
-                };
-                pt.valid = raw >= self.min_raw && raw <= self.max_raw && !duplicate;
-                let r = raw as f32 * DISTANCE_UNIT_M;
-                let (s, co) = self.sin_cos(az);
-                let xy = r * self.cos_el[laser];
-                if ros {
-                    pt.x = xy * co;
-                    pt.y = -xy * s;
-                } else {
-                    pt.x = xy * s;
-                    pt.y = xy * co;
-                }
-                pt.z = r * self.sin_el[laser] + self.offset_m[laser];
-                pt.distance_m = r;
-                pt.azimuth = az;
-                pt.intensity = p.reflectivity(b, c);
-                pt.ring = self.ring[laser];
-                pt.laser = laser as u8;
-                pt.sequence = (c / LASERS) as u8;
-                pt.return_type = return_type as u8;
-                pt.time_offset_us = SEQUENCE_US * (2 * firing_block + c / LASERS) as f32
-                    + FIRING_US * laser as f32;
-                f(&pt);
             }
         }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn point(
+        &self,
+        p: &DataPacket,
+        b: usize,
+        c: usize,
+        dual: bool,
+        single_type: ReturnType,
+        (az_b, delta): (f32, f32),
+        rounded: bool,
+        ros: bool,
+        pt: &mut Point,
+    ) {
+        let firing_block = if dual { b / 2 } else { b };
+        pt.block = b as u8;
+        let laser = c % LASERS;
+        let t = tau(c);
+        let mut az = az_b + delta * t / BLOCK_US;
+        if rounded {
+            az = az.round();
+        }
+        if az >= 36000.0 {
+            az -= 36000.0;
+        }
+        let raw = p.distance(b, c) as u32;
+        let (return_type, duplicate) = if dual {
+            let other = p.distance(b ^ 1, c) as u32;
+            if b % 2 == 0 {
+                let rt = if other == raw {
+                    ReturnType::Both
+                } else {
+                    ReturnType::Last
+                };
+                (rt, false)
+            } else {
+                (ReturnType::Strongest, other == raw)
+            }
+        } else {
+            (single_type, false)
+        };
+        pt.valid = raw >= self.min_raw && raw <= self.max_raw && !duplicate;
+        let r = raw as f32 * DISTANCE_UNIT_M;
+        let (s, co) = self.sin_cos(az);
+        let xy = r * self.cos_el[laser];
+        if ros {
+            pt.x = xy * co;
+            pt.y = -xy * s;
+        } else {
+            pt.x = xy * s;
+            pt.y = xy * co;
+        }
+        pt.z = r * self.sin_el[laser] + self.offset_m[laser];
+        pt.distance_m = r;
+        pt.azimuth = az;
+        pt.intensity = p.reflectivity(b, c);
+        pt.ring = self.ring[laser];
+        pt.laser = laser as u8;
+        pt.sequence = (c / LASERS) as u8;
+        pt.return_type = return_type as u8;
+        pt.time_offset_us =
+            SEQUENCE_US * (2 * firing_block + c / LASERS) as f32 + FIRING_US * laser as f32;
     }
 }
 
@@ -361,7 +430,10 @@ mod tests {
                 Frame::Velodyne => (xy * az.to_radians().sin(), xy * az.to_radians().cos()),
                 Frame::Ros => (xy * az.to_radians().cos(), -xy * az.to_radians().sin()),
             };
-            assert!((pt.x - ex).abs() < 1e-5 && (pt.y - ey).abs() < 1e-5, "{frame:?} {pt:?}");
+            assert!(
+                (pt.x - ex).abs() < 1e-5 && (pt.y - ey).abs() < 1e-5,
+                "{frame:?} {pt:?}"
+            );
             assert!((pt.z - r * 1f32.to_radians().sin()).abs() < 1e-6);
             assert_eq!((pt.ring, pt.laser, pt.intensity), (8, 1, 7));
             assert!((pt.time_offset_us - FIRING_US).abs() < 1e-6);
@@ -373,9 +445,13 @@ mod tests {
         let e = packet(40);
         let p = DataPacket::parse(e.bytes()).unwrap();
         let mut azs = [[0f32; 384]; 3];
-        for (k, interp) in [Interpolation::Rate, Interpolation::PerBlock, Interpolation::VeloView]
-            .into_iter()
-            .enumerate()
+        for (k, interp) in [
+            Interpolation::Rate,
+            Interpolation::PerBlock,
+            Interpolation::VeloView,
+        ]
+        .into_iter()
+        .enumerate()
         {
             let d = Decoder::new(DecoderConfig {
                 interpolation: interp,
@@ -421,6 +497,13 @@ mod tests {
                 (0, 1, ReturnType::Last as u8, FIRING_US),
                 (1, 1, ReturnType::Strongest as u8, FIRING_US),
             ]
+        );
+        let mut order = vec![];
+        d.decode(&p, |pt| order.push((pt.block, pt.laser)));
+        assert_eq!(
+            &order[..4],
+            &[(0, 0), (1, 0), (0, 1), (1, 1)],
+            "pairs interleave"
         );
     }
 }

@@ -9,9 +9,9 @@
 pub mod calib;
 pub mod decode;
 pub mod packet;
+pub mod pcap;
 pub mod position;
 pub mod rotation;
-pub mod pcap;
 pub mod time;
 
 pub use calib::Model;

@@ -216,7 +216,13 @@ impl PacketEncoder {
     }
 
     /// Sets one channel's raw distance and reflectivity.
-    pub fn set_channel(&mut self, b: usize, c: usize, distance: u16, reflectivity: u8) -> &mut Self {
+    pub fn set_channel(
+        &mut self,
+        b: usize,
+        c: usize,
+        distance: u16,
+        reflectivity: u8,
+    ) -> &mut Self {
         let i = b * BLOCK_LEN + 4 + 3 * c;
         self.buf[i..i + 2].copy_from_slice(&distance.to_le_bytes());
         self.buf[i + 2] = reflectivity;
@@ -265,7 +271,10 @@ mod tests {
 
     #[test]
     fn bad_packets_are_errors() {
-        assert_eq!(DataPacket::parse(&[]).unwrap_err(), PacketError::BadLength(0));
+        assert_eq!(
+            DataPacket::parse(&[]).unwrap_err(),
+            PacketError::BadLength(0)
+        );
         let mut e = PacketEncoder::default();
         let mut bytes = *e.bytes();
         bytes[700] = 0;
@@ -275,11 +284,18 @@ mod tests {
         ));
         let mut bytes = *e.set_azimuth(0, 0).bytes();
         bytes[2..4].copy_from_slice(&36000u16.to_le_bytes());
-        assert_eq!(DataPacket::parse(&bytes).unwrap().azimuth(0), 0, "36000 is 0°");
+        assert_eq!(
+            DataPacket::parse(&bytes).unwrap().azimuth(0),
+            0,
+            "36000 is 0°"
+        );
         bytes[2..4].copy_from_slice(&36001u16.to_le_bytes());
         assert!(matches!(
             DataPacket::parse(&bytes),
-            Err(PacketError::BadAzimuth { block: 0, azimuth: 36001 })
+            Err(PacketError::BadAzimuth {
+                block: 0,
+                azimuth: 36001
+            })
         ));
     }
 }

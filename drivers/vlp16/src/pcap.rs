@@ -242,7 +242,13 @@ impl CaptureWriter {
     }
 
     /// Appends one datagram with synthesised Ethernet/IPv4/UDP headers.
-    pub fn write(&mut self, time: Duration, src: SocketAddr, dst_port: u16, payload: &[u8]) -> std::io::Result<()> {
+    pub fn write(
+        &mut self,
+        time: Duration,
+        src: SocketAddr,
+        dst_port: u16,
+        payload: &[u8],
+    ) -> std::io::Result<()> {
         let src_v4 = match src.ip() {
             IpAddr::V4(a) => a,
             IpAddr::V6(_) => Ipv4Addr::LOCALHOST,

@@ -210,7 +210,10 @@ mod tests {
         assert!(t.valid);
         assert_eq!(t.unix_s(), Some(1_453_364_282.0));
         let bad = format!("${body}*{:02X}", sum ^ 1);
-        assert!(matches!(parse_nmea(&bad), Err(NmeaError::BadChecksum { .. })));
+        assert!(matches!(
+            parse_nmea(&bad),
+            Err(NmeaError::BadChecksum { .. })
+        ));
         assert!(parse_nmea("$GPRMC,1").is_err());
         assert!(parse_nmea("").is_err());
     }

@@ -27,6 +27,8 @@ pub enum CutGranularity {
     Block,
     /// At the first firing sequence whose azimuth passes it.
     Sequence,
+    /// At the first point whose interpolated azimuth passes it (Nebula).
+    Point,
 }
 
 /// Assembly settings.
@@ -275,11 +277,11 @@ impl Assembler {
             let firing_block = if dual { pt.block / 2 } else { pt.block } as u64;
             let g = base + firing_block * 2 + pt.sequence as u64;
             let pair_start = !dual || pt.block % 2 == 0;
-            let check = pt.laser == 0
-                && pair_start
+            let check = pair_start
                 && match self.cfg.granularity {
-                    CutGranularity::Block => pt.sequence == 0,
-                    CutGranularity::Sequence => true,
+                    CutGranularity::Block => pt.laser == 0 && pt.sequence == 0,
+                    CutGranularity::Sequence => pt.laser == 0,
+                    CutGranularity::Point => true,
                 };
             if check {
                 let rel = (pt.azimuth - self.cut).rem_euclid(36000.0);
@@ -291,7 +293,11 @@ impl Assembler {
                 self.last_rel = Some(rel);
             }
             let col = (g - self.rotation_start) as usize;
-            self.store(col, us_between(self.t0.0, ts) as f32 + pt.time_offset_us - self.t0.1, pt);
+            self.store(
+                col,
+                us_between(self.t0.0, ts) as f32 + pt.time_offset_us - self.t0.1,
+                pt,
+            );
         });
     }
 
@@ -372,7 +378,11 @@ pub fn us_between(a: u32, b: u32) -> i64 {
 
 /// Packets missing between two consecutive timestamps.
 pub fn lost_between(prev: u32, ts: u32, dual: bool) -> u32 {
-    let period = if dual { PACKET_US_DUAL } else { PACKET_US_SINGLE };
+    let period = if dual {
+        PACKET_US_DUAL
+    } else {
+        PACKET_US_SINGLE
+    };
     let d = us_between(prev, ts) as f64;
     if d <= period * 1.5 {
         return 0;

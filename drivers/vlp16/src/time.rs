@@ -30,8 +30,14 @@ mod tests {
         // Device says 00:30 past the hour: host is at :59, so it is the next hour.
         assert_eq!(resolve(30_000_000, host), 11 * hour + 30_000_000_000);
         // Device says :58 while host says :59: same hour.
-        assert_eq!(resolve(58 * 60_000_000, host), 10 * hour + 58 * 60 * 1_000_000_000);
+        assert_eq!(
+            resolve(58 * 60_000_000, host),
+            10 * hour + 58 * 60 * 1_000_000_000
+        );
         // Device :59 while host is at :00:10 of the next hour: previous hour.
-        assert_eq!(resolve(59 * 60_000_000, 11 * hour + 10_000_000_000), 10 * hour + 59 * 60 * 1_000_000_000);
+        assert_eq!(
+            resolve(59 * 60_000_000, 11 * hour + 10_000_000_000),
+            10 * hour + 59 * 60 * 1_000_000_000
+        );
     }
 }
