@@ -15,6 +15,7 @@ pub mod hazlog;
 pub mod health;
 pub mod hub;
 pub mod monitors;
+pub mod offline;
 pub mod pcd;
 pub mod supervisor;
 pub mod tracker;

@@ -47,6 +47,148 @@ enum Command {
     },
     /// Print the complete, documented default configuration.
     DefaultConfig,
+    /// Decode a VLP-16 pcap/pcapng: one file per rotation, JSON summary on stdout.
+    Decode(DecodeArgs),
+    /// Send a capture's VLP-16 packets to a UDP port at recorded pacing.
+    ReplayUdp {
+        /// The capture.
+        file: PathBuf,
+        /// Where data packets go; position packets go to the same host, port 8308
+        /// (or --position-to).
+        #[arg(long)]
+        to: std::net::SocketAddr,
+        /// Where position packets go.
+        #[arg(long)]
+        position_to: Option<std::net::SocketAddr>,
+        /// Speed factor; 0 sends as fast as possible.
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+    },
+}
+
+#[derive(clap::Args)]
+struct DecodeArgs {
+    /// The capture (pcap or pcapng; Ethernet, Linux SLL, raw IP; VLAN; IPv4/IPv6).
+    file: PathBuf,
+    /// Laser table; overrides the packet's product-id byte.
+    #[arg(long, value_enum, default_value_t = ModelArg::Vlp16)]
+    model: ModelArg,
+    /// Azimuth at which rotations are cut.
+    #[arg(long, default_value_t = 0.0)]
+    cut_angle_deg: f64,
+    /// Cut granularity.
+    #[arg(long, value_enum, default_value_t = CutArg::Block)]
+    cut_granularity: CutArg,
+    /// Coordinate convention.
+    #[arg(long, value_enum, default_value_t = FrameArg::Ros)]
+    frame: FrameArg,
+    /// Do not add the per-laser vertical offsets to z.
+    #[arg(long)]
+    no_vertical_offset: bool,
+    /// Drop returns closer than this.
+    #[arg(long, default_value_t = 0.3)]
+    min_range_m: f32,
+    /// Drop returns farther than this.
+    #[arg(long, default_value_t = 130.0)]
+    max_range_m: f32,
+    /// Azimuth interpolation (rate: production; veloview/nebula: compare modes).
+    #[arg(long, value_enum, default_value_t = InterpArg::Rate)]
+    interpolation: InterpArg,
+    /// Per-rotation file format.
+    #[arg(long, value_enum, default_value_t = FormatArg::None)]
+    format: FormatArg,
+    /// Directory for the per-rotation files.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModelArg {
+    Vlp16,
+    Vlp16Hires,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FrameArg {
+    Velodyne,
+    Ros,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CutArg {
+    Block,
+    Sequence,
+    Point,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum InterpArg {
+    Rate,
+    PerBlock,
+    Veloview,
+    Nebula,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum FormatArg {
+    Csv,
+    Pcd,
+    None,
+}
+
+fn decode_options(a: &DecodeArgs) -> hazardd::offline::decode::Options {
+    use hazardd::offline::decode::{Format, Options};
+    use vlp16::{AssemblerConfig, CutGranularity, DecoderConfig, Frame, Interpolation, Model};
+    Options {
+        decoder: DecoderConfig {
+            model: match a.model {
+                ModelArg::Vlp16 => Model::Vlp16,
+                ModelArg::Vlp16Hires => Model::Vlp16Hires,
+            },
+            frame: match a.frame {
+                FrameArg::Velodyne => Frame::Velodyne,
+                FrameArg::Ros => Frame::Ros,
+            },
+            vertical_offset: !a.no_vertical_offset,
+            min_range_m: a.min_range_m,
+            max_range_m: a.max_range_m,
+            interpolation: match a.interpolation {
+                InterpArg::Rate => Interpolation::Rate,
+                InterpArg::PerBlock => Interpolation::PerBlock,
+                InterpArg::Veloview => Interpolation::VeloView,
+                InterpArg::Nebula => Interpolation::Nebula,
+            },
+        },
+        assembler: AssemblerConfig {
+            cut_angle_deg: a.cut_angle_deg,
+            granularity: match a.cut_granularity {
+                CutArg::Block => CutGranularity::Block,
+                CutArg::Sequence => CutGranularity::Sequence,
+                CutArg::Point => CutGranularity::Point,
+            },
+            ..Default::default()
+        },
+        format: match a.format {
+            FormatArg::Csv => Format::Csv,
+            FormatArg::Pcd => Format::Pcd,
+            FormatArg::None => Format::None,
+        },
+        out: a.out.clone(),
+    }
+}
+
+/// Prints a JSON value on stdout, or the error on stderr with exit 1.
+fn print_json<T: serde::Serialize>(r: anyhow::Result<T>) -> ExitCode {
+    match r.and_then(|v| Ok(serde_json::to_string_pretty(&v)?)) {
+        Ok(s) => {
+            println!("{s}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("hazardd: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn init_logging(format: LogFormat) {
@@ -67,6 +209,47 @@ fn main() -> ExitCode {
         Command::DefaultConfig => {
             print!("{}", config::DEFAULT_TOML);
             ExitCode::SUCCESS
+        }
+        Command::Decode(a) => {
+            if a.format != FormatArg::None && a.out.is_none() {
+                eprintln!(
+                    "hazardd: --format {} needs --out DIR",
+                    if a.format == FormatArg::Pcd {
+                        "pcd"
+                    } else {
+                        "csv"
+                    }
+                );
+                return ExitCode::from(2);
+            }
+            print_json(hazardd::offline::decode::decode(
+                &a.file,
+                &decode_options(&a),
+            ))
+        }
+        Command::ReplayUdp {
+            file,
+            to,
+            position_to,
+            rate,
+        } => {
+            let position_to = position_to.unwrap_or_else(|| {
+                std::net::SocketAddr::new(to.ip(), vlp16::position::POSITION_PORT)
+            });
+            let rt = match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    eprintln!("hazardd: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            print_json(
+                rt.block_on(vlp16::source::replay(&file, to, position_to, rate))
+                    .map_err(anyhow::Error::from),
+            )
         }
         Command::CheckConfig { path } => match Config::load(&path) {
             Ok(_) => {

@@ -12,6 +12,7 @@ pub mod packet;
 pub mod pcap;
 pub mod position;
 pub mod rotation;
+pub mod source;
 pub mod time;
 
 pub use calib::Model;

@@ -1,0 +1,3 @@
+//! Offline subcommands over recordings (pcap, PCD, PGM files).
+
+pub mod decode;
