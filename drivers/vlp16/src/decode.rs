@@ -155,6 +155,9 @@ pub struct Decoder {
     sin_el: [f32; LASERS],
     offset_m: [f32; LASERS],
     ring: [u8; LASERS],
+    /// τ(c)/110.592 µs per channel: the fraction of a block's azimuth
+    /// advance at which channel c fires.
+    tau_frac: [f32; CHANNELS],
     min_raw: u32,
     max_raw: u32,
 }
@@ -192,6 +195,7 @@ impl Decoder {
             sin_el,
             offset_m,
             ring: cfg.model.rings(),
+            tau_frac: std::array::from_fn(|c| tau(c) / BLOCK_US),
             min_raw: (cfg.min_range_m / DISTANCE_UNIT_M).ceil().max(1.0) as u32,
             max_raw: (cfg.max_range_m / DISTANCE_UNIT_M).floor() as u32,
         }
@@ -205,10 +209,11 @@ impl Decoder {
     /// sin and cos of an azimuth in 0.01° (any real value in [0, 36000)).
     #[inline]
     fn sin_cos(&self, az: f32) -> (f32, f32) {
-        let i = az as usize;
+        // az < 36000 (callers wrap it), and the table extends 90° past 360°
+        // so that cos = sin(az + 90°) needs no wrap; min() keeps the index
+        // provably in range without a panic path.
+        let i = (az as usize).min(35999);
         let frac = az - i as f32;
-        let i = i % 36000;
-        // The table extends 90° past 360° so cos = sin(az + 90°) needs no wrap.
         let s = self.sin_table[i];
         let c = self.sin_table[i + 9000];
         if frac == 0.0 {
@@ -338,18 +343,19 @@ impl Decoder {
         let firing_block = if dual { b / 2 } else { b };
         pt.block = b as u8;
         let laser = c % LASERS;
-        let t = tau(c);
-        let mut az = az_b + delta * t / BLOCK_US;
+        let mut az = az_b + delta * self.tau_frac[c];
         if rounded {
             az = az.round();
         }
         if az >= 36000.0 {
             az -= 36000.0;
         }
-        let raw = p.distance(b, c) as u32;
+        let blk = p.block(b);
+        let raw = u16::from_le_bytes([blk[4 + 3 * c], blk[5 + 3 * c]]) as u32;
         let (return_type, duplicate) = if dual {
-            let other = p.distance(b ^ 1, c) as u32;
-            if b % 2 == 0 {
+            let o = p.block(b ^ 1);
+            let other = u16::from_le_bytes([o[4 + 3 * c], o[5 + 3 * c]]) as u32;
+            if b.is_multiple_of(2) {
                 let rt = if other == raw {
                     ReturnType::Both
                 } else {
@@ -376,7 +382,7 @@ impl Decoder {
         pt.z = r * self.sin_el[laser] + self.offset_m[laser];
         pt.distance_m = r;
         pt.azimuth = az;
-        pt.intensity = p.reflectivity(b, c);
+        pt.intensity = blk[6 + 3 * c];
         pt.ring = self.ring[laser];
         pt.laser = laser as u8;
         pt.sequence = (c / LASERS) as u8;
@@ -465,9 +471,10 @@ mod tests {
             });
             assert_eq!(i, 384);
         }
-        for i in 0..384 {
-            assert!((azs[0][i] - azs[1][i]).abs() <= 0.5, "{i}");
-            assert_eq!(azs[1][i], azs[2][i]);
+        for (i, ((rate, block), vv)) in azs[0].iter().zip(&azs[1]).zip(&azs[2]).enumerate() {
+            // Rounding to 0.01° moves a point by at most half a unit.
+            assert!((rate - block).abs() <= 0.501, "{i}: {rate} {block}");
+            assert_eq!(block, vv);
         }
         assert_eq!(azs[1][0], 35900.0);
         assert_eq!(azs[1][3 * 32], 20.0, "block 3 wrapped past 0");

@@ -150,6 +150,15 @@ impl<'a> DataPacket<'a> {
         if a >= 36000 { a - 36000 } else { a }
     }
 
+    /// The 100 bytes of block `b` (< 12), for loops that index channels.
+    #[inline]
+    pub fn block(&self, b: usize) -> &'a [u8; BLOCK_LEN] {
+        let start = b * BLOCK_LEN;
+        self.bytes[start..start + BLOCK_LEN]
+            .try_into()
+            .unwrap_or(&[0; BLOCK_LEN])
+    }
+
     /// Raw distance (2 mm units) of block `b`, channel `c` (< 32).
     #[inline]
     pub fn distance(&self, b: usize, c: usize) -> u16 {

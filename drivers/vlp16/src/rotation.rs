@@ -273,6 +273,9 @@ impl Assembler {
         }
         self.current.packets += 1;
         let base = self.packet_base;
+        // Time of this packet's timestamp after the rotation's first firing;
+        // recomputed only when a cut moves the origin.
+        let mut packet_offset = us_between(self.t0.0, ts) as f32 - self.t0.1;
         decoder.decode(p, |pt| {
             let firing_block = if dual { pt.block / 2 } else { pt.block } as u64;
             let g = base + firing_block * 2 + pt.sequence as u64;
@@ -289,15 +292,12 @@ impl Assembler {
                     self.finish(on_rotation);
                     self.start_rotation(g, ts, pt.time_offset_us, host_ns, true);
                     self.current.packets = 1;
+                    packet_offset = -pt.time_offset_us;
                 }
                 self.last_rel = Some(rel);
             }
             let col = (g - self.rotation_start) as usize;
-            self.store(
-                col,
-                us_between(self.t0.0, ts) as f32 + pt.time_offset_us - self.t0.1,
-                pt,
-            );
+            self.store(col, packet_offset + pt.time_offset_us, pt);
         });
     }
 
@@ -319,7 +319,7 @@ impl Assembler {
             }
             return;
         }
-        if col >= r.columns {
+        if pt.laser == 0 && col >= r.columns {
             r.columns = col + 1;
             r.column_azimuth[col] = pt.azimuth;
         }
@@ -329,7 +329,10 @@ impl Assembler {
         // The second distinct return of a dual pair (odd block) goes to slot 1.
         let slot = usize::from(pt.block % 2 == 1 && pt.return_type == ReturnType::Strongest as u8);
         let i = (col * LASERS + pt.ring as usize) * SLOTS + slot;
-        r.cells[i] = Cell {
+        let Some(cell) = r.cells.get_mut(i) else {
+            return;
+        };
+        *cell = Cell {
             x: pt.x,
             y: pt.y,
             z: pt.z,
