@@ -27,6 +27,97 @@ pub struct Config {
     pub tracker: TrackerConfig,
     /// Low-level monitors (deliverable section 3.1).
     pub monitors: MonitorsConfig,
+    /// The Velodyne VLP-16.
+    pub lidar: LidarConfig,
+}
+
+/// Where LiDAR packets come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LidarSource {
+    /// Live UDP from the sensor.
+    Udp,
+    /// A pcap/pcapng recording replayed in process.
+    Pcap,
+}
+
+/// `[lidar]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LidarConfig {
+    /// Off on machines without the sensor.
+    pub enabled: bool,
+    /// `udp` (live) or `pcap` (replay `pcap_path`).
+    pub source: LidarSource,
+    /// Local address for the UDP sockets (0.0.0.0: the sensor broadcasts).
+    pub bind: String,
+    /// Data packet port.
+    pub data_port: u16,
+    /// Position packet port (0: do not listen).
+    pub position_port: u16,
+    /// Requested kernel receive buffer; the granted size is in health.
+    pub rcvbuf_bytes: usize,
+    /// Multicast group to join, if the sensor is set to one.
+    pub multicast_group: Option<String>,
+    /// Local interface address for the join (unset: chosen by route).
+    pub multicast_interface: Option<String>,
+    /// Accept packets only from this sensor address.
+    pub source_filter: Option<String>,
+    /// Recording to replay when `source = "pcap"`.
+    pub pcap_path: Option<PathBuf>,
+    /// Replay speed factor (1.0 = recorded pacing).
+    pub replay_rate: f64,
+    /// Start the recording again at its end.
+    pub replay_loop: bool,
+    /// `vlp16` or `vlp16-hires`; overrides the packet's product id.
+    pub model: vlp16::Model,
+    /// `ros` (x forward) or `velodyne` (y forward).
+    pub frame: vlp16::Frame,
+    /// Add the per-laser vertical offsets to z.
+    pub vertical_offset: bool,
+    /// Returns closer than this are dropped (the robot itself).
+    pub min_range_m: f32,
+    /// Returns farther than this are dropped.
+    pub max_range_m: f32,
+    /// Azimuth where rotations are cut.
+    pub cut_angle_deg: f64,
+    /// Configured motor speed; sets the expected rotation rate in health.
+    pub rpm: f64,
+    /// No packet for this long: `sensor_lost`.
+    pub timeout_ms: u64,
+    /// Record raw packets as pcap here (one file per start, rotated by size).
+    pub record_dir: Option<PathBuf>,
+    /// Rotate recordings beyond this size.
+    pub record_max_bytes: u64,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        LidarConfig {
+            enabled: false,
+            source: LidarSource::Udp,
+            bind: "0.0.0.0".into(),
+            data_port: 2368,
+            position_port: 8308,
+            rcvbuf_bytes: 4 << 20,
+            multicast_group: None,
+            multicast_interface: None,
+            source_filter: None,
+            pcap_path: None,
+            replay_rate: 1.0,
+            replay_loop: true,
+            model: vlp16::Model::Vlp16,
+            frame: vlp16::Frame::Ros,
+            vertical_offset: true,
+            min_range_m: 0.3,
+            max_range_m: 100.0,
+            cut_angle_deg: 0.0,
+            rpm: 600.0,
+            timeout_ms: 1000,
+            record_dir: None,
+            record_max_bytes: 256 << 20,
+        }
+    }
 }
 
 /// `[robot]`

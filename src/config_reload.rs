@@ -18,6 +18,16 @@ pub const RESTART_ONLY: &[&str] = &[
     "feed.bind",
     "feed.max_clients",
     "hazard_log",
+    "lidar.source",
+    "lidar.bind",
+    "lidar.data_port",
+    "lidar.position_port",
+    "lidar.rcvbuf_bytes",
+    "lidar.multicast_group",
+    "lidar.multicast_interface",
+    "lidar.source_filter",
+    "lidar.pcap_path",
+    "lidar.record_dir",
 ];
 
 /// Whether a dotted key (or a key below it) is restart-only.
@@ -85,8 +95,12 @@ fn carry_over_restart_only(running: &Config, new: &Config) -> Config {
         for s in parents {
             cur = cur.and_then(|c| c.get_mut(*s));
         }
-        if let (Some(table), Some(val)) = (cur.and_then(|c| c.as_table_mut()), old_val) {
-            table.insert((*leaf).to_string(), val);
+        if let Some(table) = cur.and_then(|c| c.as_table_mut()) {
+            match old_val {
+                Some(val) => table.insert((*leaf).to_string(), val),
+                // Unset while running (an Option key): stays unset.
+                None => table.remove(*leaf),
+            };
         }
     }
     new_v.try_into().unwrap_or_else(|_| new.clone())

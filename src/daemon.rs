@@ -121,6 +121,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
         }
     });
     sup.spawn("health", ComponentKind::Task, health_task);
+    sup.spawn("lidar", ComponentKind::Sensor, crate::lidar::run);
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

@@ -14,6 +14,7 @@ pub mod hazard;
 pub mod hazlog;
 pub mod health;
 pub mod hub;
+pub mod lidar;
 pub mod monitors;
 pub mod offline;
 pub mod pcd;

@@ -256,3 +256,32 @@ async fn replay_udp_command_sends_at_recorded_pacing() {
         t0.elapsed()
     );
 }
+
+#[tokio::test]
+async fn multicast_join_receives_group_traffic_on_loopback() {
+    let group = Ipv4Addr::new(239, 255, 76, 67);
+    let mut src = UdpSource::bind(UdpConfig {
+        bind: IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+        data_port: 0,
+        position_port: None,
+        multicast_group: Some(group),
+        multicast_interface: Ipv4Addr::LOCALHOST,
+        ..Default::default()
+    })
+    .unwrap();
+    let port = src.data_addr().unwrap().port();
+    // The sender keeps the traffic on loopback.
+    let tx = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::DGRAM, None).unwrap();
+    tx.set_multicast_if_v4(&Ipv4Addr::LOCALHOST).unwrap();
+    tx.set_multicast_loop_v4(true).unwrap();
+    let pkt = vlp16::PacketEncoder::default();
+    tx.send_to(
+        pkt.bytes(),
+        &std::net::SocketAddr::from((group, port)).into(),
+    )
+    .unwrap();
+    match src.recv(Duration::from_secs(2)).await.unwrap() {
+        Received::Data { payload, .. } => assert_eq!(payload, pkt.bytes()),
+        other => panic!("{other:?}"),
+    }
+}

@@ -82,6 +82,10 @@ pub struct RotationStamp {
     pub device_us_past_hour: u32,
     /// Host receive time of the first packet, ns since the Unix epoch.
     pub host_ns: i64,
+    /// Device time of the first firing, ns since the Unix epoch: the hour
+    /// resolved against the host clock, or against GPS time once
+    /// [`Assembler::set_reference_offset_ns`] is given one (PPS locked).
+    pub device_ns: i64,
 }
 
 /// An organized cloud, preallocated once and reused.
@@ -220,6 +224,7 @@ pub struct Assembler {
     /// Device time of the rotation's first firing: packet timestamp and
     /// offset inside that packet.
     t0: (u32, f32),
+    reference_offset_ns: i64,
     stats: AssemblyStats,
     next_seq: u64,
 }
@@ -238,9 +243,17 @@ impl Assembler {
             packet_base: 0,
             rotation_start: 0,
             t0: (0, 0.0),
+            reference_offset_ns: 0,
             stats: AssemblyStats::default(),
             next_seq: 0,
         }
+    }
+
+    /// The offset from the host clock to the time reference used to
+    /// resolve the device's hour (e.g. NMEA time − host time while PPS is
+    /// locked); 0 resolves against the host clock.
+    pub fn set_reference_offset_ns(&mut self, offset_ns: i64) {
+        self.reference_offset_ns = offset_ns;
     }
 
     /// Totals since start.
@@ -304,9 +317,14 @@ impl Assembler {
     fn start_rotation(&mut self, g: u64, ts: u32, offset_us: f32, host_ns: i64, at_cut: bool) {
         self.rotation_start = g;
         self.t0 = (ts, offset_us);
+        let device_us_past_hour = ((ts as u64 + offset_us as u64) % 3_600_000_000) as u32;
         self.current.stamp = RotationStamp {
-            device_us_past_hour: ts.wrapping_add(offset_us as u32) % 3_600_000_000,
+            device_us_past_hour,
             host_ns,
+            device_ns: crate::time::resolve(
+                device_us_past_hour,
+                host_ns + self.reference_offset_ns,
+            ),
         };
         self.current.started_at_cut = at_cut;
     }
@@ -391,4 +409,102 @@ pub fn lost_between(prev: u32, ts: u32, dual: bool) -> u32 {
         return 0;
     }
     ((d / period).round() as u32).saturating_sub(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::packet::PacketEncoder;
+    use crate::{DecoderConfig, ReturnMode};
+
+    /// Single-return packets at 600 rpm starting at `az0` and `ts0`.
+    fn stream(n: usize, az0: u32, ts0: u64, skip: &[usize]) -> Vec<[u8; 1206]> {
+        (0..n)
+            .filter(|i| !skip.contains(i))
+            .map(|i| {
+                let mut e = PacketEncoder::new(ReturnMode::Strongest, 0x22);
+                for b in 0..12 {
+                    e.set_azimuth(b, ((az0 + i as u32 * 480 + b as u32 * 40) % 36000) as u16);
+                    for c in 0..32 {
+                        e.set_channel(b, c, 2500, 1);
+                    }
+                }
+                e.set_timestamp(((ts0 + i as u64 * 1327) % 3_600_000_000) as u32);
+                *e.bytes()
+            })
+            .collect()
+    }
+
+    /// (points, complete, lost packets, stamp, columns) of a rotation.
+    type Summary = (usize, bool, u32, RotationStamp, usize);
+
+    fn run(pkts: &[[u8; 1206]], host_ns: i64) -> (Vec<Summary>, AssemblyStats) {
+        let d = Decoder::new(DecoderConfig::default());
+        let mut a = Assembler::new(AssemblerConfig::default());
+        let mut out = vec![];
+        for p in pkts {
+            let p = DataPacket::parse(p).unwrap();
+            a.push(&d, &p, host_ns, &mut |r| {
+                out.push((r.points(), r.complete, r.lost_packets, r.stamp, r.columns()))
+            });
+        }
+        (out, a.stats())
+    }
+
+    #[test]
+    fn rotations_cut_at_zero_with_organized_columns() {
+        let (rots, stats) = run(&stream(76 * 3, 18000, 0, &[]), 0);
+        assert_eq!(stats.lost_packets, 0);
+        assert_eq!(rots.len(), 3, "partial first + 2 full cuts at 0°");
+        assert!(!rots[0].1 && rots[1].1 && rots[2].1);
+        // A full rotation at 600 rpm: 36000 / 20 per sequence = 1800 columns.
+        assert_eq!(rots[1].4, 1800);
+        assert_eq!(rots[1].0, 1800 * 16);
+    }
+
+    #[test]
+    fn loss_is_counted_and_marks_the_rotation_incomplete() {
+        let (rots, stats) = run(&stream(760 * 3, 18000, 0, &[1000, 1001, 1002]), 0);
+        assert_eq!(stats.lost_packets, 3);
+        let lossy: Vec<_> = rots.iter().filter(|r| r.2 > 0).collect();
+        assert_eq!(lossy.len(), 1);
+        assert_eq!(lossy[0].2, 3);
+        assert!(!lossy[0].1, "incomplete");
+        assert_eq!(
+            lossy[0].4, 1800,
+            "columns keep their azimuth across the gap"
+        );
+        assert_eq!(lossy[0].0, (1800 - 3 * 24) * 16);
+    }
+
+    #[test]
+    fn hour_rollover_is_not_loss_and_device_time_is_continuous() {
+        // Start 1 s before the top of the hour; host clock at 10:59:59.
+        let hour = 3_600_000_000_000i64;
+        let host = 10 * hour + hour - 1_000_000_000;
+        let (rots, stats) = run(&stream(760 * 3, 18000, 3_599_000_000, &[]), host);
+        assert_eq!(stats.lost_packets, 0);
+        let t: Vec<i64> = rots.iter().map(|r| r.3.device_ns).collect();
+        assert!(t.windows(2).all(|w| w[1] > w[0]), "{t:?}");
+        assert!(
+            rots.iter().any(|r| r.3.device_ns >= 11 * hour),
+            "crossed into the next hour"
+        );
+        for w in t.windows(2).skip(1) {
+            assert!(
+                (w[1] - w[0] - 100_000_000).abs() < 1_000_000,
+                "100 ms per rotation: {}",
+                w[1] - w[0]
+            );
+        }
+    }
+
+    #[test]
+    fn lost_between_handles_periods_and_rollover() {
+        assert_eq!(lost_between(0, 1327, false), 0);
+        assert_eq!(lost_between(0, 1328 * 4, false), 3);
+        assert_eq!(lost_between(0, 664, true), 0);
+        assert_eq!(lost_between(0, 664 * 3, true), 2);
+        assert_eq!(lost_between(3_599_999_000, 327, false), 0);
+    }
 }

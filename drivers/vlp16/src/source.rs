@@ -31,6 +31,9 @@ pub struct UdpConfig {
     pub rcvbuf_bytes: usize,
     /// Multicast group to join, if the sensor sends to one.
     pub multicast_group: Option<Ipv4Addr>,
+    /// Local interface address for the multicast join (unspecified: the
+    /// kernel's choice by route).
+    pub multicast_interface: Ipv4Addr,
     /// Accept datagrams only from this sender address.
     pub source_filter: Option<IpAddr>,
 }
@@ -43,6 +46,7 @@ impl Default for UdpConfig {
             position_port: Some(POSITION_PORT),
             rcvbuf_bytes: 4 << 20,
             multicast_group: None,
+            multicast_interface: Ipv4Addr::UNSPECIFIED,
             source_filter: None,
         }
     }
@@ -92,11 +96,7 @@ fn udp_socket(addr: SocketAddr, cfg: &UdpConfig) -> io::Result<(UdpSocket, usize
     let granted = s.recv_buffer_size().unwrap_or(0);
     s.bind(&addr.into())?;
     if let Some(group) = cfg.multicast_group {
-        let iface = match cfg.bind {
-            IpAddr::V4(a) => a,
-            IpAddr::V6(_) => Ipv4Addr::UNSPECIFIED,
-        };
-        s.join_multicast_v4(&group, &iface)?;
+        s.join_multicast_v4(&group, &cfg.multicast_interface)?;
     }
     s.set_nonblocking(true)?;
     Ok((UdpSocket::from_std(s.into())?, granted))
