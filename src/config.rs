@@ -29,6 +29,48 @@ pub struct Config {
     pub monitors: MonitorsConfig,
     /// The Velodyne VLP-16.
     pub lidar: LidarConfig,
+    /// The MPR radar.
+    pub radar: RadarConfig,
+}
+
+/// `[radar]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadarConfig {
+    /// Off on machines without the radar.
+    pub enabled: bool,
+    /// Serial device; a `/dev/serial/by-id/...` path survives re-plugging.
+    pub device: PathBuf,
+    /// Baud rate.
+    pub baud: u32,
+    /// Largest frame payload accepted.
+    pub max_frame_bytes: usize,
+    /// No sweep for this long: `sensor_lost`.
+    pub timeout_ms: u64,
+    /// Expected sweeps per second (health).
+    pub sweep_rate_hz: f64,
+    /// A return must be at least this strong.
+    pub threshold_db: f32,
+    /// Closer bins are ignored.
+    pub min_range_m: f32,
+    /// Farther bins are ignored.
+    pub max_range_m: f32,
+}
+
+impl Default for RadarConfig {
+    fn default() -> Self {
+        RadarConfig {
+            enabled: false,
+            device: PathBuf::from("/dev/serial/by-id/usb-FHR_MPR-if00"),
+            baud: 921_600,
+            max_frame_bytes: 1 << 20,
+            timeout_ms: 1500,
+            sweep_rate_hz: 2.5,
+            threshold_db: 20.0,
+            min_range_m: 0.2,
+            max_range_m: 15.0,
+        }
+    }
 }
 
 /// Where LiDAR packets come from.

@@ -28,6 +28,9 @@ pub const RESTART_ONLY: &[&str] = &[
     "lidar.source_filter",
     "lidar.pcap_path",
     "lidar.record_dir",
+    "radar.device",
+    "radar.baud",
+    "radar.max_frame_bytes",
 ];
 
 /// Whether a dotted key (or a key below it) is restart-only.

@@ -122,6 +122,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     });
     sup.spawn("health", ComponentKind::Task, health_task);
     sup.spawn("lidar", ComponentKind::Sensor, crate::lidar::run);
+    sup.spawn("radar", ComponentKind::Sensor, crate::radar::run);
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

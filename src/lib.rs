@@ -18,5 +18,6 @@ pub mod lidar;
 pub mod monitors;
 pub mod offline;
 pub mod pcd;
+pub mod radar;
 pub mod supervisor;
 pub mod tracker;

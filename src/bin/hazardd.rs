@@ -49,6 +49,8 @@ enum Command {
     DefaultConfig,
     /// Decode a VLP-16 pcap/pcapng: one file per rotation, JSON summary on stdout.
     Decode(DecodeArgs),
+    /// Print decoded MPR radar frames as JSON lines, then a summary.
+    RadarDump(RadarDumpArgs),
     /// Send a capture's VLP-16 packets to a UDP port at recorded pacing.
     ReplayUdp {
         /// The capture.
@@ -64,6 +66,21 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         rate: f64,
     },
+}
+
+#[derive(clap::Args)]
+struct RadarDumpArgs {
+    /// A serial device (e.g. /dev/serial/by-id/...) or a file of raw bytes.
+    path: PathBuf,
+    /// Baud rate of a serial device.
+    #[arg(long, default_value_t = 921_600)]
+    baud: u32,
+    /// Stop after this many seconds (devices only).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Stop after this many frames (devices only).
+    #[arg(long)]
+    frames: Option<u64>,
 }
 
 #[derive(clap::Args)]
@@ -226,6 +243,36 @@ fn main() -> ExitCode {
                 &a.file,
                 &decode_options(&a),
             ))
+        }
+        Command::RadarDump(a) => {
+            let mut out = std::io::stdout().lock();
+            let is_file = std::fs::metadata(&a.path)
+                .map(|m| m.is_file())
+                .unwrap_or(false);
+            let r = if is_file {
+                hazardd::offline::radar_dump::dump_file(&a.path, &mut out)
+            } else {
+                match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt.block_on(hazardd::offline::radar_dump::dump_device(
+                        &a.path,
+                        a.baud,
+                        a.duration_s.map(Duration::from_secs_f64),
+                        a.frames,
+                        &mut out,
+                    )),
+                    Err(e) => Err(e.into()),
+                }
+            };
+            match r {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("hazardd: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
         }
         Command::ReplayUdp {
             file,

@@ -1,3 +1,4 @@
 //! Offline subcommands over recordings (pcap, PCD, PGM files).
 
 pub mod decode;
+pub mod radar_dump;
