@@ -49,6 +49,24 @@ enum Command {
     DefaultConfig,
     /// Decode a VLP-16 pcap/pcapng: one file per rotation, JSON summary on stdout.
     Decode(DecodeArgs),
+    /// Grab radiometric frames from a thermal camera as PGM (centi-kelvin).
+    ThermalGrab {
+        /// `gige:ADDR` (e.g. gige:192.168.2.10) or `v4l2:/dev/videoN`.
+        #[arg(long)]
+        camera: String,
+        /// Frames to receive.
+        #[arg(long, default_value_t = 10)]
+        frames: u64,
+        /// Image width (the A655sc: 640).
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// Image height (the A655sc: 480; 483 adds its metadata rows, cropped).
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        /// Directory for the PGM files.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print decoded MPR radar frames as JSON lines, then a summary.
     RadarDump(RadarDumpArgs),
     /// Send a capture's VLP-16 packets to a UDP port at recorded pacing.
@@ -243,6 +261,57 @@ fn main() -> ExitCode {
                 &a.file,
                 &decode_options(&a),
             ))
+        }
+        Command::ThermalGrab {
+            camera,
+            frames,
+            width,
+            height,
+            out,
+        } => {
+            let rt = match tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    eprintln!("hazardd: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let r = if let Some(addr) = camera.strip_prefix("gige:") {
+                let addr = if addr.contains(':') {
+                    addr.to_string()
+                } else {
+                    format!("{addr}:3956")
+                };
+                match addr.parse() {
+                    Ok(a) => rt.block_on(hazardd::offline::thermal_grab::grab_gige(
+                        a, frames, width, height, &out,
+                    )),
+                    Err(e) => Err(anyhow::anyhow!("--camera {camera}: {e}")),
+                }
+            } else if let Some(dev) = camera.strip_prefix("v4l2:") {
+                #[cfg(feature = "v4l2")]
+                let r = hazardd::offline::thermal_grab::grab_v4l2(
+                    std::path::Path::new(dev),
+                    frames,
+                    width,
+                    height,
+                    &out,
+                );
+                #[cfg(not(feature = "v4l2"))]
+                let r = Err(anyhow::anyhow!(
+                    "{dev}: this hazardd was built without the v4l2 feature (cargo build --features v4l2)"
+                ));
+                r
+            } else {
+                Err(anyhow::anyhow!(
+                    "--camera must be gige:ADDR or v4l2:/dev/videoN, not `{camera}`"
+                ))
+            };
+            print_json(r)
         }
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();

@@ -2,3 +2,4 @@
 
 pub mod decode;
 pub mod radar_dump;
+pub mod thermal_grab;

@@ -287,7 +287,7 @@ impl Camera {
 
     async fn read_access(&self, r: &RegAccess) -> Result<Vec<u8>, GigeError> {
         let mut g = self.gvcp.lock().await;
-        if r.len == 4 && r.addr % 4 == 0 && r.big_endian {
+        if r.len == 4 && r.addr.is_multiple_of(4) && r.big_endian {
             Ok(g.read_reg(r.addr as u32).await?.to_be_bytes().to_vec())
         } else {
             g.read_mem(r.addr as u32, r.len as usize).await
@@ -298,7 +298,7 @@ impl Camera {
         let mut g = self.gvcp.lock().await;
         // WRITEREG carries big-endian words: use it for aligned big-endian
         // registers, WRITEMEM (raw bytes) for anything else.
-        if bytes.len() == 4 && r.addr % 4 == 0 && r.big_endian {
+        if bytes.len() == 4 && r.addr.is_multiple_of(4) && r.big_endian {
             let v = u32::from_be_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
             g.write_reg(r.addr as u32, v).await
         } else {

@@ -99,7 +99,7 @@ impl ThermalFrame {
             return None;
         }
         let k = self.kelvin[(y * self.width + x) as usize];
-        (k > 0.0).then(|| k - 273.15)
+        (k > 0.0).then_some(k - 273.15)
     }
 
     /// (min, max, mean) in °C over live pixels.

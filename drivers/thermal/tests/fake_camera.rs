@@ -6,13 +6,13 @@ mod support;
 
 use std::net::SocketAddr;
 use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use thermal::client::{Camera, GigeError, discover};
 use thermal::{PixelUnit, ThermalFrame};
 
-static ONE_CAMERA: Mutex<()> = Mutex::new(());
+/// Runtime-agnostic, so each test's own runtime can wait on it.
+static ONE_CAMERA: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 const CAM: &str = "127.0.0.1:3956";
 
@@ -60,13 +60,13 @@ async fn configure(cam: &Camera, w: i64, h: i64) {
     assert_eq!(cam.get_enum("PixelFormat").await.unwrap(), "Mono16");
 }
 
-fn lock() -> std::sync::MutexGuard<'static, ()> {
-    ONE_CAMERA.lock().unwrap_or_else(|p| p.into_inner())
+async fn lock() -> tokio::sync::MutexGuard<'static, ()> {
+    ONE_CAMERA.lock().await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn discovery_control_mono16_stream_and_the_documented_pattern() {
-    let _g = lock();
+    let _g = lock().await;
     let Some(_fake) = start_fake(&[]).await else {
         return;
     };
@@ -124,7 +124,7 @@ async fn discovery_control_mono16_stream_and_the_documented_pattern() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn packet_loss_gives_incomplete_frames_and_the_stream_goes_on() {
-    let _g = lock();
+    let _g = lock().await;
     let Some(_fake) = start_fake(&["-r", "20"]).await else {
         return;
     };
@@ -156,7 +156,7 @@ async fn packet_loss_gives_incomplete_frames_and_the_stream_goes_on() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_client_is_refused_until_the_first_goes_silent() {
-    let _g = lock();
+    let _g = lock().await;
     let Some(_fake) = start_fake(&[]).await else {
         return;
     };
@@ -181,7 +181,7 @@ async fn a_second_client_is_refused_until_the_first_goes_silent() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_real_thermal_frame_served_by_the_fake_camera_arrives_bit_identical() {
-    let _g = lock();
+    let _g = lock().await;
     let Some(pgm) = support::real_file("thermal/sc660_heron_gpl_centikelvin.pgm") else {
         return;
     };
