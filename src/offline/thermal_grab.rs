@@ -99,6 +99,12 @@ async fn grab_with(
             continue;
         };
         s.frames += 1;
+        // Trust the leader's pixel format over the PixelFormat register.
+        anyhow::ensure!(
+            f.leader.pixel_format == thermal::gvsp::MONO16,
+            "the camera streams pixel format {:#010x}, not Mono16",
+            f.leader.pixel_format
+        );
         if !f.complete {
             s.incomplete_frames += 1;
             continue;

@@ -95,13 +95,26 @@ impl GvcpClient {
 
     /// Sends the command in `self.tx` and returns the ack payload.
     async fn transact(&mut self, req_id: u16) -> Result<Vec<u8>, GigeError> {
+        // An ICMP "port unreachable" (nobody at the camera's address) is
+        // the same as no answer: retry, then time out.
+        let refused = |e: &std::io::Error| e.kind() == std::io::ErrorKind::ConnectionRefused;
         for _ in 0..self.retries.max(1) {
-            self.sock.send(&self.tx).await?;
+            match self.sock.send(&self.tx).await {
+                Err(e) if refused(&e) => {
+                    tokio::time::sleep(self.timeout).await;
+                    continue;
+                }
+                r => r?,
+            };
             let mut deadline = tokio::time::Instant::now() + self.timeout;
             loop {
                 let n = match tokio::time::timeout_at(deadline, self.sock.recv(&mut self.rx)).await
                 {
                     Err(_) => break,
+                    Ok(Err(e)) if refused(&e) => {
+                        tokio::time::sleep_until(deadline).await;
+                        break;
+                    }
                     Ok(r) => r?,
                 };
                 let Some(ack) = gvcp::parse_ack(&self.rx[..n]) else {
@@ -201,6 +214,8 @@ pub struct Camera {
     gvcp: Arc<Mutex<GvcpClient>>,
     /// The device description.
     pub genapi: GenApi,
+    /// The GenICam XML as fetched from the camera.
+    pub xml: String,
     /// Identity.
     pub info: DeviceInfo,
     /// GVCP capability bits.
@@ -246,6 +261,7 @@ impl Camera {
                 .to_string()
         };
         let genapi = GenApi::parse(&xml)?;
+        let xml_text = xml;
         let gvcp = Arc::new(Mutex::new(c));
         let control_lost = Arc::new(AtomicBool::new(false));
         // Heartbeat at a third of the timeout: two can be lost in a row.
@@ -272,6 +288,7 @@ impl Camera {
         Ok(Camera {
             gvcp,
             genapi,
+            xml: xml_text,
             info,
             capabilities,
             heartbeat_timeout_ms,
@@ -513,5 +530,53 @@ impl GvspStream {
                 None => {}
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-shot GVCP responder: ignores the first request (a lost
+    /// datagram), answers the retry with PENDING_ACK, then with the ack.
+    #[tokio::test]
+    async fn retries_and_pending_ack() {
+        let dev = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let addr = dev.local_addr().unwrap();
+        let server = tokio::spawn(async move {
+            let mut b = [0u8; 600];
+            let (_, _) = dev.recv_from(&mut b).await.unwrap(); // dropped
+            let (n, peer) = dev.recv_from(&mut b).await.unwrap();
+            assert_eq!(n, 12, "READREG of one address");
+            let id = [b[6], b[7]];
+            let pending = [0, 0, 0x00, 0x89, 0, 4, id[0], id[1], 0, 0, 0x01, 0xF4]; // 500 ms more
+            dev.send_to(&pending, peer).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            let ack = [0, 0, 0x00, 0x81, 0, 4, id[0], id[1], 0x12, 0x34, 0x56, 0x78];
+            dev.send_to(&ack, peer).await.unwrap();
+            // A refusal for the next request.
+            let (_, peer) = dev.recv_from(&mut b).await.unwrap();
+            let id = [b[6], b[7]];
+            let denied = [0x80, 0x06, 0x00, 0x83, 0, 4, id[0], id[1], 0, 0, 0, 0];
+            dev.send_to(&denied, peer).await.unwrap();
+        });
+        let mut c = GvcpClient::connect(addr).await.unwrap();
+        c.timeout = Duration::from_millis(200);
+        assert_eq!(
+            c.read_reg(0x0A00).await.unwrap(),
+            0x1234_5678,
+            "PENDING_ACK extended the wait past 200 ms"
+        );
+        assert!(matches!(
+            c.write_reg(0x0A00, 2).await,
+            Err(GigeError::Status(Status::AccessDenied))
+        ));
+        server.await.unwrap();
+        c.retries = 2;
+        let r = c.read_reg(0).await;
+        assert!(
+            matches!(r, Err(GigeError::Timeout(_))),
+            "nobody answers any more: {r:?}"
+        );
     }
 }

@@ -481,6 +481,22 @@ mod tests {
     }
 
     #[test]
+    fn extended_id_headers() {
+        let mut p = vec![0, 0, 0, 0, 0x80 | 3, 0, 0, 0];
+        p.extend_from_slice(&0x1_0000_0002u64.to_be_bytes());
+        p.extend_from_slice(&7u32.to_be_bytes());
+        p.extend_from_slice(&[9, 9]);
+        let (h, body) = parse(&p).unwrap();
+        assert!(h.extended);
+        assert_eq!(
+            (h.block_id, h.packet_id, h.kind),
+            (0x1_0000_0002, 7, Kind::Payload)
+        );
+        assert_eq!(body, &[9, 9]);
+        assert!(parse(&p[..19]).is_none());
+    }
+
+    #[test]
     fn held_frames_complete_when_resent_packets_arrive() {
         let mut r = Reassembler::new(1364, 64 * 64 * 2);
         r.set_hold(true);

@@ -176,7 +176,63 @@ async fn a_second_client_is_refused_until_the_first_goes_silent() {
     let second = Camera::open(addr)
         .await
         .expect("control after the heartbeat timeout");
+    // A clean close releases the privilege at once.
     second.close().await.unwrap();
+    let third = Camera::open(addr)
+        .await
+        .expect("control right after a release");
+    third.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ir_format_is_resolved_from_the_cameras_own_xml() {
+    let _g = lock().await;
+    // Take the fake's XML and add the FLIR features on its spare memory, as
+    // an A655sc's XML would have them; the fake then serves that XML.
+    let xml = {
+        let Some(_fake) = start_fake(&[]).await else {
+            return;
+        };
+        let cam = Camera::open(CAM.parse().unwrap()).await.unwrap();
+        let x = cam.xml.clone();
+        cam.close().await.unwrap();
+        x
+    };
+    assert!(!xml.contains("IRFormat"));
+    let extra = r#"
+  <Enumeration Name="IRFormat" NameSpace="Custom">
+    <EnumEntry Name="Radiometric"><Value>0</Value></EnumEntry>
+    <EnumEntry Name="TemperatureLinear100mK"><Value>1</Value></EnumEntry>
+    <EnumEntry Name="TemperatureLinear10mK"><Value>2</Value></EnumEntry>
+    <pValue>IRFormatReg</pValue>
+  </Enumeration>
+  <IntReg Name="IRFormatReg" NameSpace="Custom">
+    <Address>0x8000</Address><Length>4</Length><AccessMode>RW</AccessMode>
+    <pPort>Device</pPort><Sign>Unsigned</Sign><Endianess>BigEndian</Endianess>
+  </IntReg>
+</RegisterDescription>"#;
+    let custom = xml.replacen("</RegisterDescription>", extra, 1);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("a655sc-like.xml");
+    std::fs::write(&path, custom).unwrap();
+    let Some(_fake) = start_fake(&["-g", path.to_str().unwrap()]).await else {
+        return;
+    };
+    let cam = Camera::open(CAM.parse().unwrap()).await.unwrap();
+    assert!(cam.genapi.has("IRFormat"));
+    cam.set_enum("IRFormat", "TemperatureLinear10mK")
+        .await
+        .unwrap();
+    assert_eq!(
+        cam.get_enum("IRFormat").await.unwrap(),
+        "TemperatureLinear10mK"
+    );
+    cam.set_enum("IRFormat", "TemperatureLinear100mK")
+        .await
+        .unwrap();
+    assert_eq!(cam.get_int("IRFormat").await.unwrap(), 1);
+    assert!(cam.set_enum("IRFormat", "Celsius").await.is_err());
+    cam.close().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
