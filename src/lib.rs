@@ -19,5 +19,6 @@ pub mod monitors;
 pub mod offline;
 pub mod pcd;
 pub mod radar;
+pub mod sim;
 pub mod supervisor;
 pub mod tracker;

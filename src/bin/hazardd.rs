@@ -49,6 +49,21 @@ enum Command {
     DefaultConfig,
     /// Decode a VLP-16 pcap/pcapng: one file per rotation, JSON summary on stdout.
     Decode(DecodeArgs),
+    /// Simulate a scenario at wire level: VLP-16 pcap, MPR byte stream,
+    /// thermal PGMs, poses and ground truth.
+    Sim {
+        /// The scenario (config/scenarios/*.toml).
+        scenario: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seconds to simulate (default: the scenario's).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
     /// Grab radiometric frames from a thermal camera as PGM (centi-kelvin).
     ThermalGrab {
         /// `gige:ADDR` (e.g. gige:192.168.2.10) or `v4l2:/dev/videoN`.
@@ -313,6 +328,18 @@ fn main() -> ExitCode {
             };
             print_json(r)
         }
+        Command::Sim {
+            scenario,
+            out,
+            duration_s,
+            seed,
+        } => print_json((|| {
+            let s = hazardd::sim::scenario::Scenario::load(&scenario)?;
+            let seed = seed.unwrap_or(s.seed);
+            let d = duration_s.unwrap_or(s.duration_s);
+            anyhow::ensure!(d > 0.0 && d.is_finite(), "--duration-s must be positive");
+            hazardd::sim::run(&s, seed, d, &out)
+        })()),
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();
             let is_file = std::fs::metadata(&a.path)

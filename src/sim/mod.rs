@@ -1,0 +1,143 @@
+//! The wire-level simulator: a scenario (config/scenarios/) rendered into
+//! exactly what the real sensors put on the wire — VLP-16 UDP packets, MPR
+//! serial frames, radiometric thermal frames — plus poses and ground truth,
+//! deterministic for a seed. Models: docs/simulator.md.
+
+pub mod scenario;
+pub mod scene;
+pub mod sensors;
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use bytes::BytesMut;
+use serde::Serialize;
+use serde_json::json;
+use vlp16::pcap::CaptureWriter;
+
+use scenario::Scenario;
+use sensors::{
+    LidarSim, RadarSim, RotationTruth, pose_at, position_packet, render_thermal, wifi_dbm,
+};
+
+/// What `hazardd sim` wrote.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed used.
+    pub seed: u64,
+    /// Simulated seconds.
+    pub duration_s: f64,
+    /// VLP-16 data packets.
+    pub lidar_packets: usize,
+    /// VLP-16 position packets.
+    pub position_packets: usize,
+    /// LiDAR rotations (partial first and last included).
+    pub rotations: usize,
+    /// MPR sweeps.
+    pub radar_sweeps: usize,
+    /// Thermal frames.
+    pub thermal_frames: usize,
+    /// Output files.
+    pub files: Vec<PathBuf>,
+}
+
+/// Simulates `duration_s` of every sensor into `out`.
+pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Result<SimSummary> {
+    std::fs::create_dir_all(out.join("thermal"))?;
+    let mut files = Vec::new();
+    // VLP-16: data packets every 1327.104 µs, position packets every 100 ms.
+    let pcap_path = out.join("lidar.pcap");
+    let mut pcap = CaptureWriter::create(&pcap_path, 1 << 40)?;
+    let sensor: SocketAddr = "192.168.1.201:2368".parse()?;
+    let epoch = Duration::from_secs(1_800_000_000);
+    let mut lidar = LidarSim::new(s, seed);
+    let n_packets = (duration_s * 1e6 / sensors::PACKET_US) as usize;
+    let mut pos = [0u8; 512];
+    let mut next_pos = 0.0;
+    let mut position_packets = 0;
+    for _ in 0..n_packets {
+        let (t, bytes) = lidar.next_packet();
+        pcap.write(epoch + Duration::from_secs_f64(t), sensor, 2368, bytes)?;
+        if t >= next_pos {
+            position_packet(t, &mut pos);
+            pcap.write(
+                epoch + Duration::from_secs_f64(t),
+                SocketAddr::new(sensor.ip(), 8308),
+                8308,
+                &pos,
+            )?;
+            position_packets += 1;
+            next_pos += 0.1;
+        }
+    }
+    pcap.close()?;
+    files.push(pcap_path);
+    // MPR: the byte stream of the serial line.
+    let mut radar = RadarSim::new(s, seed);
+    let sweeps = (duration_s * s.sensors.radar.sweep_rate_hz).floor() as usize;
+    let mut wire = BytesMut::new();
+    for k in 0..sweeps {
+        radar.sweep(k, &mut wire);
+    }
+    let radar_path = out.join("radar.bin");
+    std::fs::write(&radar_path, &wire)?;
+    files.push(radar_path);
+    // Thermal frames and their door rectangles.
+    let th = &s.sensors.thermal;
+    let n_frames = (duration_s * th.rate_hz).floor() as usize;
+    let mut frames = Vec::new();
+    for k in 0..n_frames {
+        let t = k as f64 / th.rate_hz;
+        let r = render_thermal(s, t);
+        let f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
+        let p = out.join("thermal").join(format!("frame_{k:05}.pgm"));
+        f.write_pgm(&p)?;
+        frames.push(json!({
+            "file": p.file_name().map(|n| n.to_string_lossy().to_string()),
+            "t_s": t,
+            "doors": r.doors.iter().map(|(n, c)| json!({"name": n, "corners": c})).collect::<Vec<_>>(),
+        }));
+        files.push(p);
+    }
+    // Poses (10 Hz) with the Wi-Fi level along the path.
+    let poses: Vec<_> = (0..=(duration_s * 10.0) as usize)
+        .map(|i| {
+            let p = pose_at(s, i as f64 * 0.1);
+            json!({"t_s": p.t, "x": p.x, "y": p.y, "yaw": p.yaw, "wifi_dbm": wifi_dbm(s, p.x, p.y)})
+        })
+        .collect();
+    let poses_path = out.join("poses.json");
+    std::fs::write(&poses_path, serde_json::to_string_pretty(&poses)?)?;
+    files.push(poses_path);
+    let rotations: &[RotationTruth] = &lidar.rotations;
+    let truth = json!({
+        "scenario": s.name,
+        "seed": seed,
+        "hot_targets": s.heat_sources.iter().map(|h| json!({
+            "name": h.name, "position": [h.center[0], h.center[1], h.height_m / 2.0], "temperature_c": h.temperature_c
+        })).collect::<Vec<_>>(),
+        "doors": s.doors.iter().map(|d| json!({
+            "name": d.name, "from": d.from, "to": d.to, "height_m": d.height_m, "top_c": d.top_c, "bottom_c": d.bottom_c
+        })).collect::<Vec<_>>(),
+        "fog": s.fog,
+        "rotations": rotations,
+        "thermal_frames": frames,
+    });
+    let truth_path = out.join("ground_truth.json");
+    std::fs::write(&truth_path, serde_json::to_string_pretty(&truth)?)?;
+    files.push(truth_path);
+    Ok(SimSummary {
+        scenario: s.name.clone(),
+        seed,
+        duration_s,
+        lidar_packets: n_packets,
+        position_packets,
+        rotations: rotations.len(),
+        radar_sweeps: sweeps,
+        thermal_frames: n_frames,
+        files,
+    })
+}

@@ -1,0 +1,440 @@
+//! Sensor models: what the VLP-16, the MPR and the thermal camera would put
+//! on the wire in the scenario (see docs/simulator.md for the models and
+//! their parameters).
+
+use bytes::BytesMut;
+use mpr::device::{DeviceEncoder, SweepGeometry, synth_amplitudes};
+use mpr::msg::Message;
+use vlp16::packet::{BLOCKS, CHANNELS, LASERS};
+use vlp16::{Model, PacketEncoder, ReturnMode};
+
+use super::scenario::{Mount, Scenario};
+use super::scene::Scene;
+
+/// Robot pose in the map frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pose {
+    /// Time, s.
+    pub t: f64,
+    /// Metres.
+    pub x: f64,
+    /// Metres.
+    pub y: f64,
+    /// Radians, counter-clockwise from the map's x axis.
+    pub yaw: f64,
+}
+
+/// The robot's pose at time `t`.
+pub fn pose_at(s: &Scenario, t: f64) -> Pose {
+    let r = &s.robot;
+    if let Some(c) = r.circle_center {
+        let rad = r.circle_radius_m.max(1e-6);
+        let a = r.speed_mps * t / rad;
+        // Counter-clockwise, facing along the tangent.
+        return Pose {
+            t,
+            x: c[0] + rad * a.cos(),
+            y: c[1] + rad * a.sin(),
+            yaw: a + std::f64::consts::FRAC_PI_2,
+        };
+    }
+    let w = &r.waypoints;
+    if w.len() < 2 || r.speed_mps <= 0.0 {
+        let p = w.first().copied().unwrap_or([0.0, 0.0]);
+        return Pose {
+            t,
+            x: p[0],
+            y: p[1],
+            yaw: 0.0,
+        };
+    }
+    let seg = |i: usize| (w[i], w[(i + 1) % w.len()]);
+    let len = |(a, b): ([f64; 2], [f64; 2])| ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    let total: f64 = (0..w.len()).map(|i| len(seg(i))).sum();
+    let mut d = (r.speed_mps * t) % total.max(1e-9);
+    for i in 0..w.len() {
+        let (a, b) = seg(i);
+        let l = len((a, b));
+        if d <= l || i == w.len() - 1 {
+            let f = if l > 0.0 { (d / l).min(1.0) } else { 0.0 };
+            return Pose {
+                t,
+                x: a[0] + f * (b[0] - a[0]),
+                y: a[1] + f * (b[1] - a[1]),
+                yaw: (b[1] - a[1]).atan2(b[0] - a[0]),
+            };
+        }
+        d -= l;
+    }
+    Pose {
+        t,
+        x: w[0][0],
+        y: w[0][1],
+        yaw: 0.0,
+    }
+}
+
+/// Sensor origin and yaw in the map frame.
+pub fn sensor_pose(p: &Pose, m: &Mount) -> ([f64; 3], f64) {
+    let (s, c) = p.yaw.sin_cos();
+    (
+        [p.x + c * m.x - s * m.y, p.y + s * m.x + c * m.y, m.z],
+        p.yaw + m.yaw_deg.to_radians(),
+    )
+}
+
+/// Ground truth of one LiDAR rotation (cut at 0°, block granularity, as
+/// the driver cuts).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RotationTruth {
+    /// Index of the first data packet.
+    pub first_packet: usize,
+    /// Time of the first packet, s.
+    pub t_s: f64,
+    /// Returns in the rotation.
+    pub returns: u64,
+    /// Type I returns: echoes from the aerosol, [packet, block, channel].
+    pub fog_returns: Vec<[u32; 3]>,
+    /// Type II: rays that would have hit something but got no echo.
+    pub type_ii: u64,
+    /// Rays that crossed fog before their target.
+    pub rays_in_fog: u64,
+    /// Expected Type I count from the model (sum of probabilities).
+    pub expected_type_i: f64,
+}
+
+/// Simulated VLP-16 stream.
+pub struct LidarSim<'a> {
+    s: &'a Scenario,
+    scene: Scene<'a>,
+    rng: fastrand::Rng,
+    enc: PacketEncoder,
+    elev: [(f64, f64); LASERS],
+    /// Packets emitted so far.
+    pub packets: usize,
+    /// Ground truth, one entry per rotation.
+    pub rotations: Vec<RotationTruth>,
+    last_block_az: Option<u16>,
+    fog: Vec<(f64, f64, f64)>,
+}
+
+/// Packet period, µs.
+pub const PACKET_US: f64 = vlp16::decode::PACKET_US_SINGLE;
+
+impl<'a> LidarSim<'a> {
+    /// A stream for scenario `s` with its own RNG stream.
+    pub fn new(s: &'a Scenario, seed: u64) -> LidarSim<'a> {
+        let el = Model::Vlp16.elevations_deg();
+        LidarSim {
+            s,
+            scene: Scene::new(s),
+            rng: fastrand::Rng::with_seed(seed ^ 0x11DA_5EED),
+            enc: PacketEncoder::new(ReturnMode::Strongest, 0x22),
+            elev: std::array::from_fn(|i| (el[i].to_radians().cos(), el[i].to_radians().sin())),
+            packets: 0,
+            rotations: Vec::new(),
+            last_block_az: None,
+            fog: Vec::new(),
+        }
+    }
+
+    /// Builds packet number `self.packets` (at t = n × 1327.104 µs).
+    pub fn next_packet(&mut self) -> (f64, &[u8; 1206]) {
+        let scenario: &'a Scenario = self.s;
+        let l = &scenario.sensors.lidar;
+        let k = self.packets;
+        let t0 = k as f64 * PACKET_US * 1e-6;
+        let deg_per_us = l.rpm * 6.0 * 1e-6;
+        let pose = pose_at(self.s, t0);
+        let (origin, yaw) = sensor_pose(&pose, &l.mount);
+        self.enc.clear_channels();
+        self.enc
+            .set_timestamp(((t0 * 1e6) as u64 % 3_600_000_000) as u32);
+        for b in 0..BLOCKS {
+            let tb = t0 * 1e6 + b as f64 * vlp16::decode::BLOCK_US as f64;
+            let az_b = (tb * deg_per_us * 100.0).rem_euclid(36000.0);
+            let az_raw = (az_b.round() as u32 % 36000) as u16;
+            if self.last_block_az.is_none_or(|prev| az_raw < prev) {
+                self.rotations.push(RotationTruth {
+                    first_packet: k,
+                    t_s: t0,
+                    ..Default::default()
+                });
+            }
+            self.last_block_az = Some(az_raw);
+            self.enc.set_azimuth(b, az_raw);
+            for c in 0..CHANNELS {
+                let laser = c % LASERS;
+                let tau = vlp16::decode::FIRING_US as f64 * laser as f64
+                    + vlp16::decode::SEQUENCE_US as f64 * (c / LASERS) as f64;
+                // Clockwise from the sensor's forward axis (VLP-16 azimuth),
+                // so counter-clockwise yaw in the map is yaw − azimuth.
+                let az = (az_raw as f64 + tau * deg_per_us * 100.0) * 0.01;
+                let a = yaw - az.to_radians();
+                let (ce, se) = self.elev[laser];
+                let d = [ce * a.cos(), ce * a.sin(), se];
+                let (dist, refl) = self.ray(origin, d, t0, k, b, c);
+                if let Some(r) = dist
+                    && r < 130.0
+                {
+                    self.enc.set_channel(b, c, (r / 0.002).round() as u16, refl);
+                }
+            }
+        }
+        self.packets += 1;
+        (t0, self.enc.bytes())
+    }
+
+    fn ray(
+        &mut self,
+        o: [f64; 3],
+        d: [f64; 3],
+        t: f64,
+        k: usize,
+        b: usize,
+        c: usize,
+    ) -> (Option<f64>, u8) {
+        let scenario: &'a Scenario = self.s;
+        let l = &scenario.sensors.lidar;
+        let Some(hit) = self.scene.cast(o, d, 130.0) else {
+            return (None, 0);
+        };
+        self.scene.fog_segments(o, d, hit.t, t, &mut self.fog);
+        let Some(rot) = self.rotations.last_mut() else {
+            return (None, 0);
+        };
+        if !self.fog.is_empty() {
+            rot.rays_in_fog += 1;
+            // Type I: the first aerosol echo along the in-fog segments,
+            // exponentially distributed with rate type_i_per_m × density.
+            let mut p_none = 1.0;
+            let mut echo = None;
+            let mut optical = 0.0;
+            self.fog.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for &(a, e, dens) in &self.fog {
+                let lambda = l.type_i_per_m * dens;
+                p_none *= (-lambda * (e - a)).exp();
+                optical += dens * (e - a);
+                if echo.is_none() {
+                    let u = self.rng.f64().max(1e-12);
+                    let x = -u.ln() / lambda.max(1e-12);
+                    if x < e - a {
+                        echo = Some(a + x);
+                    }
+                }
+            }
+            rot.expected_type_i += 1.0 - p_none;
+            if let Some(r) = echo {
+                rot.returns += 1;
+                rot.fog_returns.push([k as u32, b as u32, c as u32]);
+                return (Some(r), 2);
+            }
+            // Type II: too little light comes back (two-way transmittance).
+            if (-2.0 * optical).exp() < l.type_ii_transmittance {
+                rot.type_ii += 1;
+                return (None, 0);
+            }
+        }
+        rot.returns += 1;
+        let noise = gauss(&mut self.rng) * l.range_noise_m;
+        let refl = match hit.surface {
+            super::scene::Surface::Box(_) => 90, // the metal cupboard
+            super::scene::Surface::Heat(_) => 60,
+            _ => 30,
+        };
+        (Some((hit.t + noise).max(0.0)), refl)
+    }
+}
+
+/// A standard normal sample (Box–Muller).
+pub fn gauss(rng: &mut fastrand::Rng) -> f64 {
+    let u1 = rng.f64().max(1e-12);
+    let u2 = rng.f64();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// A VLP-16 position packet with a valid GPRMC sentence and PPS locked.
+pub fn position_packet(t_s: f64, out: &mut [u8; 512]) {
+    out.fill(0);
+    let us = (t_s * 1e6) as u64 % 3_600_000_000;
+    out[198..202].copy_from_slice(&(us as u32).to_le_bytes());
+    out[202] = 2;
+    let secs = 8.0 * 3600.0 + t_s;
+    let (h, m, s) = (
+        (secs / 3600.0) as u32 % 24,
+        (secs / 60.0) as u32 % 60,
+        secs % 60.0,
+    );
+    let body = format!("GPRMC,{h:02}{m:02}{s:05.2},A,5130.000,N,00728.000,E,0.0,0.0,131226,,,A");
+    let sum = body.bytes().fold(0u8, |a, b| a ^ b);
+    let line = format!("${body}*{sum:02X}\r\n");
+    let n = line.len().min(300);
+    out[206..206 + n].copy_from_slice(&line.as_bytes()[..n]);
+}
+
+/// Simulated MPR sweeps (unaffected by fog).
+pub struct RadarSim<'a> {
+    s: &'a Scenario,
+    scene: Scene<'a>,
+    rng: fastrand::Rng,
+    dev: DeviceEncoder,
+    geom: SweepGeometry,
+    amps: Vec<u8>,
+    targets: Vec<Option<f32>>,
+}
+
+impl<'a> RadarSim<'a> {
+    /// A radar for scenario `s`.
+    pub fn new(s: &'a Scenario, seed: u64) -> RadarSim<'a> {
+        RadarSim {
+            s,
+            scene: Scene::new(s),
+            rng: fastrand::Rng::with_seed(seed ^ 0x0ADA_5EED),
+            dev: DeviceEncoder::new(),
+            geom: SweepGeometry::default(),
+            amps: Vec::new(),
+            targets: Vec::new(),
+        }
+    }
+
+    /// Appends sweep `k` (and a STATUS frame) to `out`.
+    pub fn sweep(&mut self, k: usize, out: &mut BytesMut) {
+        let scenario: &'a Scenario = self.s;
+        let r = &scenario.sensors.radar;
+        let t = k as f64 / r.sweep_rate_hz;
+        let pose = pose_at(self.s, t);
+        let (o, yaw) = sensor_pose(&pose, &r.mount);
+        let g = self.geom;
+        self.targets.clear();
+        for a in 0..g.n_angles {
+            let ang = g.angle0_rad as f64 + g.dangle_rad as f64 * a as f64;
+            let w = yaw + ang;
+            let hit = self.scene.cast(o, [w.cos(), w.sin(), 0.0], 15.0);
+            self.targets.push(
+                hit.map(|h| (h.t + gauss(&mut self.rng) * r.range_noise_m).clamp(0.2, 15.0) as f32),
+            );
+        }
+        synth_amplitudes(&g, &self.targets, 55.0, 6.0, &mut self.amps);
+        let t_us = (t * 1e6) as u64;
+        let period = (1e6 / r.sweep_rate_hz) as u64;
+        self.dev.sweep(&g, t_us, t_us + period - 1, &self.amps, out);
+        self.dev.message(
+            &Message::Status {
+                rf_temp_c: 35.0,
+                board_temp_c: 33.0,
+                motor_state: 2,
+                sweep_rate_hz: r.sweep_rate_hz as f32,
+                error_flags: 0,
+            },
+            out,
+        );
+    }
+}
+
+/// A rendered thermal frame and the door rectangles in it.
+pub struct ThermalRender {
+    /// Centi-kelvin, row-major.
+    pub centikelvin: Vec<u16>,
+    /// Door corners in pixels, clockwise from the top left, per door that
+    /// is fully in front of the camera.
+    pub doors: Vec<(String, [[f64; 2]; 4])>,
+}
+
+/// Renders the thermal camera's view at time `t`.
+pub fn render_thermal(s: &Scenario, t: f64) -> ThermalRender {
+    let th = &s.sensors.thermal;
+    let scene = Scene::new(s);
+    let pose = pose_at(s, t);
+    let (o, yaw) = sensor_pose(&pose, &th.mount);
+    let pitch = th.mount.pitch_deg.to_radians();
+    let (w, h) = (th.width as usize, th.height as usize);
+    let f = (w as f64 / 2.0) / (th.hfov_deg.to_radians() / 2.0).tan();
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    // Camera axes in the map: forward, left, up (pitch tilts forward down).
+    let (sy, cyaw) = yaw.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let fwd = [cyaw * cp, sy * cp, -sp];
+    let left = [-sy, cyaw, 0.0];
+    let up = [cyaw * sp, sy * sp, cp];
+    let mut out = Vec::with_capacity(w * h);
+    let mut fog = Vec::new();
+    for v in 0..h {
+        for u in 0..w {
+            let (xr, yd) = ((u as f64 + 0.5 - cx) / f, (v as f64 + 0.5 - cy) / f);
+            let mut d = [0.0; 3];
+            for k in 0..3 {
+                d[k] = fwd[k] - xr * left[k] - yd * up[k];
+            }
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            for x in &mut d {
+                *x /= n;
+            }
+            let temp = match scene.cast(o, d, 100.0) {
+                Some(hit) => {
+                    let t_surf = scene.temperature_c(&hit, t);
+                    scene.fog_segments(o, d, hit.t, t, &mut fog);
+                    let optical: f64 = fog.iter().map(|(a, b, dens)| dens * (b - a)).sum();
+                    let tau = (-th.smoke_attenuation * optical).exp();
+                    tau * t_surf + (1.0 - tau) * s.ambient_c
+                }
+                None => s.ambient_c,
+            };
+            out.push(((temp + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
+        }
+    }
+    let project = |p: [f64; 3]| -> Option<[f64; 2]> {
+        let r = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+        let zf = r[0] * fwd[0] + r[1] * fwd[1] + r[2] * fwd[2];
+        if zf <= 0.05 {
+            return None;
+        }
+        let xl = r[0] * left[0] + r[1] * left[1] + r[2] * left[2];
+        let yu = r[0] * up[0] + r[1] * up[1] + r[2] * up[2];
+        Some([cx - f * xl / zf, cy - f * yu / zf])
+    };
+    let mut doors = Vec::new();
+    for d in &s.doors {
+        let c = [
+            project([d.from[0], d.from[1], d.height_m]),
+            project([d.to[0], d.to[1], d.height_m]),
+            project([d.to[0], d.to[1], 0.0]),
+            project([d.from[0], d.from[1], 0.0]),
+        ];
+        if let [Some(a), Some(b), Some(cc), Some(dd)] = c {
+            // Clockwise from the top left in image coordinates.
+            let mut pts = [a, b, cc, dd];
+            if pts[0][0] > pts[1][0] {
+                pts = [b, a, dd, cc];
+            }
+            doors.push((d.name.clone(), pts));
+        }
+    }
+    ThermalRender {
+        centikelvin: out,
+        doors,
+    }
+}
+
+/// Wi-Fi level at a position: log-distance path loss plus a loss per wall
+/// crossed between the access point and the robot.
+pub fn wifi_dbm(s: &Scenario, x: f64, y: f64) -> Option<f64> {
+    let w = s.wifi.as_ref()?;
+    let d = ((x - w.position[0]).powi(2) + (y - w.position[1]).powi(2))
+        .sqrt()
+        .max(1.0);
+    let walls = s
+        .walls
+        .iter()
+        .filter(|wall| segments_cross(w.position, [x, y], wall.from, wall.to))
+        .count();
+    Some(w.level_at_1m_dbm - 10.0 * w.exponent * d.log10() - w.wall_loss_db * walls as f64)
+}
+
+fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let cross = |o: [f64; 2], p: [f64; 2], q: [f64; 2]| {
+        (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
+    };
+    let (d1, d2) = (cross(c, d, a), cross(c, d, b));
+    let (d3, d4) = (cross(a, b, c), cross(a, b, d));
+    d1 * d2 < 0.0 && d3 * d4 < 0.0
+}
