@@ -31,6 +31,30 @@ pub struct Config {
     pub lidar: LidarConfig,
     /// The MPR radar.
     pub radar: RadarConfig,
+    /// The in-process simulator behind `source = "sim"`.
+    pub sim: SimConfig,
+}
+
+/// `[sim]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Scenario file for sensors with `source = "sim"`.
+    pub scenario: PathBuf,
+    /// Seed (the scenario's when unset).
+    pub seed: Option<u64>,
+    /// Speed: 1.0 = real time.
+    pub rate: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            scenario: PathBuf::from("config/scenarios/foggy-workshop.toml"),
+            seed: None,
+            rate: 1.0,
+        }
+    }
 }
 
 /// `[radar]`
@@ -39,6 +63,8 @@ pub struct Config {
 pub struct RadarConfig {
     /// Off on machines without the radar.
     pub enabled: bool,
+    /// `serial` (the device) or `sim`.
+    pub source: RadarSource,
     /// Serial device; a `/dev/serial/by-id/...` path survives re-plugging.
     pub device: PathBuf,
     /// Baud rate.
@@ -61,6 +87,7 @@ impl Default for RadarConfig {
     fn default() -> Self {
         RadarConfig {
             enabled: false,
+            source: RadarSource::Serial,
             device: PathBuf::from("/dev/serial/by-id/usb-FHR_MPR-if00"),
             baud: 921_600,
             max_frame_bytes: 1 << 20,
@@ -81,6 +108,18 @@ pub enum LidarSource {
     Udp,
     /// A pcap/pcapng recording replayed in process.
     Pcap,
+    /// The wire-level simulator (`[sim]`), in process.
+    Sim,
+}
+
+/// Where radar frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RadarSource {
+    /// The serial device.
+    Serial,
+    /// The wire-level simulator (`[sim]`), in process.
+    Sim,
 }
 
 /// `[lidar]`

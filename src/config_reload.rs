@@ -28,7 +28,9 @@ pub const RESTART_ONLY: &[&str] = &[
     "lidar.source_filter",
     "lidar.pcap_path",
     "lidar.record_dir",
+    "radar.source",
     "radar.device",
+    "sim",
     "radar.baud",
     "radar.max_frame_bytes",
 ];

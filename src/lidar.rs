@@ -264,6 +264,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         return match cfg.source {
             LidarSource::Udp => run_udp(&ctx, cfg).await,
             LidarSource::Pcap => run_pcap(&ctx, cfg).await,
+            LidarSource::Sim => run_sim(&ctx, cfg).await,
         };
     }
 }
@@ -376,6 +377,51 @@ async fn run_pcap(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
             ctx.health.set(State::Ok, "pcap: replay finished");
             while ctx.sleep(Duration::from_secs(1)).await {}
             return Ok(());
+        }
+    }
+}
+
+/// The in-process simulator: real VLP-16 packets from the scenario, paced
+/// at `sim.rate` × real time, through the same decoding path. The robot
+/// pose of the scenario becomes the daemon's pose (until SLAM provides one).
+async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
+    let sim_cfg = ctx.config().sim.clone();
+    let scenario = crate::sim::scenario::Scenario::load(&sim_cfg.scenario)?;
+    let seed = sim_cfg.seed.unwrap_or(scenario.seed);
+    let mut sim = crate::sim::sensors::LidarSim::new(&scenario, seed);
+    let mut d = Driver::new(cfg)?;
+    let from: SocketAddr = "192.168.1.201:2368".parse()?;
+    let start = tokio::time::Instant::now();
+    let mut pos = [0u8; 512];
+    let mut next_pos = 0.0;
+    let mut last_report = Instant::now();
+    loop {
+        let t = sim.packets as f64 * crate::sim::sensors::PACKET_US * 1e-6;
+        let due = start + Duration::from_secs_f64(t / sim_cfg.rate);
+        tokio::select! {
+            _ = tokio::time::sleep_until(due) => {}
+            _ = ctx.shutdown.cancelled() => return Ok(()),
+        }
+        ctx.health.beat();
+        let host_ns = now_ns();
+        let (_, bytes) = sim.next_packet();
+        let bytes = *bytes;
+        d.data(ctx, from, &bytes, host_ns);
+        if t >= next_pos {
+            crate::sim::sensors::position_packet(t, &mut pos);
+            d.position(ctx, from, &pos, host_ns);
+            next_pos += 0.1;
+            let p = crate::sim::sensors::pose_at(&scenario, t);
+            ctx.hub.pose.send_replace(Some(crate::feed::protocol::Pose {
+                x: p.x,
+                y: p.y,
+                yaw: p.yaw,
+            }));
+        }
+        if last_report.elapsed() >= Duration::from_millis(250) {
+            d.reconfigure(&ctx.config().lidar);
+            d.report(ctx, "sim");
+            last_report = Instant::now();
         }
     }
 }

@@ -9,6 +9,7 @@ use mpr::msg::{Message, SweepView};
 use mpr::scan::{RadarScan, ScanConfig};
 use mpr::source::{Event, SerialConfig, SerialSource};
 
+use crate::config::RadarSource;
 use crate::hazard::{Detection, HazardKind, Level, LevelBands};
 use crate::health::State;
 use crate::supervisor::TaskCtx;
@@ -26,13 +27,16 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         }
     }
     let cfg = ctx.config().radar.clone();
-    let mut src = SerialSource::new(SerialConfig {
-        path: cfg.device.clone(),
-        baud: cfg.baud,
-        max_payload: cfg.max_frame_bytes,
-        reopen_min: Duration::from_millis(100),
-        reopen_max: Duration::from_secs(5),
-    });
+    let mut src = match cfg.source {
+        RadarSource::Serial => Source::Serial(Box::new(SerialSource::new(SerialConfig {
+            path: cfg.device.clone(),
+            baud: cfg.baud,
+            max_payload: cfg.max_frame_bytes,
+            reopen_min: Duration::from_millis(100),
+            reopen_max: Duration::from_secs(5),
+        }))),
+        RadarSource::Sim => Source::Sim(Box::new(SimSource::new(&ctx)?)),
+    };
     let mut scan = RadarScan::default();
     let mut last_sweep = Instant::now();
     let mut lost = false;
@@ -166,6 +170,83 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
             ctx.health.set(State::Degraded, format!("{p}; {summary}"));
         } else {
             ctx.health.set(State::Ok, summary);
+        }
+    }
+}
+
+/// Where frames come from: the serial line, or the simulator's bytes run
+/// through the same codec.
+enum Source {
+    Serial(Box<SerialSource>),
+    Sim(Box<SimSource>),
+}
+
+impl Source {
+    async fn next(&mut self, timeout: Duration) -> Event {
+        match self {
+            Source::Serial(s) => s.next(timeout).await,
+            Source::Sim(s) => s.next(timeout).await,
+        }
+    }
+
+    fn stats(&self) -> mpr::CodecStats {
+        match self {
+            Source::Serial(s) => s.stats(),
+            Source::Sim(s) => s.codec.stats,
+        }
+    }
+}
+
+/// The simulator's MPR byte stream, paced at `sim.rate` × real time.
+struct SimSource {
+    scenario: &'static crate::sim::scenario::Scenario,
+    sim: crate::sim::sensors::RadarSim<'static>,
+    codec: mpr::MprCodec,
+    buf: bytes::BytesMut,
+    next_sweep: usize,
+    start: tokio::time::Instant,
+    rate: f64,
+    connected: bool,
+}
+
+impl SimSource {
+    fn new(ctx: &TaskCtx) -> anyhow::Result<SimSource> {
+        let c = ctx.config().sim.clone();
+        // The scenario lives for the process (one per radar task start).
+        let scenario: &'static crate::sim::scenario::Scenario =
+            Box::leak(Box::new(crate::sim::scenario::Scenario::load(&c.scenario)?));
+        let seed = c.seed.unwrap_or(scenario.seed);
+        Ok(SimSource {
+            scenario,
+            sim: crate::sim::sensors::RadarSim::new(scenario, seed),
+            codec: mpr::MprCodec::default(),
+            buf: bytes::BytesMut::new(),
+            next_sweep: 0,
+            start: tokio::time::Instant::now(),
+            rate: c.rate,
+            connected: false,
+        })
+    }
+
+    async fn next(&mut self, timeout: Duration) -> Event {
+        use tokio_util::codec::Decoder;
+        if !self.connected {
+            self.connected = true;
+            return Event::Connected;
+        }
+        loop {
+            if let Ok(Some(f)) = self.codec.decode(&mut self.buf) {
+                return Event::Frame(f);
+            }
+            let t = self.next_sweep as f64 / self.scenario.sensors.radar.sweep_rate_hz;
+            let due = self.start + Duration::from_secs_f64(t / self.rate);
+            if due > tokio::time::Instant::now() + timeout {
+                tokio::time::sleep(timeout).await;
+                return Event::Timeout;
+            }
+            tokio::time::sleep_until(due).await;
+            self.sim.sweep(self.next_sweep, &mut self.buf);
+            self.next_sweep += 1;
         }
     }
 }
