@@ -18,6 +18,7 @@ pub mod lidar;
 pub mod monitors;
 pub mod offline;
 pub mod pcd;
+pub mod pipeline;
 pub mod radar;
 pub mod sim;
 pub mod supervisor;

@@ -64,6 +64,41 @@ enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// Hotspot detection (paper Algorithm 1) on a PCD cloud.
+    Hotspots {
+        /// PCL PCD file (ascii or binary).
+        cloud: PathBuf,
+        /// The field holding temperatures.
+        #[arg(long, default_value = "temperature")]
+        field: String,
+        /// T_max, in the unit of the field.
+        #[arg(long)]
+        threshold: f32,
+        /// Euclidean cluster tolerance.
+        #[arg(long)]
+        tolerance_m: f32,
+        /// Smallest cluster kept.
+        #[arg(long, default_value_t = 1)]
+        min_points: usize,
+        /// Largest cluster kept.
+        #[arg(long, default_value_t = usize::MAX)]
+        max_points: usize,
+    },
+    /// Run the perception pipeline on a simulated scenario and score it
+    /// against the ground truth.
+    Eval {
+        /// The scenario.
+        scenario: PathBuf,
+        /// Hotspots from pure LiDAR scans (the paper's Fig. 9b).
+        #[arg(long)]
+        lidar_only: bool,
+        /// Seconds (default: the scenario's).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
     /// Grab radiometric frames from a thermal camera as PGM (centi-kelvin).
     ThermalGrab {
         /// `gige:ADDR` (e.g. gige:192.168.2.10) or `v4l2:/dev/videoN`.
@@ -339,6 +374,34 @@ fn main() -> ExitCode {
             let d = duration_s.unwrap_or(s.duration_s);
             anyhow::ensure!(d > 0.0 && d.is_finite(), "--duration-s must be positive");
             hazardd::sim::run(&s, seed, d, &out)
+        })()),
+        Command::Hotspots {
+            cloud,
+            field,
+            threshold,
+            tolerance_m,
+            min_points,
+            max_points,
+        } => {
+            let cfg = hazardd::pipeline::hotspot::ClusterConfig {
+                tolerance_m,
+                min_points,
+                max_points,
+            };
+            print_json(hazardd::offline::hotspots::run(
+                &cloud, &field, threshold, &cfg,
+            ))
+        }
+        Command::Eval {
+            scenario,
+            lidar_only,
+            duration_s,
+            seed,
+        } => print_json((|| {
+            let s = hazardd::sim::scenario::Scenario::load(&scenario)?;
+            let seed = seed.unwrap_or(s.seed);
+            let d = duration_s.unwrap_or(s.duration_s);
+            hazardd::offline::eval::eval(&s, seed, d, lidar_only)
         })()),
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();

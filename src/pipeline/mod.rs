@@ -1,0 +1,9 @@
+//! The perception pipeline of the paper's section II, as pure stages over
+//! preallocated buffers: virtual 2D scan → LiDAR/radar fusion (and the
+//! laser-radar ratio) → temperature mapping → hotspot detection.
+
+pub mod fusion;
+pub mod hotspot;
+pub mod lrr;
+pub mod temperature_mapping;
+pub mod virtual_scan;

@@ -1,0 +1,202 @@
+//! Temperature mapping (paper section II-B, eq. 2 and Fig. 4): each fused
+//! scan point is projected with w̃ (u, v, 1)ᵀ = K [R | t] x̃ into the thermal
+//! frame nearest in time; the same point at z_min and at z_max gives a
+//! vertical segment in the image, clipped to the image, and the highest
+//! temperature along it becomes the point's temperature — the tempered
+//! obstacle scan S_Temp. Points whose segment misses the image carry none.
+
+use nalgebra::{Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
+use thermal::ThermalFrame;
+
+use super::fusion::FusedPoint;
+
+/// Camera intrinsics and the LiDAR → camera extrinsics.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    /// Focal length, pixels (x).
+    pub fx: f64,
+    /// Focal length, pixels (y).
+    pub fy: f64,
+    /// Principal point.
+    pub cx: f64,
+    /// Principal point.
+    pub cy: f64,
+    /// Camera position in the LiDAR frame (x forward, y left, z up).
+    pub position_m: [f64; 3],
+    /// Camera yaw (left positive) and pitch (down positive) in the LiDAR frame, degrees.
+    pub yaw_deg: f64,
+    /// See `yaw_deg`.
+    pub pitch_deg: f64,
+    /// Robot height band for the vertical segment.
+    pub z_min_m: f64,
+    /// See `z_min_m`.
+    pub z_max_m: f64,
+}
+
+impl Default for CameraConfig {
+    /// A FLIR A655sc (640×480, 45° × 34°) 5 cm ahead of and 20 cm above the LiDAR.
+    fn default() -> Self {
+        let fx = 320.0 / (22.5f64).to_radians().tan();
+        CameraConfig {
+            fx,
+            fy: fx,
+            cx: 320.0,
+            cy: 240.0,
+            position_m: [0.05, 0.0, 0.2],
+            yaw_deg: 0.0,
+            pitch_deg: 0.0,
+            z_min_m: -0.55,
+            z_max_m: 1.2,
+        }
+    }
+}
+
+/// K [R | t], ready to project LiDAR-frame points.
+#[derive(Debug, Clone, Copy)]
+pub struct Projector {
+    p: Matrix3x4<f64>,
+    cfg: CameraConfig,
+}
+
+impl Projector {
+    /// Builds the projection matrix.
+    pub fn new(cfg: CameraConfig) -> Projector {
+        let k = Matrix3::new(cfg.fx, 0.0, cfg.cx, 0.0, cfg.fy, cfg.cy, 0.0, 0.0, 1.0);
+        // Camera axes (x right, y down, z forward) in LiDAR coordinates.
+        let r_cam = Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+        let r_mount =
+            Rotation3::from_euler_angles(0.0, cfg.pitch_deg.to_radians(), cfg.yaw_deg.to_radians());
+        let r = r_cam * r_mount.matrix().transpose();
+        let t = -(r * Vector3::from(cfg.position_m));
+        let mut rt = Matrix3x4::zeros();
+        rt.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+        rt.set_column(3, &t);
+        Projector { p: k * rt, cfg }
+    }
+
+    /// Projects a point; `None` behind the camera.
+    pub fn project(&self, x: [f64; 3]) -> Option<(f64, f64)> {
+        let h = self.p * Vector4::new(x[0], x[1], x[2], 1.0);
+        (h[2] > 1e-3).then(|| (h[0] / h[2], h[1] / h[2]))
+    }
+
+    /// The highest temperature (K) along the point's vertical segment from
+    /// z_min to z_max, clipped to the image; `None` outside the view.
+    pub fn temperature(&self, frame: &ThermalFrame, p: &FusedPoint) -> Option<f32> {
+        let (x, y) = (p.x as f64, p.y as f64);
+        let a = self.project([x, y, self.cfg.z_min_m])?;
+        let b = self.project([x, y, self.cfg.z_max_m])?;
+        let (w, h) = (frame.width as f64, frame.height as f64);
+        let (a, b) = clip(a, b, w, h)?;
+        let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+        let mut best: Option<f32> = None;
+        for i in 0..=n {
+            let f = i as f64 / n as f64;
+            let (u, v) = (a.0 + (b.0 - a.0) * f, a.1 + (b.1 - a.1) * f);
+            let (u, v) = (
+                (u as u32).min(frame.width - 1),
+                (v as u32).min(frame.height - 1),
+            );
+            let k = frame.kelvin[(v * frame.width + u) as usize];
+            if k > 0.0 {
+                best = Some(best.map_or(k, |m: f32| m.max(k)));
+            }
+        }
+        best
+    }
+}
+
+/// Liang–Barsky clipping of a segment to [0, w) × [0, h).
+fn clip(a: (f64, f64), b: (f64, f64), w: f64, h: f64) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0),
+        (dx, w - 1e-6 - a.0),
+        (-dy, a.1),
+        (dy, h - 1e-6 - a.1),
+    ] {
+        if p.abs() < 1e-12 {
+            if q < 0.0 {
+                return None;
+            }
+            continue;
+        }
+        let r = q / p;
+        if p < 0.0 {
+            t0 = t0.max(r);
+        } else {
+            t1 = t1.min(r);
+        }
+        if t0 > t1 {
+            return None;
+        }
+    }
+    Some((
+        (a.0 + t0 * dx, a.1 + t0 * dy),
+        (a.0 + t1 * dx, a.1 + t1 * dy),
+    ))
+}
+
+/// One tempered scan point: x, y, z and temperature in K.
+pub type TemperedPoint = [f32; 4];
+
+/// Builds S_Temp from a fused scan and the thermal frame.
+pub fn temper(
+    proj: &Projector,
+    frame: &ThermalFrame,
+    scan: &[FusedPoint],
+    out: &mut Vec<TemperedPoint>,
+) {
+    out.clear();
+    for p in scan {
+        if let Some(t) = proj.temperature(frame, p) {
+            out.push([p.x, p.y, p.z, t]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::fusion::Origin;
+
+    #[test]
+    fn projection_and_max_along_the_segment() {
+        let proj = Projector::new(CameraConfig {
+            position_m: [0.0; 3],
+            ..Default::default()
+        });
+        let (u, v) = proj.project([5.0, 0.0, 0.0]).unwrap();
+        assert!((u - 320.0).abs() < 1e-9 && (v - 240.0).abs() < 1e-9);
+        let (u, _) = proj.project([5.0, 1.0, 0.0]).unwrap();
+        assert!(u < 320.0, "left is to the left");
+        assert!(proj.project([-1.0, 0.0, 0.0]).is_none());
+        // A frame at 20 °C with one hot pixel high up in the centre column.
+        let mut ck = vec![29315u16; 640 * 480];
+        ck[100 * 640 + 320] = 42315;
+        let f = ThermalFrame::from_centikelvin(640, 480, &ck);
+        let p = FusedPoint {
+            x: 3.0,
+            y: 0.0,
+            z: 0.0,
+            origin: Origin::Fused,
+        };
+        let t = proj.temperature(&f, &p).unwrap();
+        assert!(
+            (t - 423.15).abs() < 0.01,
+            "the hottest pixel on the segment: {t}"
+        );
+        let off = FusedPoint {
+            x: 0.5,
+            y: 5.0,
+            z: 0.0,
+            origin: Origin::Lidar,
+        };
+        assert!(
+            proj.temperature(&f, &off).is_none(),
+            "outside the field of view"
+        );
+    }
+}
