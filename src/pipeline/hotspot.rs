@@ -5,9 +5,8 @@
 //! The clustering is PCL's EuclideanClusterExtraction: grow each cluster by
 //! breadth-first search over neighbours within `tolerance`, keep clusters
 //! of `min_points..=max_points` members. Neighbours are found in a voxel
-//! hash (cell = tolerance, 27 cells searched) instead of a k-d tree: for a
-//! fixed radius that is exact and faster. Variances are population
-//! variances (divided by n).
+//! hash instead of a k-d tree (see [`Clusterer`]): for a fixed radius that
+//! is exact and faster. Variances are population variances (divided by n).
 
 use rustc_hash::FxHashMap;
 
@@ -52,12 +51,23 @@ pub struct Hotspot {
 }
 
 /// Reusable clustering state (no allocation once warmed up to a size).
+///
+/// Cells are `tolerance / √3` wide, so any two points of one cell are
+/// within the tolerance and always share a cluster: clusters grow cell by
+/// cell, and two cells join when any pair of their points is within the
+/// tolerance (the grid trick of DBSCAN with minPts = 1). This is exactly
+/// PCL's neighbourhood relation, with far fewer distance tests in dense
+/// regions.
 #[derive(Debug, Default)]
 pub struct Clusterer {
     keys: Vec<(u64, u32)>,
-    cells: FxHashMap<u64, (u32, u32)>,
+    cells: FxHashMap<u64, u32>,
+    ranges: Vec<(u32, u32, [i32; 3])>,
+    bbox: Vec<([f32; 3], [f32; 3])>,
+    occupied: Vec<u64>,
     visited: Vec<bool>,
     queue: Vec<u32>,
+    found: Vec<Vec<u32>>,
 }
 
 fn key(c: [i32; 3]) -> u64 {
@@ -68,15 +78,17 @@ fn key(c: [i32; 3]) -> u64 {
 
 impl Clusterer {
     /// Euclidean cluster extraction over `pts` (x, y, z); calls `emit` with
-    /// each kept cluster's member indices (ascending).
+    /// each kept cluster's member indices (ascending), clusters in the
+    /// order of their lowest member (PCL's seed order).
     pub fn extract(&mut self, pts: &[[f32; 3]], cfg: &ClusterConfig, mut emit: impl FnMut(&[u32])) {
         let tol = cfg.tolerance_m.max(1e-6);
         let tol2 = tol * tol;
+        let size = tol / 3f32.sqrt() * (1.0 - 1e-5);
         let cell = |p: &[f32; 3]| {
             [
-                (p[0] / tol).floor() as i32,
-                (p[1] / tol).floor() as i32,
-                (p[2] / tol).floor() as i32,
+                (p[0] / size).floor() as i32,
+                (p[1] / size).floor() as i32,
+                (p[2] / size).floor() as i32,
             ]
         };
         self.keys.clear();
@@ -87,6 +99,8 @@ impl Clusterer {
         );
         self.keys.sort_unstable();
         self.cells.clear();
+        self.ranges.clear();
+        self.bbox.clear();
         let mut i = 0;
         while i < self.keys.len() {
             let k = self.keys[i].0;
@@ -94,11 +108,51 @@ impl Clusterer {
             while i < self.keys.len() && self.keys[i].0 == k {
                 i += 1;
             }
-            self.cells.insert(k, (start as u32, i as u32));
+            let c = cell(&pts[self.keys[start].1 as usize]);
+            let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+            for &(_, p) in &self.keys[start..i] {
+                let p = pts[p as usize];
+                for d in 0..3 {
+                    lo[d] = lo[d].min(p[d]);
+                    hi[d] = hi[d].max(p[d]);
+                }
+            }
+            self.cells.insert(k, self.ranges.len() as u32);
+            self.ranges.push((start as u32, i as u32, c));
+            self.bbox.push((lo, hi));
+        }
+        // A dense bit grid of occupied cells over the cloud's bounding box
+        // (when it is not huge): most neighbour cells are empty, and a bit
+        // test is far cheaper than a hash-map miss.
+        let (mut lo, mut hi) = ([i32::MAX; 3], [i32::MIN; 3]);
+        for r in &self.ranges {
+            for d in 0..3 {
+                lo[d] = lo[d].min(r.2[d]);
+                hi[d] = hi[d].max(r.2[d]);
+            }
+        }
+        let dims = [0, 1, 2].map(|d| (hi[d] - lo[d] + 5).max(1) as usize);
+        let total = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
+        let use_grid = !self.ranges.is_empty() && total <= 1 << 27;
+        let bit = |c: [i32; 3]| -> usize {
+            let x = (c[0] - lo[0] + 2) as usize;
+            let y = (c[1] - lo[1] + 2) as usize;
+            let z = (c[2] - lo[2] + 2) as usize;
+            (x * dims[1] + y) * dims[2] + z
+        };
+        if use_grid {
+            self.occupied.clear();
+            self.occupied.resize(total.div_ceil(64), 0);
+            for r in &self.ranges {
+                let b = bit(r.2);
+                self.occupied[b / 64] |= 1 << (b % 64);
+            }
         }
         self.visited.clear();
-        self.visited.resize(pts.len(), false);
-        for seed in 0..pts.len() {
+        self.visited.resize(self.ranges.len(), false);
+        let mut found = std::mem::take(&mut self.found);
+        let mut used = 0;
+        for seed in 0..self.ranges.len() {
             if self.visited[seed] {
                 continue;
             }
@@ -107,39 +161,101 @@ impl Clusterer {
             self.queue.push(seed as u32);
             let mut head = 0;
             while head < self.queue.len() {
-                let p = pts[self.queue[head] as usize];
+                let a = self.queue[head] as usize;
                 head += 1;
-                let c = cell(&p);
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let Some(&(a, b)) =
-                                self.cells.get(&key([c[0] + dx, c[1] + dy, c[2] + dz]))
+                let (a0, a1, c) = self.ranges[a];
+                let (alo, ahi) = self.bbox[a];
+                // Per axis and offset, the squared gap between this cell's
+                // points and the neighbour cell: skip cells out of reach
+                // without a hash lookup.
+                let mut g = [[0f32; 5]; 3];
+                for (d, gd) in g.iter_mut().enumerate() {
+                    for (o, v) in gd.iter_mut().enumerate() {
+                        let lo = (c[d] + o as i32 - 2) as f32 * size;
+                        let x = (lo - ahi[d]).max(alo[d] - (lo + size)).max(0.0);
+                        *v = x * x;
+                    }
+                }
+                for dx in -2..=2 {
+                    for dy in -2..=2 {
+                        let gxy = g[0][(dx + 2) as usize] + g[1][(dy + 2) as usize];
+                        if gxy > tol2 {
+                            continue;
+                        }
+                        for dz in -2..=2 {
+                            if gxy + g[2][(dz + 2) as usize] > tol2 {
+                                continue;
+                            }
+                            if use_grid {
+                                let b = bit([c[0] + dx, c[1] + dy, c[2] + dz]);
+                                if self.occupied[b / 64] & (1 << (b % 64)) == 0 {
+                                    continue;
+                                }
+                            }
+                            let Some(&b) = self.cells.get(&key([c[0] + dx, c[1] + dy, c[2] + dz]))
                             else {
                                 continue;
                             };
-                            for &(_, j) in &self.keys[a as usize..b as usize] {
-                                if self.visited[j as usize] {
-                                    continue;
-                                }
-                                let q = pts[j as usize];
-                                let d2 = (p[0] - q[0]).powi(2)
-                                    + (p[1] - q[1]).powi(2)
-                                    + (p[2] - q[2]).powi(2);
-                                if d2 <= tol2 {
-                                    self.visited[j as usize] = true;
-                                    self.queue.push(j);
-                                }
+                            if self.visited[b as usize] {
+                                continue;
+                            }
+                            let (b0, b1, _) = self.ranges[b as usize];
+                            // Bounding boxes first: too far apart, or so
+                            // close that every pair is within the tolerance.
+                            let (blo, bhi) = self.bbox[b as usize];
+                            let (mut gap, mut span) = (0f32, 0f32);
+                            for d in 0..3 {
+                                let g = (blo[d] - ahi[d]).max(alo[d] - bhi[d]).max(0.0);
+                                let w = (bhi[d] - alo[d]).max(ahi[d] - blo[d]);
+                                gap += g * g;
+                                span += w * w;
+                            }
+                            if gap > tol2 {
+                                continue;
+                            }
+                            let near = span <= tol2
+                                || self.keys[a0 as usize..a1 as usize].iter().any(|&(_, p)| {
+                                    let p = pts[p as usize];
+                                    self.keys[b0 as usize..b1 as usize].iter().any(|&(_, q)| {
+                                        let q = pts[q as usize];
+                                        (p[0] - q[0]).powi(2)
+                                            + (p[1] - q[1]).powi(2)
+                                            + (p[2] - q[2]).powi(2)
+                                            <= tol2
+                                    })
+                                });
+                            if near {
+                                self.visited[b as usize] = true;
+                                self.queue.push(b);
                             }
                         }
                     }
                 }
             }
-            if (cfg.min_points..=cfg.max_points).contains(&self.queue.len()) {
-                self.queue.sort_unstable();
-                emit(&self.queue);
+            let n: usize = self
+                .queue
+                .iter()
+                .map(|&c| (self.ranges[c as usize].1 - self.ranges[c as usize].0) as usize)
+                .sum();
+            if (cfg.min_points..=cfg.max_points).contains(&n) {
+                if found.len() <= used {
+                    found.push(Vec::new());
+                }
+                let m = &mut found[used];
+                m.clear();
+                for &c in &self.queue {
+                    let (s0, s1, _) = self.ranges[c as usize];
+                    m.extend(self.keys[s0 as usize..s1 as usize].iter().map(|&(_, p)| p));
+                }
+                m.sort_unstable();
+                used += 1;
             }
         }
+        found[..used].sort_unstable_by_key(|m| m[0]);
+        for m in &found[..used] {
+            emit(m);
+        }
+        self.found = found;
     }
 }
 
