@@ -33,6 +33,102 @@ pub struct Config {
     pub radar: RadarConfig,
     /// The in-process simulator behind `source = "sim"`.
     pub sim: SimConfig,
+    /// The thermal camera.
+    pub thermal: ThermalConfig,
+    /// The perception pipeline (paper section II).
+    pub perception: PerceptionConfig,
+}
+
+/// Where thermal frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThermalSource {
+    /// A GigE Vision camera (FLIR A655sc).
+    Gige,
+    /// The wire-level simulator (`[sim]`).
+    Sim,
+}
+
+/// `[thermal]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThermalConfig {
+    /// Off on machines without the camera.
+    pub enabled: bool,
+    /// `gige` or `sim`.
+    pub source: ThermalSource,
+    /// GigE Vision camera address (port 3956).
+    pub address: String,
+    /// Image size asked for.
+    pub width: u32,
+    /// See `width`.
+    pub height: u32,
+    /// No frame for this long: `sensor_lost`.
+    pub timeout_ms: u64,
+}
+
+impl Default for ThermalConfig {
+    fn default() -> Self {
+        ThermalConfig {
+            enabled: false,
+            source: ThermalSource::Gige,
+            address: "192.168.2.10:3956".into(),
+            width: 640,
+            height: 480,
+            timeout_ms: 2000,
+        }
+    }
+}
+
+/// `[perception]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionConfig {
+    /// Off: no pipeline (the drivers still run).
+    pub enabled: bool,
+    /// Take the radar and camera extrinsics and the LiDAR mount from the
+    /// `[sim]` scenario (when the sensors are simulated).
+    pub extrinsics_from_sim: bool,
+    /// LiDAR position on the robot (x forward, y left, z up) and yaw.
+    pub lidar_mount: [f64; 4],
+    /// Virtual 2D scan.
+    pub virtual_scan: crate::pipeline::virtual_scan::VirtualScanConfig,
+    /// LiDAR/radar fusion.
+    pub fusion: crate::pipeline::fusion::FusionConfig,
+    /// Camera intrinsics and LiDAR → camera extrinsics.
+    pub camera: crate::pipeline::temperature_mapping::CameraConfig,
+    /// Hotspot threshold T_max.
+    pub hotspot_threshold_c: f64,
+    /// Euclidean clustering.
+    pub cluster: crate::pipeline::hotspot::ClusterConfig,
+    /// Smoke level (1 − LRR) for a remote low-visibility hazard.
+    pub low_visibility_level: f64,
+    /// A radar scan older than this is not fused (LiDAR only).
+    pub max_radar_age_ms: u64,
+    /// A thermal frame older than this pauses temperature mapping.
+    pub max_thermal_age_ms: u64,
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        PerceptionConfig {
+            enabled: false,
+            extrinsics_from_sim: false,
+            lidar_mount: [0.1, 0.0, 0.6, 0.0],
+            virtual_scan: Default::default(),
+            fusion: Default::default(),
+            camera: Default::default(),
+            hotspot_threshold_c: 60.0,
+            cluster: crate::pipeline::hotspot::ClusterConfig {
+                tolerance_m: 0.35,
+                min_points: 2,
+                max_points: 10_000,
+            },
+            low_visibility_level: 0.5,
+            max_radar_age_ms: 1000,
+            max_thermal_age_ms: 300,
+        }
+    }
 }
 
 /// `[sim]`

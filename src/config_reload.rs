@@ -31,6 +31,8 @@ pub const RESTART_ONLY: &[&str] = &[
     "radar.source",
     "radar.device",
     "sim",
+    "thermal.source",
+    "thermal.address",
     "radar.baud",
     "radar.max_frame_bytes",
 ];

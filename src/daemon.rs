@@ -123,6 +123,25 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     sup.spawn("health", ComponentKind::Task, health_task);
     sup.spawn("lidar", ComponentKind::Sensor, crate::lidar::run);
     sup.spawn("radar", ComponentKind::Sensor, crate::radar::run);
+    sup.spawn("thermal", ComponentKind::Sensor, crate::thermal_task::run);
+    let scans_rx = Arc::new(Mutex::new(receivers.scans));
+    sup.spawn("perception", ComponentKind::Task, move |ctx| {
+        let rx = scans_rx.clone();
+        async move {
+            if !ctx.config().perception.enabled {
+                ctx.health.set(State::Disabled, "disabled in config");
+                while ctx.sleep(Duration::from_secs(1)).await {
+                    if ctx.config().perception.enabled {
+                        break;
+                    }
+                }
+                if ctx.shutdown.is_cancelled() {
+                    return Ok(());
+                }
+            }
+            crate::perception::run(ctx, rx).await
+        }
+    });
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

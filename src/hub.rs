@@ -78,6 +78,21 @@ pub struct Hub {
     pub pose: watch::Sender<Option<Pose>>,
     /// Latest machine figures from the internal monitor.
     pub system: Mutex<SystemReport>,
+    /// Latest radar scan (host time inside), for fusion.
+    pub radar_scan: watch::Sender<Option<Arc<mpr::RadarScan>>>,
+    /// Latest thermal frame, for temperature mapping.
+    pub thermal_frame: watch::Sender<Option<Arc<thermal::ThermalFrame>>>,
+    /// Virtual scans of complete rotations, for the perception task.
+    pub scans: channel::Sender<LidarScan>,
+}
+
+/// A virtual 2D scan of one complete rotation.
+#[derive(Debug, Clone)]
+pub struct LidarScan {
+    /// The scan, LiDAR frame.
+    pub scan: crate::pipeline::virtual_scan::Scan2d,
+    /// Host time of the rotation's first packet.
+    pub host_ns: i64,
 }
 
 /// The receiving ends the hub's tasks consume.
@@ -86,6 +101,8 @@ pub struct HubReceivers {
     pub input: channel::Receiver<HubInput>,
     /// Readings for the gas monitor.
     pub readings: channel::Receiver<IngestBatch>,
+    /// Virtual scans for the perception task.
+    pub scans: channel::Receiver<LidarScan>,
 }
 
 impl Hub {
@@ -102,6 +119,10 @@ impl Hub {
         let (input, input_rx) = channel::channel(channel_capacity);
         let (readings, readings_rx) = channel::channel(channel_capacity);
         let (pose, _) = watch::channel(None);
+        let (radar_scan, _) = watch::channel(None);
+        let (thermal_frame, _) = watch::channel(None);
+        // A few rotations: perception that falls behind drops the oldest.
+        let (scans, scans_rx) = channel::channel(4);
         let hub = Arc::new(Hub {
             out,
             active: Mutex::new(Active {
@@ -115,12 +136,16 @@ impl Hub {
             readings,
             pose,
             system: Mutex::new(SystemReport::default()),
+            radar_scan,
+            thermal_frame,
+            scans,
         });
         (
             hub,
             HubReceivers {
                 input: input_rx,
                 readings: readings_rx,
+                scans: scans_rx,
             },
         )
     }

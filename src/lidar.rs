@@ -135,10 +135,23 @@ impl Driver {
                     754.0
                 };
                 let (mut rotations, mut incomplete) = (0, 0);
+                let vcfg = ctx.config().perception.virtual_scan;
+                let perceive = ctx.config().perception.enabled;
+                let hub = &ctx.hub;
                 self.assembler
                     .push(&self.decoder, &p, host_ns, &mut |r: &Rotation| {
                         rotations += 1;
                         incomplete += u64::from(!r.complete);
+                        // Only complete rotations feed the pipeline; the
+                        // virtual scan is small, the rotation stays here.
+                        if perceive && r.complete {
+                            let mut scan = crate::pipeline::virtual_scan::Scan2d::default();
+                            crate::pipeline::virtual_scan::virtual_scan(r, &vcfg, &mut scan);
+                            hub.scans.send(crate::hub::LidarScan {
+                                scan,
+                                host_ns: r.stamp.host_ns,
+                            });
+                        }
                     });
                 self.rotations += rotations;
                 self.incomplete += incomplete;

@@ -74,6 +74,9 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
                             max_range_m: cfg.max_range_m,
                         };
                         scan.from_sweep(&s, &sc, vlp16::source::now_ns());
+                        ctx.hub
+                            .radar_scan
+                            .send_replace(Some(std::sync::Arc::new(scan.clone())));
                         ctx.health.data(1);
                         last_sweep = Instant::now();
                         if lost {

@@ -55,3 +55,44 @@ async fn the_demo_config_streams_simulated_lidar_and_radar() {
         "lidar and radar streaming from the simulator"
     );
 }
+
+#[tokio::test]
+async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    // The workshop with a smaller thermal image (debug builds render slowly).
+    let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+    let sc_path = dir.path().join("workshop.toml");
+    std::fs::write(&sc_path, scenario).unwrap();
+    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
+    let cfg =
+        demo.replace(
+            "state_dir = \"/tmp/hazardd-demo\"",
+            &format!("state_dir = \"{}\"", dir.path().join("state").display()),
+        )
+        .replace(
+            "scenario = \"config/scenarios/foggy-workshop.toml\"",
+            &format!("scenario = \"{}\"", sc_path.display()),
+        ) + "\n[tracker]\nraise_after = 1\n";
+    let d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.subscriber(None).await;
+    let (_, smoke) = common::wait_hazard(
+        &mut c,
+        "remote_low_visibility",
+        "raised",
+        Duration::from_secs(20),
+    )
+    .await;
+    assert!(smoke.value.as_ref().unwrap().value >= 0.5, "{smoke:?}");
+    assert!(smoke.sources.contains(&"mpr".to_string()));
+    let (_, hot) =
+        common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
+    let p = hot.position.expect("hotspots are placed in the map frame");
+    // Inside the 12 m × 9 m workshop, and hot.
+    assert!(
+        (0.0..=12.5).contains(&p[0]) && (0.0..=9.5).contains(&p[1]),
+        "{p:?}"
+    );
+    assert!(hot.value.as_ref().unwrap().value > 60.0, "{hot:?}");
+}

@@ -70,7 +70,7 @@ pub struct EvalOut {
 
 /// Pipeline settings for a scenario: the camera and radar extrinsics come
 /// from the scenario's mounts relative to the LiDAR's.
-fn settings(s: &Scenario) -> (VirtualScanConfig, FusionConfig, CameraConfig) {
+pub fn settings(s: &Scenario) -> (VirtualScanConfig, FusionConfig, CameraConfig) {
     let (l, r, t) = (
         &s.sensors.lidar.mount,
         &s.sensors.radar.mount,

@@ -60,8 +60,8 @@ pub struct Hotspot {
 /// regions.
 #[derive(Debug, Default)]
 pub struct Clusterer {
-    keys: Vec<(u64, u32)>,
-    cells: FxHashMap<u64, u32>,
+    keys: Vec<([i32; 3], u32)>,
+    cells: FxHashMap<[i32; 3], u32>,
     ranges: Vec<(u32, u32, [i32; 3])>,
     bbox: Vec<([f32; 3], [f32; 3])>,
     occupied: Vec<u64>,
@@ -70,11 +70,9 @@ pub struct Clusterer {
     found: Vec<Vec<u32>>,
 }
 
-fn key(c: [i32; 3]) -> u64 {
-    ((c[0] as u64 & 0x1F_FFFF) << 42)
-        | ((c[1] as u64 & 0x1F_FFFF) << 21)
-        | (c[2] as u64 & 0x1F_FFFF)
-}
+/// Points farther out than this, or not finite, are invalid input: they
+/// are never clustered (a saturated cell index would merge them wrongly).
+const MAX_COORD_M: f32 = 1e6;
 
 impl Clusterer {
     /// Euclidean cluster extraction over `pts` (x, y, z); calls `emit` with
@@ -95,7 +93,8 @@ impl Clusterer {
         self.keys.extend(
             pts.iter()
                 .enumerate()
-                .map(|(i, p)| (key(cell(p)), i as u32)),
+                .filter(|(_, p)| p.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M))
+                .map(|(i, p)| (cell(p), i as u32)),
         );
         self.keys.sort_unstable();
         self.cells.clear();
@@ -131,13 +130,15 @@ impl Clusterer {
                 hi[d] = hi[d].max(r.2[d]);
             }
         }
-        let dims = [0, 1, 2].map(|d| (hi[d] - lo[d] + 5).max(1) as usize);
+        // i64: an empty cloud leaves lo > hi, and far-apart points may span
+        // more than i32 cell indices.
+        let dims = [0, 1, 2].map(|d| (hi[d] as i64 - lo[d] as i64 + 5).clamp(1, 1 << 40) as usize);
         let total = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
         let use_grid = !self.ranges.is_empty() && total <= 1 << 27;
         let bit = |c: [i32; 3]| -> usize {
-            let x = (c[0] - lo[0] + 2) as usize;
-            let y = (c[1] - lo[1] + 2) as usize;
-            let z = (c[2] - lo[2] + 2) as usize;
+            let x = (c[0] as i64 - lo[0] as i64 + 2) as usize;
+            let y = (c[1] as i64 - lo[1] as i64 + 2) as usize;
+            let z = (c[2] as i64 - lo[2] as i64 + 2) as usize;
             (x * dims[1] + y) * dims[2] + z
         };
         if use_grid {
@@ -171,7 +172,7 @@ impl Clusterer {
                 let mut g = [[0f32; 5]; 3];
                 for (d, gd) in g.iter_mut().enumerate() {
                     for (o, v) in gd.iter_mut().enumerate() {
-                        let lo = (c[d] + o as i32 - 2) as f32 * size;
+                        let lo = (c[d] as f32 + o as f32 - 2.0) * size;
                         let x = (lo - ahi[d]).max(alo[d] - (lo + size)).max(0.0);
                         *v = x * x;
                     }
@@ -186,14 +187,18 @@ impl Clusterer {
                             if gxy + g[2][(dz + 2) as usize] > tol2 {
                                 continue;
                             }
+                            let n = [
+                                c[0].saturating_add(dx),
+                                c[1].saturating_add(dy),
+                                c[2].saturating_add(dz),
+                            ];
                             if use_grid {
-                                let b = bit([c[0] + dx, c[1] + dy, c[2] + dz]);
+                                let b = bit(n);
                                 if self.occupied[b / 64] & (1 << (b % 64)) == 0 {
                                     continue;
                                 }
                             }
-                            let Some(&b) = self.cells.get(&key([c[0] + dx, c[1] + dy, c[2] + dz]))
-                            else {
+                            let Some(&b) = self.cells.get(&n) else {
                                 continue;
                             };
                             if self.visited[b as usize] {
@@ -367,6 +372,30 @@ mod tests {
             got.sort();
             assert_eq!(got, brute(&pts, &cfg), "tolerance {tol}");
         }
+    }
+
+    #[test]
+    fn empty_and_extreme_inputs_do_not_panic() {
+        let mut c = Clusterer::default();
+        let mut n = 0;
+        c.extract(&[], &ClusterConfig::default(), |_| n += 1);
+        assert_eq!(n, 0);
+        let far = [
+            [-1e9, 0.0, 0.0],
+            [1e9, 0.0, 0.0],
+            [f32::INFINITY, 0.0, 0.0],
+            [0.0, 0.0, 0.0],
+        ];
+        c.extract(
+            &far,
+            &ClusterConfig {
+                tolerance_m: 0.1,
+                min_points: 1,
+                max_points: 10,
+            },
+            |_| n += 1,
+        );
+        assert_eq!(n, 1, "only the finite, in-range point is clustered");
     }
 
     #[test]

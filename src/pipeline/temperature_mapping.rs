@@ -37,10 +37,11 @@ pub struct CameraConfig {
 impl Default for CameraConfig {
     /// A FLIR A655sc (640×480, 45° × 34°) 5 cm ahead of and 20 cm above the LiDAR.
     fn default() -> Self {
-        let fx = 320.0 / (22.5f64).to_radians().tan();
+        // 320 / tan(22.5°) = 772.548…, rounded so the documented default
+        // config states it exactly.
         CameraConfig {
-            fx,
-            fy: fx,
+            fx: 772.55,
+            fy: 772.55,
             cx: 320.0,
             cy: 240.0,
             position_m: [0.05, 0.0, 0.2],

@@ -1,0 +1,139 @@
+//! The thermal camera task: frames from a GigE Vision camera or from the
+//! simulator into the hub's latest-frame slot, with health and the
+//! sensor-lost hazard.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::config::ThermalSource;
+use crate::hazard::{Detection, HazardKind, Level};
+use crate::health::State;
+use crate::supervisor::TaskCtx;
+
+fn lost(ctx: &TaskCtx, quiet: Duration) {
+    ctx.health.set(
+        State::Lost,
+        format!("no frame for {} ms", quiet.as_millis()),
+    );
+    ctx.hub.detect(
+        Detection::new(HazardKind::SensorLost, "thermal", Level::Critical)
+            .with_source("thermal")
+            .with_detail("silent_ms", quiet.as_millis() as u64),
+    );
+}
+
+/// The supervised thermal task.
+pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
+    loop {
+        if ctx.config().thermal.enabled {
+            break;
+        }
+        ctx.health.set(State::Disabled, "disabled in config");
+        if !ctx.sleep(Duration::from_secs(1)).await {
+            return Ok(());
+        }
+    }
+    let cfg = ctx.config().thermal.clone();
+    match cfg.source {
+        ThermalSource::Sim => run_sim(&ctx).await,
+        ThermalSource::Gige => run_gige(&ctx).await,
+    }
+}
+
+async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
+    let sim = ctx.config().sim.clone();
+    let scenario = Arc::new(crate::sim::scenario::Scenario::load(&sim.scenario)?);
+    let rate = scenario.sensors.thermal.rate_hz.max(0.1);
+    let start = tokio::time::Instant::now();
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 / rate;
+        tokio::select! {
+            _ = tokio::time::sleep_until(start + Duration::from_secs_f64(t / sim.rate)) => {}
+            _ = ctx.shutdown.cancelled() => return Ok(()),
+        }
+        ctx.health.beat();
+        // Rendering is CPU work: keep it off the async workers.
+        let s = scenario.clone();
+        let r =
+            tokio::task::spawn_blocking(move || crate::sim::sensors::render_thermal(&s, t)).await?;
+        let th = &scenario.sensors.thermal;
+        let mut f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
+        f.host_ns = vlp16::source::now_ns();
+        f.frame_id = k;
+        f.camera_id = "sim".into();
+        ctx.hub.thermal_frame.send_replace(Some(Arc::new(f)));
+        ctx.health.set_expected_hz(rate);
+        ctx.health.data(1);
+        ctx.health
+            .set(State::Ok, format!("sim: {}×{} frames", th.width, th.height));
+        k += 1;
+    }
+}
+
+async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
+    let cfg = ctx.config().thermal.clone();
+    let addr = cfg.address.parse()?;
+    let cam = thermal::client::Camera::open(addr).await?;
+    cam.set_int("Width", cfg.width as i64).await?;
+    cam.set_int("Height", cfg.height as i64).await?;
+    cam.set_enum("PixelFormat", "Mono16").await?;
+    let unit = if cam.genapi.has("IRFormat") {
+        cam.set_enum("IRFormat", "TemperatureLinear10mK").await?;
+        thermal::PixelUnit::CentiKelvin
+    } else {
+        thermal::PixelUnit::CentiKelvin
+    };
+    let mut stream = cam
+        .open_stream(1400, 8 << 20, (cfg.width * 483 * 2) as usize)
+        .await?;
+    cam.execute("AcquisitionStart").await?;
+    let mut last = Instant::now();
+    loop {
+        ctx.health.beat();
+        let next = tokio::select! {
+            r = stream.next_frame(Duration::from_millis(250)) => r?,
+            _ = ctx.shutdown.cancelled() => break,
+        };
+        match next {
+            Some(f) if f.complete => {
+                let h = if f.leader.height == 483 {
+                    480
+                } else {
+                    f.leader.height
+                };
+                let mut frame = thermal::ThermalFrame::from_le_u16(
+                    f.leader.width,
+                    h,
+                    &f.data[..(f.leader.width * h * 2) as usize],
+                    unit,
+                );
+                frame.host_ns = vlp16::source::now_ns();
+                frame.frame_id = f.block_id;
+                frame.camera_id = cam.info.serial.clone();
+                ctx.hub.thermal_frame.send_replace(Some(Arc::new(frame)));
+                ctx.health.data(1);
+                let s = stream.stats();
+                ctx.health.set(
+                    State::Ok,
+                    format!(
+                        "{}: {} frames, {} incomplete",
+                        cam.info.model, s.frames, s.incomplete_frames
+                    ),
+                );
+                last = Instant::now();
+            }
+            Some(_) => ctx.health.dropped(1),
+            None => {}
+        }
+        if last.elapsed() > Duration::from_millis(cfg.timeout_ms) {
+            lost(ctx, last.elapsed());
+        }
+        if cam.control_lost() {
+            anyhow::bail!("lost the camera's control channel");
+        }
+    }
+    let _ = cam.execute("AcquisitionStop").await;
+    cam.close().await?;
+    Ok(())
+}
