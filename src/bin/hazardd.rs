@@ -113,6 +113,9 @@ enum Command {
         /// Image height (the A655sc: 480; 483 adds its metadata rows, cropped).
         #[arg(long, default_value_t = 480)]
         height: u32,
+        /// FLIR frame rate: 50, 25, 12.5, 6.25 or 3.12 Hz (IRFrameRate).
+        #[arg(long)]
+        rate_hz: Option<f64>,
         /// Directory for the PGM files.
         #[arg(long)]
         out: PathBuf,
@@ -317,6 +320,7 @@ fn main() -> ExitCode {
             frames,
             width,
             height,
+            rate_hz,
             out,
         } => {
             let rt = match tokio::runtime::Builder::new_multi_thread()
@@ -338,11 +342,12 @@ fn main() -> ExitCode {
                 };
                 match addr.parse() {
                     Ok(a) => rt.block_on(hazardd::offline::thermal_grab::grab_gige(
-                        a, frames, width, height, &out,
+                        a, frames, width, height, rate_hz, &out,
                     )),
                     Err(e) => Err(anyhow::anyhow!("--camera {camera}: {e}")),
                 }
             } else if let Some(dev) = camera.strip_prefix("v4l2:") {
+                let _ = rate_hz; // V4L2 cameras run at their own rate
                 #[cfg(feature = "v4l2")]
                 let r = hazardd::offline::thermal_grab::grab_v4l2(
                     std::path::Path::new(dev),

@@ -41,11 +41,19 @@ pub async fn grab_gige(
     frames: u64,
     width: u32,
     height: u32,
+    rate_hz: Option<f64>,
     out: &Path,
 ) -> anyhow::Result<GrabSummary> {
     std::fs::create_dir_all(out)?;
     let cam = Camera::open(addr).await?;
-    let r = grab_with(&cam, frames, width, height, out).await;
+    let r = match rate_hz {
+        Some(hz) => cam.set_frame_rate_hz(hz).await.map_err(anyhow::Error::from),
+        None => Ok(()),
+    };
+    let r = match r {
+        Ok(()) => grab_with(&cam, frames, width, height, out).await,
+        Err(e) => Err(e),
+    };
     let _ = cam.execute("AcquisitionStop").await;
     cam.close().await?;
     r

@@ -411,6 +411,21 @@ impl Camera {
         }
     }
 
+    /// Selects the FLIR frame rate (IRFrameRate: index 0 = 50 Hz, 1 = 25,
+    /// 2 = 12.5, 3 = 6.25, 4 = 3.12; FLIR SC65x/A65x driver). Accepts the
+    /// feature as an Enumeration or an Integer.
+    pub async fn set_frame_rate_hz(&self, hz: f64) -> Result<(), GigeError> {
+        const RATES: [f64; 5] = [50.0, 25.0, 12.5, 6.25, 3.12];
+        let Some(index) = RATES.iter().position(|r| (r - hz).abs() < 0.01) else {
+            return Err(GenApiError::Malformed {
+                name: "IRFrameRate".into(),
+                what: format!("{hz} Hz is not one of {RATES:?}"),
+            }
+            .into());
+        };
+        self.set_int("IRFrameRate", index as i64).await
+    }
+
     /// Opens the stream channel towards a local UDP socket with a large
     /// receive buffer.
     pub async fn open_stream(

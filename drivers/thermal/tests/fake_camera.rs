@@ -210,6 +210,11 @@ async fn ir_format_is_resolved_from_the_cameras_own_xml() {
     <Address>0x8000</Address><Length>4</Length><AccessMode>RW</AccessMode>
     <pPort>Device</pPort><Sign>Unsigned</Sign><Endianess>BigEndian</Endianess>
   </IntReg>
+  <Integer Name="IRFrameRate" NameSpace="Custom"><pValue>IRFrameRateReg</pValue></Integer>
+  <IntReg Name="IRFrameRateReg" NameSpace="Custom">
+    <Address>0x8004</Address><Length>4</Length><AccessMode>RW</AccessMode>
+    <pPort>Device</pPort><Sign>Unsigned</Sign><Endianess>BigEndian</Endianess>
+  </IntReg>
 </RegisterDescription>"#;
     let custom = xml.replacen("</RegisterDescription>", extra, 1);
     let dir = tempfile::tempdir().unwrap();
@@ -232,6 +237,11 @@ async fn ir_format_is_resolved_from_the_cameras_own_xml() {
         .unwrap();
     assert_eq!(cam.get_int("IRFormat").await.unwrap(), 1);
     assert!(cam.set_enum("IRFormat", "Celsius").await.is_err());
+    for (hz, index) in [(50.0, 0), (25.0, 1), (12.5, 2)] {
+        cam.set_frame_rate_hz(hz).await.unwrap();
+        assert_eq!(cam.get_int("IRFrameRate").await.unwrap(), index);
+    }
+    assert!(cam.set_frame_rate_hz(30.0).await.is_err());
     cam.close().await.unwrap();
 }
 
