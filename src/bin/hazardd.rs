@@ -265,6 +265,20 @@ fn decode_options(a: &DecodeArgs) -> hazardd::offline::decode::Options {
     }
 }
 
+/// A runtime for the offline subcommands (the daemon builds its own).
+fn runtime(threads: usize) -> std::io::Result<tokio::runtime::Runtime> {
+    if threads <= 1 {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+    } else {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(threads)
+            .enable_all()
+            .build()
+    }
+}
+
 /// Prints a JSON value on stdout, or the error on stderr with exit 1.
 fn print_json<T: serde::Serialize>(r: anyhow::Result<T>) -> ExitCode {
     match r.and_then(|v| Ok(serde_json::to_string_pretty(&v)?)) {
@@ -323,11 +337,7 @@ fn main() -> ExitCode {
             rate_hz,
             out,
         } => {
-            let rt = match tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(2)
-                .enable_all()
-                .build()
-            {
+            let rt = match runtime(2) {
                 Ok(rt) => rt,
                 Err(e) => {
                     eprintln!("hazardd: {e}");
@@ -416,10 +426,7 @@ fn main() -> ExitCode {
             let r = if is_file {
                 hazardd::offline::radar_dump::dump_file(&a.path, &mut out)
             } else {
-                match tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                {
+                match runtime(1) {
                     Ok(rt) => rt.block_on(hazardd::offline::radar_dump::dump_device(
                         &a.path,
                         a.baud,
@@ -447,10 +454,7 @@ fn main() -> ExitCode {
             let position_to = position_to.unwrap_or_else(|| {
                 std::net::SocketAddr::new(to.ip(), vlp16::position::POSITION_PORT)
             });
-            let rt = match tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-            {
+            let rt = match runtime(1) {
                 Ok(rt) => rt,
                 Err(e) => {
                     eprintln!("hazardd: {e}");

@@ -10,7 +10,7 @@ use thermal::client::Camera;
 use thermal::{PixelUnit, ThermalFrame};
 
 /// What the command prints.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
 pub struct GrabSummary {
     /// Frames received (complete or not).
     pub frames: u64,
@@ -89,15 +89,9 @@ async fn grab_with(
         .await?;
     cam.execute("AcquisitionStart").await?;
     let mut s = GrabSummary {
-        frames: 0,
-        incomplete_frames: 0,
-        resends: 0,
-        min_c: None,
-        max_c: None,
-        mean_c: None,
         camera: cam.info.model.clone(),
         ir_format,
-        files: Vec::new(),
+        ..Default::default()
     };
     let mut timeouts = 0;
     while s.frames < frames {
@@ -150,15 +144,8 @@ pub fn grab_v4l2(
     std::fs::create_dir_all(out)?;
     let mut cam = thermal::v4l2::V4l2Camera::open(dev, width, height, PixelUnit::CentiKelvin)?;
     let mut s = GrabSummary {
-        frames: 0,
-        incomplete_frames: 0,
-        resends: 0,
-        min_c: None,
-        max_c: None,
-        mean_c: None,
         camera: dev.display().to_string(),
-        ir_format: None,
-        files: Vec::new(),
+        ..Default::default()
     };
     while s.frames < frames {
         let f = cam.next_frame()?;

@@ -1,38 +1,16 @@
 //! After warm-up, decoding frames and converting sweeps to scans allocates
 //! nothing per frame (counting global allocator).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "../../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
 use bytes::BytesMut;
+use counting_alloc::allocations;
 use mpr::device::{DeviceEncoder, SweepGeometry, synth_amplitudes};
 use mpr::msg::Message;
 use mpr::scan::{RadarScan, ScanConfig};
 use mpr::{MprCodec, SweepView};
 use tokio_util::codec::Decoder;
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn steady_state_decoding_allocates_nothing_per_frame() {
@@ -67,10 +45,10 @@ fn steady_state_decoding_allocates_nothing_per_frame() {
     };
     let half = wire.len() / 2;
     run(0..half, &mut frames);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     let warm = frames;
     run(half..wire.len(), &mut frames);
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations();
     assert!(frames - warm >= 30, "{} frames measured", frames - warm);
     assert_eq!(
         after - before,
@@ -79,9 +57,6 @@ fn steady_state_decoding_allocates_nothing_per_frame() {
         frames - warm
     );
     let v = std::hint::black_box(vec![0u8; 8]);
-    assert!(
-        ALLOCATIONS.load(Ordering::Relaxed) > after,
-        "the counter counts"
-    );
+    assert!(allocations() > after, "the counter counts");
     drop(v);
 }

@@ -1,35 +1,12 @@
 //! Steady-state decoding and assembly allocate nothing per packet, checked
 //! with a counting global allocator.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "../../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
+use counting_alloc::allocations;
 use vlp16::rotation::{Assembler, AssemblerConfig};
 use vlp16::{DataPacket, Decoder, DecoderConfig, PacketEncoder, ReturnMode};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn packets(mode: ReturnMode) -> Vec<[u8; 1206]> {
     // Three rotations at 600 rpm: 0.4° per block (0.2° per pair in dual... same per packet time).
@@ -78,7 +55,7 @@ fn decode_and_assembly_allocate_nothing_per_packet() {
             let p = DataPacket::parse(p).unwrap();
             asm.push(&decoder, &p, 0, &mut |r| rotations += r.points().min(1));
         }
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = allocations();
         for p in &pkts[800..] {
             let p = DataPacket::parse(p).unwrap();
             asm.push(&decoder, &p, 0, &mut |r| {
@@ -86,13 +63,13 @@ fn decode_and_assembly_allocate_nothing_per_packet() {
                 points += r.iter().count();
             });
         }
-        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        let after = allocations();
         assert!(rotations >= 2, "{mode:?}: {rotations} rotations");
         assert!(points > 0);
         assert_eq!(after - before, 0, "{mode:?}: allocations in steady state");
         // The counter itself works.
         let v = std::hint::black_box(vec![1u8; 16]);
-        assert!(ALLOCATIONS.load(Ordering::Relaxed) > after);
+        assert!(allocations() > after);
         drop(v);
     }
 }
