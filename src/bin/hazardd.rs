@@ -64,6 +64,17 @@ enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// Door rectangles and their vertical temperature gradient in a frame.
+    Doors {
+        /// 16-bit PGM or PNG in centi-kelvin.
+        frame: PathBuf,
+        /// Pixels at or above this temperature form objects.
+        #[arg(long, default_value_t = 30.0)]
+        threshold_c: f32,
+        /// Samples along the rectangle's vertical centre line.
+        #[arg(long, default_value_t = 8)]
+        samples: usize,
+    },
     /// Hotspot detection (paper Algorithm 1) on a PCD cloud.
     Hotspots {
         /// PCL PCD file (ascii or binary).
@@ -406,6 +417,18 @@ fn main() -> ExitCode {
             print_json(hazardd::offline::hotspots::run(
                 &cloud, &field, threshold, &cfg,
             ))
+        }
+        Command::Doors {
+            frame,
+            threshold_c,
+            samples,
+        } => {
+            let cfg = hazardd::pipeline::doors::DoorConfig {
+                threshold_c,
+                samples,
+                ..Default::default()
+            };
+            print_json(hazardd::offline::doors::run(&frame, &cfg))
         }
         Command::Eval {
             scenario,

@@ -1,6 +1,7 @@
 //! Offline subcommands over recordings (pcap, PCD, PGM files).
 
 pub mod decode;
+pub mod doors;
 pub mod eval;
 pub mod hotspots;
 pub mod radar_dump;

@@ -2,6 +2,7 @@
 //! preallocated buffers: virtual 2D scan → LiDAR/radar fusion (and the
 //! laser-radar ratio) → temperature mapping → hotspot detection.
 
+pub mod doors;
 pub mod fusion;
 pub mod hotspot;
 pub mod lrr;

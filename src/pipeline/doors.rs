@@ -1,0 +1,226 @@
+//! Flashover indicators in the thermal image (deliverable 3.3.1 and
+//! 3.3.2): rectangular objects (doors) and the vertical temperature
+//! gradient on them.
+//!
+//! Object detection follows Fig. 4: temperature threshold → contours →
+//! polygon approximation → keep convex four-corner polygons with
+//! near-right angles, a minimum area and a plausible aspect ratio. The
+//! gradient samples n values T_0..T_n along the rectangle's vertical centre
+//! line, top to bottom, and computes T′; the deliverable detects a gradient
+//! when every T′[i] ≤ 0. We go beyond it in two stated ways: T′[i] may be
+//! up to `noise_tolerance_c` above 0 (sensor noise), and the whole profile
+//! must drop by at least `min_drop_c` (a uniformly warm plate has every
+//! T′ = 0 and is no gradient).
+
+use image::{GrayImage, Luma};
+use imageproc::contours::{BorderType, find_contours};
+use imageproc::geometry::approximate_polygon_dp;
+use imageproc::point::Point;
+use thermal::ThermalFrame;
+
+/// Detection settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DoorConfig {
+    /// Pixels at or above this temperature form objects.
+    pub threshold_c: f32,
+    /// Smallest rectangle area, pixels.
+    pub min_area_px: f64,
+    /// Corners must be within this many degrees of 90°.
+    pub angle_tolerance_deg: f64,
+    /// Height / width of a door-like rectangle.
+    pub min_aspect: f64,
+    /// See `min_aspect`.
+    pub max_aspect: f64,
+    /// Samples along the centre line.
+    pub samples: usize,
+    /// T′[i] may exceed 0 by this much.
+    pub noise_tolerance_c: f32,
+    /// The profile must fall by at least this much, top to bottom.
+    pub min_drop_c: f32,
+}
+
+impl Default for DoorConfig {
+    fn default() -> Self {
+        DoorConfig {
+            threshold_c: 30.0,
+            min_area_px: 400.0,
+            angle_tolerance_deg: 15.0,
+            min_aspect: 1.2,
+            max_aspect: 4.0,
+            samples: 8,
+            noise_tolerance_c: 0.5,
+            min_drop_c: 2.0,
+        }
+    }
+}
+
+/// A detected rectangle and its gradient test.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DoorRect {
+    /// Corners [x, y], clockwise from the top left.
+    pub corners: [[f64; 2]; 4],
+    /// Temperatures along the vertical centre line, top to bottom, °C.
+    pub profile_c: Vec<f32>,
+    /// Hotter at the top: every T′ ≤ tolerance and a total drop.
+    pub gradient: bool,
+}
+
+/// Corner angle in degrees at `b` between `a` and `c`.
+fn angle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
+    let (u, v) = ([a[0] - b[0], a[1] - b[1]], [c[0] - b[0], c[1] - b[1]]);
+    let d = (u[0] * v[0] + u[1] * v[1]) / ((u[0].hypot(u[1]) * v[0].hypot(v[1])).max(1e-9));
+    d.clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Orders four corners clockwise (in image coordinates, y down) starting
+/// at the top left.
+fn order(mut p: [[f64; 2]; 4]) -> [[f64; 2]; 4] {
+    let (cx, cy) = (
+        p.iter().map(|q| q[0]).sum::<f64>() / 4.0,
+        p.iter().map(|q| q[1]).sum::<f64>() / 4.0,
+    );
+    // atan2 with y down: increasing angle is clockwise on screen.
+    p.sort_by(|a, b| {
+        (a[1] - cy)
+            .atan2(a[0] - cx)
+            .total_cmp(&(b[1] - cy).atan2(b[0] - cx))
+    });
+    let tl = (0..4)
+        .min_by(|&i, &j| (p[i][0] + p[i][1]).total_cmp(&(p[j][0] + p[j][1])))
+        .unwrap_or(0);
+    [p[tl], p[(tl + 1) % 4], p[(tl + 2) % 4], p[(tl + 3) % 4]]
+}
+
+/// Samples the temperature profile down the rectangle's centre line.
+pub fn profile(frame: &ThermalFrame, c: &[[f64; 2]; 4], n: usize) -> Vec<f32> {
+    let top = [(c[0][0] + c[1][0]) / 2.0, (c[0][1] + c[1][1]) / 2.0];
+    let bottom = [(c[3][0] + c[2][0]) / 2.0, (c[3][1] + c[2][1]) / 2.0];
+    let n = n.max(2);
+    (0..n)
+        .filter_map(|i| {
+            // Inset 10 % from the edges: the border pixels mix with the wall.
+            let f = 0.1 + 0.8 * i as f64 / (n - 1) as f64;
+            let (x, y) = (
+                top[0] + (bottom[0] - top[0]) * f,
+                top[1] + (bottom[1] - top[1]) * f,
+            );
+            frame.celsius(x.round().max(0.0) as u32, y.round().max(0.0) as u32)
+        })
+        .collect()
+}
+
+/// The gradient test on a profile (top to bottom).
+pub fn has_gradient(p: &[f32], cfg: &DoorConfig) -> bool {
+    p.len() >= 2
+        && p.windows(2).all(|w| w[1] - w[0] <= cfg.noise_tolerance_c)
+        && p[0] - p[p.len() - 1] >= cfg.min_drop_c
+}
+
+/// Finds door-like rectangles in a radiometric frame.
+pub fn detect(frame: &ThermalFrame, cfg: &DoorConfig) -> Vec<DoorRect> {
+    let t = cfg.threshold_c + 273.15;
+    let mask = GrayImage::from_fn(frame.width, frame.height, |x, y| {
+        Luma([if frame.kelvin[(y * frame.width + x) as usize] >= t {
+            255
+        } else {
+            0
+        }])
+    });
+    let mut out = Vec::new();
+    for c in find_contours::<i32>(&mask) {
+        if c.border_type != BorderType::Outer || c.points.len() < 8 {
+            continue;
+        }
+        let perimeter: f64 = c
+            .points
+            .windows(2)
+            .map(|w| ((w[1].x - w[0].x) as f64).hypot((w[1].y - w[0].y) as f64))
+            .sum();
+        let poly: Vec<Point<i32>> = approximate_polygon_dp(&c.points, 0.02 * perimeter, true);
+        if poly.len() != 4 {
+            continue;
+        }
+        let p: [[f64; 2]; 4] = std::array::from_fn(|i| [poly[i].x as f64, poly[i].y as f64]);
+        let q = order(p);
+        let right = (0..4).all(|i| {
+            (angle(q[(i + 3) % 4], q[i], q[(i + 1) % 4]) - 90.0).abs() <= cfg.angle_tolerance_deg
+        });
+        let (w, h) = (
+            ((q[1][0] - q[0][0]).hypot(q[1][1] - q[0][1])
+                + (q[2][0] - q[3][0]).hypot(q[2][1] - q[3][1]))
+                / 2.0,
+            ((q[3][0] - q[0][0]).hypot(q[3][1] - q[0][1])
+                + (q[2][0] - q[1][0]).hypot(q[2][1] - q[1][1]))
+                / 2.0,
+        );
+        let aspect = h / w.max(1e-9);
+        if !right || w * h < cfg.min_area_px || aspect < cfg.min_aspect || aspect > cfg.max_aspect {
+            continue;
+        }
+        let profile_c = profile(frame, &q, cfg.samples);
+        let gradient = has_gradient(&profile_c, cfg);
+        out.push(DoorRect {
+            corners: q,
+            profile_c,
+            gradient,
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 20 °C frame with painted regions.
+    fn frame(paint: impl Fn(u32, u32) -> Option<f32>) -> ThermalFrame {
+        let (w, h) = (320u32, 240u32);
+        let ck: Vec<u16> = (0..w * h)
+            .map(|i| {
+                let c = paint(i % w, i / w).unwrap_or(20.0);
+                ((c + 273.15) * 100.0).round() as u16
+            })
+            .collect();
+        ThermalFrame::from_centikelvin(w, h, &ck)
+    }
+
+    fn door(x: u32, y: u32, top: f32, bottom: f32) -> Option<f32> {
+        ((100..160).contains(&x) && (40..200).contains(&y))
+            .then(|| top + (bottom - top) * (y - 40) as f32 / 160.0)
+    }
+
+    #[test]
+    fn verdicts_on_synthetic_frames() {
+        let cfg = DoorConfig::default();
+        // A door hot at the top, and a warm round blob beside it.
+        let f = frame(|x, y| {
+            door(x, y, 300.0, 80.0).or_else(|| {
+                let (dx, dy) = (x as f32 - 250.0, y as f32 - 120.0);
+                (dx * dx + dy * dy < 900.0).then_some(60.0)
+            })
+        });
+        let r = detect(&f, &cfg);
+        assert_eq!(r.len(), 1, "the blob is not a rectangle: {r:?}");
+        assert!(r[0].gradient, "{:?}", r[0].profile_c);
+        let c = r[0].corners;
+        assert!(
+            c[0][0] < c[1][0] && c[0][1] < c[3][1],
+            "clockwise from the top left: {c:?}"
+        );
+        assert!(
+            (c[0][0] - 100.0).abs() <= 2.0 && (c[0][1] - 40.0).abs() <= 2.0,
+            "{c:?}"
+        );
+        assert_eq!(r[0].profile_c.len(), 8);
+        // Hot at the bottom: a rectangle, no gradient.
+        let r = detect(&frame(|x, y| door(x, y, 80.0, 300.0)), &cfg);
+        assert_eq!(r.len(), 1);
+        assert!(!r[0].gradient);
+        // Uniformly warm: no gradient either.
+        let r = detect(&frame(|x, y| door(x, y, 90.0, 90.0)), &cfg);
+        assert!(!r[0].gradient);
+        // No door.
+        assert!(detect(&frame(|_, _| None), &cfg).is_empty());
+    }
+}

@@ -1,0 +1,63 @@
+//! Flashover indicators (deliverable 3.3.1–3.3.2): door rectangles and the
+//! vertical gradient, on simulated frames and on the real FLIR frames.
+
+#[path = "support/real_data.rs"]
+mod support;
+
+use std::path::Path;
+
+use hazardd::pipeline::doors::{DoorConfig, detect};
+use hazardd::sim::scenario::Scenario;
+
+#[test]
+fn the_simulated_hot_door_is_a_rectangle_with_a_gradient_where_the_ground_truth_says() {
+    let s = Scenario::load(Path::new("config/scenarios/pre-flashover.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    hazardd::sim::run(&s, 4, 0.4, dir.path()).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hazardd"))
+        .arg("doors")
+        .arg(dir.path().join("thermal/frame_00000.pgm"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rects = v["rectangles"].as_array().unwrap();
+    assert_eq!(rects.len(), 1, "the door, not the round radiator: {v}");
+    assert_eq!(rects[0]["gradient"], true);
+    assert_eq!(rects[0]["profile_c"].as_array().unwrap().len(), 8);
+    assert!(v["core_ms"].as_f64().is_some());
+    let g: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("ground_truth.json")).unwrap())
+            .unwrap();
+    let truth = &g["thermal_frames"][0]["doors"][0]["corners"];
+    for i in 0..4 {
+        for k in 0..2 {
+            let (a, b) = (
+                rects[0]["corners"][i][k].as_f64().unwrap(),
+                truth[i][k].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() <= 3.0, "corner {i}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn the_real_frames_raise_no_flashover_indication() {
+    for name in ["ax8_ambient_cc0", "flirone_mug_cc0", "sc660_heron_gpl"] {
+        let Some(p) = support::real_file(&format!("thermal/{name}_centikelvin.pgm")) else {
+            continue;
+        };
+        let f = thermal::ThermalFrame::read(&p).unwrap();
+        for r in detect(&f, &DoorConfig::default()) {
+            let hottest = r.profile_c.iter().copied().fold(f32::MIN, f32::max);
+            assert!(
+                !(r.gradient && hottest >= 100.0),
+                "{name}: a hot door with a gradient? {r:?}"
+            );
+        }
+    }
+}
