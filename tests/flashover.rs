@@ -61,3 +61,50 @@ fn the_real_frames_raise_no_flashover_indication() {
         }
     }
 }
+
+#[test]
+fn sqme_rises_with_smoke_and_the_pre_flashover_room_warns_within_two_seconds() {
+    let mut s = Scenario::load(Path::new("config/scenarios/pre-flashover.toml")).unwrap();
+    s.sensors.thermal.width = 320;
+    s.sensors.thermal.height = 240;
+    let cfg = hazardd::pipeline::flashover::FlashoverConfig {
+        flashover_c: 300.0,
+        ..Default::default()
+    };
+    let f = hazardd::offline::eval::eval_flashover(&s, 4, 6.0, &cfg).unwrap();
+    let onset = f.smoke_onset_s.unwrap();
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let before = median(
+        f.sqme
+            .iter()
+            .filter(|(t, _)| *t < onset)
+            .map(|x| x.1)
+            .collect(),
+    );
+    let after = median(
+        f.sqme
+            .iter()
+            .filter(|(t, _)| *t > onset + 0.3)
+            .map(|x| x.1)
+            .collect(),
+    );
+    eprintln!("SQME static {before:.3} m, with smoke {after:.3} m; {f:?}");
+    assert!(before < 0.03, "static scene: {before}");
+    assert!(after > 3.0 * before, "smoke: {after} vs {before}");
+    let delay = f.warning_delay_s.expect("a flashover warning");
+    assert!(
+        (0.0..=2.0).contains(&delay),
+        "within 2 s of the smoke's onset: {delay}"
+    );
+    assert!(
+        f.first_partial_s.unwrap() < onset,
+        "hot door with a gradient before the smoke: partial"
+    );
+    // At the deliverable's 500 °C the 340 °C door gives partial indications only.
+    let strict = hazardd::pipeline::flashover::FlashoverConfig::default();
+    let g = hazardd::offline::eval::eval_flashover(&s, 4, 6.0, &strict).unwrap();
+    assert!(g.first_warning_s.is_none() && g.first_partial_s.is_some());
+}

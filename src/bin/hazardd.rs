@@ -103,6 +103,9 @@ enum Command {
         /// Hotspots from pure LiDAR scans (the paper's Fig. 9b).
         #[arg(long)]
         lidar_only: bool,
+        /// Flashover threshold for scenarios with doors (deliverable: 500 °C).
+        #[arg(long, default_value_t = 500.0)]
+        flashover_c: f32,
         /// Seconds (default: the scenario's).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -433,13 +436,22 @@ fn main() -> ExitCode {
         Command::Eval {
             scenario,
             lidar_only,
+            flashover_c,
             duration_s,
             seed,
         } => print_json((|| {
             let s = hazardd::sim::scenario::Scenario::load(&scenario)?;
             let seed = seed.unwrap_or(s.seed);
             let d = duration_s.unwrap_or(s.duration_s);
-            hazardd::offline::eval::eval(&s, seed, d, lidar_only)
+            let mut out = hazardd::offline::eval::eval(&s, seed, d, lidar_only)?;
+            if !s.doors.is_empty() {
+                let cfg = hazardd::pipeline::flashover::FlashoverConfig {
+                    flashover_c,
+                    ..Default::default()
+                };
+                out.flashover = Some(hazardd::offline::eval::eval_flashover(&s, seed, d, &cfg)?);
+            }
+            Ok(out)
         })()),
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();

@@ -66,6 +66,9 @@ pub struct EvalOut {
     pub hotspots: HotspotScore,
     /// Fusion scores.
     pub fusion: FusionScore,
+    /// Flashover scores, for scenarios with doors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flashover: Option<FlashoverScore>,
 }
 
 /// Pipeline settings for a scenario: the camera and radar extrinsics come
@@ -312,5 +315,110 @@ pub fn eval(
                 1.0
             },
         },
+        flashover: None,
     })
+}
+
+/// Flashover scores on a scenario with doors.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlashoverScore {
+    /// When the first smoke volume appears.
+    pub smoke_onset_s: Option<f64>,
+    /// First rotation with a partial indication.
+    pub first_partial_s: Option<f64>,
+    /// First rotation with a flashover warning.
+    pub first_warning_s: Option<f64>,
+    /// Warning delay after the smoke onset.
+    pub warning_delay_s: Option<f64>,
+    /// SQME per rotation (time, metres): the deliverable's Fig. 14.
+    pub sqme: Vec<(f64, f64)>,
+}
+
+/// Runs door detection, the gradient, SQME and the flashover verdict on
+/// every complete rotation of the simulated scenario.
+pub fn eval_flashover(
+    s: &Scenario,
+    seed: u64,
+    duration_s: f64,
+    cfg: &crate::pipeline::flashover::FlashoverConfig,
+) -> anyhow::Result<FlashoverScore> {
+    use crate::pipeline::doors::{DoorConfig, detect as detect_doors};
+    use crate::pipeline::flashover::{Verdict, verdict};
+    use crate::pipeline::sqme::{SmokeDetector, box_from_rect, sqme};
+    let (_, _, cam) = settings(s);
+    let proj = Projector::new(cam);
+    let th = &s.sensors.thermal;
+    let decoder = Decoder::new(DecoderConfig {
+        vertical_offset: false,
+        ..Default::default()
+    });
+    let mut asm = Assembler::new(AssemblerConfig::default());
+    let mut lidar = LidarSim::new(s, seed);
+    let mut prev: Option<vlp16::Rotation> = None;
+    let mut smoke = SmokeDetector::new(cfg.baseline_rotations);
+    let mut out = FlashoverScore {
+        smoke_onset_s: s.fog.iter().map(|f| f.start_s).reduce(f64::min),
+        first_partial_s: None,
+        first_warning_s: None,
+        warning_delay_s: None,
+        sqme: Vec::new(),
+    };
+    let n_packets = (duration_s * 1e6 / crate::sim::sensors::PACKET_US) as usize;
+    let mut frame_cache: Option<(usize, thermal::ThermalFrame)> = None;
+    for _ in 0..n_packets {
+        let (_, bytes) = lidar.next_packet();
+        let p = DataPacket::parse(bytes)?;
+        asm.push(&decoder, &p, 0, &mut |r| {
+            if !r.complete {
+                return;
+            }
+            let t = r.stamp.device_us_past_hour as f64 * 1e-6;
+            let k = (t * th.rate_hz).round() as usize;
+            if frame_cache.as_ref().is_none_or(|(fk, _)| *fk != k) {
+                let ft = k as f64 / th.rate_hz;
+                let ck = render_thermal(s, ft).centikelvin;
+                frame_cache = Some((
+                    k,
+                    thermal::ThermalFrame::from_centikelvin(th.width, th.height, &ck),
+                ));
+            }
+            let Some((_, frame)) = frame_cache.as_ref() else {
+                return;
+            };
+            let doors = detect_doors(frame, &DoorConfig::default());
+            let Some(door) = doors.iter().max_by(|a, b| {
+                let h = |d: &crate::pipeline::doors::DoorRect| {
+                    d.profile_c.iter().copied().fold(f32::MIN, f32::max)
+                };
+                h(a).total_cmp(&h(b))
+            }) else {
+                prev = Some(r.clone());
+                return;
+            };
+            let mut is_smoke = false;
+            if let (Some(pr), Some(b)) = (&prev, box_from_rect(r, &proj, &door.corners, 1.0))
+                && let Some(q) = sqme(pr, r, &b)
+            {
+                out.sqme.push((t, q.sqme));
+                is_smoke = smoke
+                    .push(q.sqme, cfg.sqme_factor, cfg.sqme_floor_m)
+                    .unwrap_or(false);
+            }
+            match verdict(door, is_smoke, cfg) {
+                Verdict::Warning => {
+                    out.first_warning_s.get_or_insert(t);
+                }
+                Verdict::Partial => {
+                    out.first_partial_s.get_or_insert(t);
+                }
+                Verdict::None => {}
+            }
+            prev = Some(r.clone());
+        });
+    }
+    out.warning_delay_s = match (out.first_warning_s, out.smoke_onset_s) {
+        (Some(w), Some(o)) => Some(w - o),
+        _ => None,
+    };
+    Ok(out)
 }

@@ -3,8 +3,10 @@
 //! laser-radar ratio) → temperature mapping → hotspot detection.
 
 pub mod doors;
+pub mod flashover;
 pub mod fusion;
 pub mod hotspot;
 pub mod lrr;
+pub mod sqme;
 pub mod temperature_mapping;
 pub mod virtual_scan;

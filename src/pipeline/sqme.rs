@@ -1,0 +1,150 @@
+//! LiDAR smoke detection near a door (deliverable 3.3.3 and 4.2): the
+//! object found in the thermal image is located in the 3D LiDAR data by
+//! projecting the organized cloud into the image and keeping the points
+//! inside the rectangle; their bounding box, enlarged by a margin, is the
+//! region where
+//!
+//! SQME = 1/n Σᵢ √((x_{i,t} − x_{i,t−1})² + (y_{i,t} − y_{i,t−1})² + (z_{i,t} − z_{i,t−1})²)
+//!
+//! is computed between consecutive rotations, pairing points by their cell
+//! of the organized cloud (same laser, same column). A static scene gives a
+//! low SQME; smoke makes the returns in the box jump and SQME rises (Fig. 14).
+//! Cells valid in only one of the two rotations are skipped; we go beyond
+//! the deliverable by also counting them, since smoke turns returns on and
+//! off ([`Sqme::appeared`]).
+
+use vlp16::rotation::Rotation;
+
+use super::temperature_mapping::Projector;
+
+/// An axis-aligned box in the LiDAR frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Box3 {
+    /// Lower corner.
+    pub lo: [f32; 3],
+    /// Upper corner.
+    pub hi: [f32; 3],
+}
+
+impl Box3 {
+    fn contains(&self, p: [f32; 3]) -> bool {
+        (0..3).all(|k| p[k] >= self.lo[k] && p[k] <= self.hi[k])
+    }
+}
+
+/// Point-in-convex-quadrilateral (corners in order).
+fn inside(q: &[[f64; 2]; 4], x: f64, y: f64) -> bool {
+    let mut sign = 0.0f64;
+    for i in 0..4 {
+        let (a, b) = (q[i], q[(i + 1) % 4]);
+        let c = (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]);
+        if c != 0.0 {
+            if sign != 0.0 && c.signum() != sign {
+                return false;
+            }
+            sign = c.signum();
+        }
+    }
+    true
+}
+
+/// The 3D box around the LiDAR points that project inside the image
+/// rectangle, enlarged by `margin_m`; `None` when no point falls inside.
+pub fn box_from_rect(
+    r: &Rotation,
+    proj: &Projector,
+    corners: &[[f64; 2]; 4],
+    margin_m: f32,
+) -> Option<Box3> {
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    let mut n = 0;
+    for c in r.iter() {
+        let Some((u, v)) = proj.project([c.x as f64, c.y as f64, c.z as f64]) else {
+            continue;
+        };
+        if inside(corners, u, v) {
+            for (k, x) in [c.x, c.y, c.z].into_iter().enumerate() {
+                lo[k] = lo[k].min(x);
+                hi[k] = hi[k].max(x);
+            }
+            n += 1;
+        }
+    }
+    (n > 0).then(|| Box3 {
+        lo: lo.map(|x| x - margin_m),
+        hi: hi.map(|x| x + margin_m),
+    })
+}
+
+/// SQME of one pair of rotations.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Sqme {
+    /// The mean displacement of paired cells, metres.
+    pub sqme: f64,
+    /// Cells valid in both rotations inside the box.
+    pub pairs: usize,
+    /// Cells valid in only one of them inside the box.
+    pub appeared: usize,
+}
+
+/// SQME over the cells inside `b` of two consecutive rotations.
+pub fn sqme(prev: &Rotation, cur: &Rotation, b: &Box3) -> Option<Sqme> {
+    let cols = prev.columns().min(cur.columns());
+    let (mut sum, mut pairs, mut appeared) = (0.0f64, 0usize, 0usize);
+    for col in 0..cols {
+        for ring in 0..16 {
+            let (Some(a), Some(c)) = (prev.cell(ring, col, 0), cur.cell(ring, col, 0)) else {
+                continue;
+            };
+            let (pa, pc) = ([a.x, a.y, a.z], [c.x, c.y, c.z]);
+            match (a.valid && b.contains(pa), c.valid && b.contains(pc)) {
+                (true, true) => {
+                    let d = ((pa[0] - pc[0]).powi(2)
+                        + (pa[1] - pc[1]).powi(2)
+                        + (pa[2] - pc[2]).powi(2))
+                    .sqrt();
+                    sum += d as f64;
+                    pairs += 1;
+                }
+                (true, false) | (false, true) => appeared += 1,
+                (false, false) => {}
+            }
+        }
+    }
+    (pairs > 0).then(|| Sqme {
+        sqme: sum / pairs as f64,
+        pairs,
+        appeared,
+    })
+}
+
+/// Smoke decision against a baseline learned while the scene is static.
+#[derive(Debug, Clone, Default)]
+pub struct SmokeDetector {
+    baseline: Vec<f64>,
+    /// Rotations used for the baseline.
+    pub baseline_len: usize,
+}
+
+impl SmokeDetector {
+    /// A detector that learns its baseline from the first `n` values.
+    pub fn new(n: usize) -> SmokeDetector {
+        SmokeDetector {
+            baseline: Vec::with_capacity(n),
+            baseline_len: n.max(1),
+        }
+    }
+
+    /// Feeds one SQME; `Some(true)` means smoke, `None` while learning.
+    /// Smoke is SQME above `factor` × the baseline median plus `floor_m`.
+    pub fn push(&mut self, s: f64, factor: f64, floor_m: f64) -> Option<bool> {
+        if self.baseline.len() < self.baseline_len {
+            self.baseline.push(s);
+            return None;
+        }
+        let mut b = self.baseline.clone();
+        b.sort_by(f64::total_cmp);
+        let median = b[b.len() / 2];
+        Some(s > factor * median + floor_m)
+    }
+}
