@@ -1,9 +1,9 @@
 //! The flashover warning (deliverable 3.3): a rectangle (door) in the
-//! thermal image + a vertical gradient on it + smoke in front of it (SQME)
-//! + a temperature above the flashover threshold (500 °C in the
+//! thermal image, a vertical gradient on it, smoke in front of it (SQME),
+//! and a temperature above the flashover threshold (500 °C in the
 //! deliverable; its experiment used a 35 °C plate, so it is config). All
-//! four → a flashover warning; a hot door with a gradient but no smoke yet
-//! → a partial indication at a lower level.
+//! four give a flashover warning; a hot door with a gradient but no smoke
+//! yet gives a partial indication at a lower level.
 
 use super::doors::DoorRect;
 
