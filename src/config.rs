@@ -107,6 +107,10 @@ pub struct PerceptionConfig {
     pub max_radar_age_ms: u64,
     /// A thermal frame older than this pauses temperature mapping.
     pub max_thermal_age_ms: u64,
+    /// Door detection in the thermal image.
+    pub doors: crate::pipeline::doors::DoorConfig,
+    /// Flashover thresholds.
+    pub flashover: crate::pipeline::flashover::FlashoverConfig,
 }
 
 impl Default for PerceptionConfig {
@@ -127,6 +131,8 @@ impl Default for PerceptionConfig {
             low_visibility_level: 0.5,
             max_radar_age_ms: 1000,
             max_thermal_age_ms: 300,
+            doors: Default::default(),
+            flashover: Default::default(),
         }
     }
 }

@@ -91,6 +91,8 @@ pub struct Hub {
 pub struct LidarScan {
     /// The scan, LiDAR frame.
     pub scan: crate::pipeline::virtual_scan::Scan2d,
+    /// The organized rotation itself, for SQME (flashover smoke detection).
+    pub rotation: Arc<vlp16::Rotation>,
     /// Host time of the rotation's first packet.
     pub host_ns: i64,
 }

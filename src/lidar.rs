@@ -149,6 +149,7 @@ impl Driver {
                             crate::pipeline::virtual_scan::virtual_scan(r, &vcfg, &mut scan);
                             hub.scans.send(crate::hub::LidarScan {
                                 scan,
+                                rotation: std::sync::Arc::new(r.clone()),
                                 host_ns: r.stamp.host_ns,
                             });
                         }

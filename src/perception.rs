@@ -55,6 +55,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
+    let mut flashover = Flashover::new(cfg.flashover.baseline_rotations);
     loop {
         let item = tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -76,7 +77,12 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             }
             s = rx.recv() => s,
         };
-        let Some(LidarScan { scan, host_ns }) = item else {
+        let Some(LidarScan {
+            scan,
+            rotation,
+            host_ns,
+        }) = item
+        else {
             return Ok(());
         };
         let t0 = Instant::now();
@@ -127,6 +133,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         let frame = ctx.hub.thermal_frame.borrow().clone();
         match frame.filter(|f| age_ms(f.host_ns) <= cfg.max_thermal_age_ms && f.radiometric) {
             Some(f) => {
+                flashover.check(&ctx, &cfg, &proj, &f, &rotation, &to_map);
                 temper(&proj, &f, &pts, &mut tempered);
                 let t_max = (cfg.hotspot_threshold_c + 273.15) as f32;
                 for h in detect(
@@ -180,5 +187,96 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             },
             msg,
         );
+    }
+}
+
+/// Flashover indicators across rotations: the previous rotation for SQME
+/// and the smoke baseline.
+struct Flashover {
+    prev: Option<Arc<vlp16::Rotation>>,
+    smoke: crate::pipeline::sqme::SmokeDetector,
+}
+
+impl Flashover {
+    fn new(baseline: usize) -> Flashover {
+        Flashover {
+            prev: None,
+            smoke: crate::pipeline::sqme::SmokeDetector::new(baseline),
+        }
+    }
+
+    fn check(
+        &mut self,
+        ctx: &TaskCtx,
+        cfg: &PerceptionConfig,
+        proj: &Projector,
+        frame: &thermal::ThermalFrame,
+        rotation: &Arc<vlp16::Rotation>,
+        to_map: &dyn Fn(f64, f64) -> Option<[f64; 3]>,
+    ) {
+        use crate::pipeline::flashover::{Verdict, verdict};
+        let doors = crate::pipeline::doors::detect(frame, &cfg.doors);
+        let hottest = |d: &crate::pipeline::doors::DoorRect| {
+            d.profile_c.iter().copied().fold(f32::MIN, f32::max)
+        };
+        let Some(door) = doors
+            .iter()
+            .max_by(|a, b| hottest(a).total_cmp(&hottest(b)))
+        else {
+            self.prev = Some(rotation.clone());
+            return;
+        };
+        let bbox = crate::pipeline::sqme::box_from_rect(rotation, proj, &door.corners, 1.0);
+        let mut smoke = false;
+        let mut sqme_value = None;
+        if let (Some(prev), Some(b)) = (&self.prev, &bbox)
+            && let Some(q) = crate::pipeline::sqme::sqme(prev, rotation, b)
+        {
+            sqme_value = Some(q.sqme);
+            smoke = self
+                .smoke
+                .push(
+                    q.sqme,
+                    cfg.flashover.sqme_factor,
+                    cfg.flashover.sqme_floor_m,
+                )
+                .unwrap_or(false);
+        }
+        self.prev = Some(rotation.clone());
+        let v = verdict(door, smoke, &cfg.flashover);
+        if v == Verdict::None {
+            return;
+        }
+        let pos = bbox.and_then(|b| {
+            to_map(
+                ((b.lo[0] + b.hi[0]) / 2.0) as f64,
+                ((b.lo[1] + b.hi[1]) / 2.0) as f64,
+            )
+        });
+        let level = if v == Verdict::Warning {
+            Level::Critical
+        } else {
+            Level::Info
+        };
+        let mut d = Detection::new(HazardKind::FlashoverWarning, "", level)
+            .with_value((hottest(door) * 10.0).round() as f64 / 10.0, "degC")
+            .with_source("thermal")
+            .with_source("vlp16")
+            .with_detail("rectangle", true)
+            .with_detail("gradient", door.gradient)
+            .with_detail("smoke", smoke)
+            .with_detail(
+                "profile_c",
+                door.profile_c
+                    .iter()
+                    .map(|t| (*t * 10.0).round() as f64 / 10.0)
+                    .collect::<Vec<_>>(),
+            )
+            .with_detail("hot", hottest(door) >= cfg.flashover.flashover_c)
+            .at(pos);
+        if let Some(q) = sqme_value {
+            d = d.with_detail("sqme_m", (q * 1000.0).round() / 1000.0);
+        }
+        ctx.hub.detect(d);
     }
 }

@@ -96,3 +96,82 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
     );
     assert!(hot.value.as_ref().unwrap().value > 60.0, "{hot:?}");
 }
+
+#[tokio::test]
+async fn the_simulated_pre_flashover_room_raises_a_flashover_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = std::fs::read_to_string("config/scenarios/pre-flashover.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+    let sc_path = dir.path().join("room.toml");
+    std::fs::write(&sc_path, scenario).unwrap();
+    let cfg = format!(
+        r#"
+[daemon]
+state_dir = "{state}"
+health_period_ms = 200
+[monitors.wifi]
+enabled = false
+[tracker]
+raise_after = 1
+[lidar]
+enabled = true
+source = "sim"
+[thermal]
+enabled = true
+source = "sim"
+[sim]
+scenario = "{scenario}"
+[perception]
+enabled = true
+extrinsics_from_sim = true
+[perception.flashover]
+flashover_c = 300.0
+"#,
+        state = dir.path().join("state").display(),
+        scenario = sc_path.display()
+    );
+    let d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.subscriber(None).await;
+    // Before the smoke (from t = 4 s): a partial indication at info level.
+    let (_, partial) = common::wait_hazard(
+        &mut c,
+        "flashover_warning",
+        "raised",
+        Duration::from_secs(20),
+    )
+    .await;
+    assert_eq!(
+        serde_json::to_value(partial.level).unwrap(),
+        "info",
+        "{partial:?}"
+    );
+    assert_eq!(partial.details["gradient"], true);
+    // With the smoke: the warning, critical, with every indicator.
+    let (_, warn) = common::wait_for(&mut c, Duration::from_secs(30), |m| {
+        matches!(m, ServerMsg::Hazard { hazard, .. } if hazard.kind.as_str() == "flashover_warning"
+            && serde_json::to_value(hazard.level).unwrap() == "critical")
+    })
+    .await
+    .into_hazard();
+    assert_eq!(warn.details["smoke"], true);
+    assert_eq!(warn.details["rectangle"], true);
+    let p = warn.position.expect("at the door, in the map frame");
+    assert!(
+        (p[0] - 8.0).abs() < 1.5 && (p[1] - 3.0).abs() < 1.5,
+        "{p:?}"
+    );
+}
+
+trait IntoHazard {
+    fn into_hazard(self) -> (u64, hazardd::hazard::Hazard);
+}
+
+impl IntoHazard for ServerMsg {
+    fn into_hazard(self) -> (u64, hazardd::hazard::Hazard) {
+        match self {
+            ServerMsg::Hazard { seq, hazard } => (seq, hazard),
+            other => panic!("{other:?}"),
+        }
+    }
+}
