@@ -150,6 +150,31 @@ fn bench(c: &mut Criterion) {
             ))
         })
     });
+    // Flashover: rectangle detection + gradient on a 640×480 frame (OpenCV's
+    // threshold → findContours → approxPolyDP takes about 0.4 ms here), and
+    // SQME per rotation.
+    let pre = Scenario::load(std::path::Path::new("config/scenarios/pre-flashover.toml")).unwrap();
+    let door_frame = thermal::ThermalFrame::from_centikelvin(
+        640,
+        480,
+        &hazardd::sim::sensors::render_thermal(&pre, 0.0).centikelvin,
+    );
+    let dcfg = hazardd::pipeline::doors::DoorConfig::default();
+    g.bench_function("doors_640x480", |b| {
+        b.iter(|| {
+            black_box(hazardd::pipeline::doors::detect(
+                black_box(&door_frame),
+                &dcfg,
+            ))
+        })
+    });
+    let b3 = hazardd::pipeline::sqme::Box3 {
+        lo: [4.0, -1.0, -0.6],
+        hi: [7.0, 1.0, 1.5],
+    };
+    g.bench_function("sqme_rotation", |b| {
+        b.iter(|| black_box(hazardd::pipeline::sqme::sqme(&rot, black_box(&rot), &b3)))
+    });
     g.finish();
 }
 
