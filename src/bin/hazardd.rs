@@ -279,6 +279,19 @@ fn decode_options(a: &DecodeArgs) -> hazardd::offline::decode::Options {
     }
 }
 
+/// A scenario with the command line's seed and duration (or its own).
+fn scenario_args(
+    path: &std::path::Path,
+    seed: Option<u64>,
+    duration_s: Option<f64>,
+) -> anyhow::Result<(hazardd::sim::scenario::Scenario, u64, f64)> {
+    let s = hazardd::sim::scenario::Scenario::load(path)?;
+    let seed = seed.unwrap_or(s.seed);
+    let d = duration_s.unwrap_or(s.duration_s);
+    anyhow::ensure!(d > 0.0 && d.is_finite(), "--duration-s must be positive");
+    Ok((s, seed, d))
+}
+
 /// A runtime for the offline subcommands (the daemon builds its own).
 fn runtime(threads: usize) -> std::io::Result<tokio::runtime::Runtime> {
     if threads <= 1 {
@@ -398,10 +411,7 @@ fn main() -> ExitCode {
             duration_s,
             seed,
         } => print_json((|| {
-            let s = hazardd::sim::scenario::Scenario::load(&scenario)?;
-            let seed = seed.unwrap_or(s.seed);
-            let d = duration_s.unwrap_or(s.duration_s);
-            anyhow::ensure!(d > 0.0 && d.is_finite(), "--duration-s must be positive");
+            let (s, seed, d) = scenario_args(&scenario, seed, duration_s)?;
             hazardd::sim::run(&s, seed, d, &out)
         })()),
         Command::Hotspots {
@@ -440,9 +450,7 @@ fn main() -> ExitCode {
             duration_s,
             seed,
         } => print_json((|| {
-            let s = hazardd::sim::scenario::Scenario::load(&scenario)?;
-            let seed = seed.unwrap_or(s.seed);
-            let d = duration_s.unwrap_or(s.duration_s);
+            let (s, seed, d) = scenario_args(&scenario, seed, duration_s)?;
             let mut out = hazardd::offline::eval::eval(&s, seed, d, lidar_only)?;
             if !s.doors.is_empty() {
                 let cfg = hazardd::pipeline::flashover::FlashoverConfig {
