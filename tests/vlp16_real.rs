@@ -359,3 +359,50 @@ fn nebula_dual_return_matches_ground_truth_cloud() {
     }
     assert!(zerr < 1e-5, "z without offset: {zerr}");
 }
+
+#[test]
+fn virtual_scans_of_the_static_real_captures_are_stable() {
+    use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
+    for rel in [
+        "vlp16/mrpt_vlp16_gps_2016/sample_velodyne_vlp16_gps.pcap",
+        "vlp16/einride_vlp16_2019/recording.derived.pcap",
+    ] {
+        let Some(path) = support::real_file(rel) else { continue };
+        let decoder = Decoder::new(DecoderConfig::default());
+        let mut asm = Assembler::new(AssemblerConfig::default());
+        let cfg = VirtualScanConfig { z_min_m: -0.3, z_max_m: 0.3, ..Default::default() };
+        let mut reader = CaptureReader::open(&path).unwrap();
+        let mut buf = Vec::new();
+        let mut scans: Vec<Scan2d> = Vec::new();
+        let mut complete = 0;
+        while let Some(d) = reader.next_datagram(&mut buf) {
+            if d.unwrap().dst_port != 2368 {
+                continue;
+            }
+            let p = DataPacket::parse(&buf).unwrap();
+            asm.push(&decoder, &p, 0, &mut |r| {
+                if r.complete {
+                    complete += 1;
+                    let mut s = Scan2d::default();
+                    virtual_scan(r, &cfg, &mut s);
+                    scans.push(s);
+                }
+            });
+        }
+        assert!(complete >= 3, "{rel}: {complete} complete rotations");
+        assert_eq!(scans.len(), complete, "a scan for every full rotation");
+        for w in scans.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let both: Vec<f32> = (0..a.len())
+                .filter(|&i| !a.no_return[i] && !b.no_return[i])
+                .map(|i| (a.range[i] - b.range[i]).abs())
+                .collect();
+            let valid = (0..a.len()).filter(|&i| !a.no_return[i]).count();
+            assert!(both.len() as f64 >= 0.9 * valid as f64, "{rel}: bins flicker ({} of {valid})", both.len());
+            let mut d = both.clone();
+            d.sort_by(f32::total_cmp);
+            let median = d[d.len() / 2];
+            assert!(median < 0.02, "{rel}: consecutive scans differ by a median {median} m");
+        }
+    }
+}
