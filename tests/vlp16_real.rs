@@ -367,10 +367,16 @@ fn virtual_scans_of_the_static_real_captures_are_stable() {
         "vlp16/mrpt_vlp16_gps_2016/sample_velodyne_vlp16_gps.pcap",
         "vlp16/einride_vlp16_2019/recording.derived.pcap",
     ] {
-        let Some(path) = support::real_file(rel) else { continue };
+        let Some(path) = support::real_file(rel) else {
+            continue;
+        };
         let decoder = Decoder::new(DecoderConfig::default());
         let mut asm = Assembler::new(AssemblerConfig::default());
-        let cfg = VirtualScanConfig { z_min_m: -0.3, z_max_m: 0.3, ..Default::default() };
+        let cfg = VirtualScanConfig {
+            z_min_m: -0.3,
+            z_max_m: 0.3,
+            ..Default::default()
+        };
         let mut reader = CaptureReader::open(&path).unwrap();
         let mut buf = Vec::new();
         let mut scans: Vec<Scan2d> = Vec::new();
@@ -398,11 +404,18 @@ fn virtual_scans_of_the_static_real_captures_are_stable() {
                 .map(|i| (a.range[i] - b.range[i]).abs())
                 .collect();
             let valid = (0..a.len()).filter(|&i| !a.no_return[i]).count();
-            assert!(both.len() as f64 >= 0.9 * valid as f64, "{rel}: bins flicker ({} of {valid})", both.len());
+            assert!(
+                both.len() as f64 >= 0.9 * valid as f64,
+                "{rel}: bins flicker ({} of {valid})",
+                both.len()
+            );
             let mut d = both.clone();
             d.sort_by(f32::total_cmp);
             let median = d[d.len() / 2];
-            assert!(median < 0.02, "{rel}: consecutive scans differ by a median {median} m");
+            assert!(
+                median < 0.02,
+                "{rel}: consecutive scans differ by a median {median} m"
+            );
         }
     }
 }

@@ -61,10 +61,9 @@ pub struct Hotspot {
 #[derive(Debug, Default)]
 pub struct Clusterer {
     keys: Vec<([i32; 3], u32)>,
-    cells: FxHashMap<[i32; 3], u32>,
+    columns: FxHashMap<[i32; 2], (u32, u32)>,
     ranges: Vec<(u32, u32, [i32; 3])>,
     bbox: Vec<([f32; 3], [f32; 3])>,
-    occupied: Vec<u64>,
     visited: Vec<bool>,
     queue: Vec<u32>,
     found: Vec<Vec<u32>>,
@@ -97,7 +96,6 @@ impl Clusterer {
                 .map(|(i, p)| (cell(p), i as u32)),
         );
         self.keys.sort_unstable();
-        self.cells.clear();
         self.ranges.clear();
         self.bbox.clear();
         let mut i = 0;
@@ -116,38 +114,24 @@ impl Clusterer {
                     hi[d] = hi[d].max(p[d]);
                 }
             }
-            self.cells.insert(k, self.ranges.len() as u32);
             self.ranges.push((start as u32, i as u32, c));
             self.bbox.push((lo, hi));
         }
-        // A dense bit grid of occupied cells over the cloud's bounding box
-        // (when it is not huge): most neighbour cells are empty, and a bit
-        // test is far cheaper than a hash-map miss.
-        let (mut lo, mut hi) = ([i32::MAX; 3], [i32::MIN; 3]);
-        for r in &self.ranges {
-            for d in 0..3 {
-                lo[d] = lo[d].min(r.2[d]);
-                hi[d] = hi[d].max(r.2[d]);
+        // Cells are sorted by (x, y, z): the cells of one (x, y) column are
+        // contiguous and sorted by z, so a neighbourhood is 25 column
+        // lookups, each followed by a short scan in z.
+        self.columns.clear();
+        let mut j = 0;
+        while j < self.ranges.len() {
+            let c = self.ranges[j].2;
+            let first = j;
+            while j < self.ranges.len()
+                && self.ranges[j].2[0] == c[0]
+                && self.ranges[j].2[1] == c[1]
+            {
+                j += 1;
             }
-        }
-        // i64: an empty cloud leaves lo > hi, and far-apart points may span
-        // more than i32 cell indices.
-        let dims = [0, 1, 2].map(|d| (hi[d] as i64 - lo[d] as i64 + 5).clamp(1, 1 << 40) as usize);
-        let total = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
-        let use_grid = !self.ranges.is_empty() && total <= 1 << 27;
-        let bit = |c: [i32; 3]| -> usize {
-            let x = (c[0] as i64 - lo[0] as i64 + 2) as usize;
-            let y = (c[1] as i64 - lo[1] as i64 + 2) as usize;
-            let z = (c[2] as i64 - lo[2] as i64 + 2) as usize;
-            (x * dims[1] + y) * dims[2] + z
-        };
-        if use_grid {
-            self.occupied.clear();
-            self.occupied.resize(total.div_ceil(64), 0);
-            for r in &self.ranges {
-                let b = bit(r.2);
-                self.occupied[b / 64] |= 1 << (b % 64);
-            }
+            self.columns.insert([c[0], c[1]], (first as u32, j as u32));
         }
         self.visited.clear();
         self.visited.resize(self.ranges.len(), false);
@@ -168,7 +152,7 @@ impl Clusterer {
                 let (alo, ahi) = self.bbox[a];
                 // Per axis and offset, the squared gap between this cell's
                 // points and the neighbour cell: skip cells out of reach
-                // without a hash lookup.
+                // without a lookup.
                 let mut g = [[0f32; 5]; 3];
                 for (d, gd) in g.iter_mut().enumerate() {
                     for (o, v) in gd.iter_mut().enumerate() {
@@ -183,25 +167,16 @@ impl Clusterer {
                         if gxy > tol2 {
                             continue;
                         }
-                        for dz in -2..=2 {
-                            if gxy + g[2][(dz + 2) as usize] > tol2 {
-                                continue;
-                            }
-                            let n = [
-                                c[0].saturating_add(dx),
-                                c[1].saturating_add(dy),
-                                c[2].saturating_add(dz),
-                            ];
-                            if use_grid {
-                                let b = bit(n);
-                                if self.occupied[b / 64] & (1 << (b % 64)) == 0 {
-                                    continue;
-                                }
-                            }
-                            let Some(&b) = self.cells.get(&n) else {
-                                continue;
-                            };
-                            if self.visited[b as usize] {
+                        let col = [c[0].saturating_add(dx), c[1].saturating_add(dy)];
+                        let Some(&(f, e)) = self.columns.get(&col) else {
+                            continue;
+                        };
+                        for b in f..e {
+                            let dz = self.ranges[b as usize].2[2] as i64 - c[2] as i64;
+                            if self.visited[b as usize]
+                                || !(-2..=2).contains(&dz)
+                                || gxy + g[2][(dz + 2) as usize] > tol2
+                            {
                                 continue;
                             }
                             let (b0, b1, _) = self.ranges[b as usize];
