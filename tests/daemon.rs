@@ -451,8 +451,7 @@ async fn hazardctl_watch_history_and_health_show_monitor_hazards() {
     let mut c = d.subscriber(None).await;
     fx.set_wifi_dbm(-88.0);
     fx.set_cpu_c(90.0);
-    wait_hazard(&mut c, "wifi_dead_spot", "raised", T).await;
-    wait_hazard(&mut c, "cpu_overheat", "raised", T).await;
+    common::wait_raised(&mut c, &["wifi_dead_spot", "cpu_overheat"], T).await;
     let run = |args: &[&str]| {
         let out = std::process::Command::new(common::bin("hazardctl"))
             .arg("--addr")

@@ -77,17 +77,15 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
         ) + "\n[tracker]\nraise_after = 1\n";
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
-    let (_, smoke) = common::wait_hazard(
+    let got = common::wait_raised(
         &mut c,
-        "remote_low_visibility",
-        "raised",
-        Duration::from_secs(20),
+        &["remote_low_visibility", "remote_hotspot"],
+        Duration::from_secs(60),
     )
     .await;
+    let (smoke, hot) = (&got[0], &got[1]);
     assert!(smoke.value.as_ref().unwrap().value >= 0.5, "{smoke:?}");
     assert!(smoke.sources.contains(&"mpr".to_string()));
-    let (_, hot) =
-        common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
     let p = hot.position.expect("hotspots are placed in the map frame");
     // Inside the 12 m × 9 m workshop, and hot.
     assert!(

@@ -268,3 +268,28 @@ pub async fn wait_hazard(
         _ => unreachable!(),
     }
 }
+
+/// Waits until every kind in `kinds` has been raised, in any order (the
+/// monitors and sensors that raise them run independently).
+pub async fn wait_raised(
+    c: &mut FeedClient,
+    kinds: &[&str],
+    timeout: Duration,
+) -> Vec<hazardd::hazard::Hazard> {
+    let mut found: Vec<Option<hazardd::hazard::Hazard>> = vec![None; kinds.len()];
+    let end = tokio::time::Instant::now() + timeout;
+    while found.iter().any(Option::is_none) {
+        let left = end.saturating_duration_since(tokio::time::Instant::now());
+        let m = wait_for(c, left, |m| {
+            matches!(m, ServerMsg::Hazard { hazard, .. }
+            if hazard.state == hazardd::hazard::HazardState::Raised)
+        })
+        .await;
+        if let ServerMsg::Hazard { hazard, .. } = m
+            && let Some(i) = kinds.iter().position(|k| *k == hazard.kind.as_str())
+        {
+            found[i].get_or_insert(hazard);
+        }
+    }
+    found.into_iter().flatten().collect()
+}
