@@ -8,9 +8,8 @@ mod support;
 
 use std::time::Duration;
 
-use common::{Daemon, Fixtures, wait_for, wait_hazard};
-use hazardd::feed::protocol::ServerMsg;
-use hazardd::health::{ComponentReport, State};
+use common::{Daemon, Fixtures, wait_hazard};
+use hazardd::health::State;
 
 const MRPT: &str = "vlp16/mrpt_vlp16_gps_2016/sample_velodyne_vlp16_gps.pcap";
 const T: Duration = Duration::from_secs(10);
@@ -21,16 +20,6 @@ fn free_udp_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-async fn lidar_health(c: &mut hazardd::feed::client::FeedClient) -> ComponentReport {
-    match wait_for(c, T, |m| matches!(m, ServerMsg::Health { .. })).await {
-        ServerMsg::Health { components, .. } => components
-            .into_iter()
-            .find(|c| c.name == "lidar")
-            .expect("lidar in health"),
-        _ => unreachable!(),
-    }
 }
 
 #[tokio::test]
@@ -54,7 +43,7 @@ async fn udp_lidar_lost_recovered_and_recorded() {
     // Health says so too (the next reports, after the state is updated).
     let mut state = State::Starting;
     for _ in 0..10 {
-        state = lidar_health(&mut c).await.state;
+        state = common::component_health(&mut c, "lidar").await.state;
         if state == State::Lost {
             break;
         }
@@ -80,7 +69,7 @@ async fn udp_lidar_lost_recovered_and_recorded() {
     assert!(out.status.success());
     // Health while it was streaming: rate, PPS, rotations.
     let h = loop {
-        let h = lidar_health(&mut c).await;
+        let h = common::component_health(&mut c, "lidar").await;
         if h.items >= 293 {
             break h;
         }
@@ -92,7 +81,7 @@ async fn udp_lidar_lost_recovered_and_recorded() {
     // Silent again: lost again, with a new hazard.
     let (_, again) = wait_hazard(&mut c, "sensor_lost", "raised", T).await;
     assert_ne!(again.id, lost.id);
-    let h = lidar_health(&mut c).await;
+    let h = common::component_health(&mut c, "lidar").await;
     assert!(h.message.contains("PPS locked"), "{}", h.message);
     assert!(h.message.contains("4 rotations"), "{}", h.message);
     d.signal("TERM");
@@ -139,12 +128,12 @@ async fn pcap_source_replays_in_process() {
     let mut c = d.subscriber(None).await;
     let mut last = 0;
     for _ in 0..5 {
-        let h = lidar_health(&mut c).await;
+        let h = common::component_health(&mut c, "lidar").await;
         assert!(matches!(h.state, State::Ok | State::Starting), "{h:?}");
         last = h.items;
     }
     assert!(last > 293, "looped past one pass: {last}");
-    let h = lidar_health(&mut c).await;
+    let h = common::component_health(&mut c, "lidar").await;
     assert!(h.message.starts_with("pcap:"), "{}", h.message);
     assert!(
         h.rate_hz > 1000.0,

@@ -7,24 +7,14 @@ mod pty_support;
 use std::time::Duration;
 
 use bytes::BytesMut;
-use common::{Daemon, Fixtures, wait_for, wait_hazard};
-use hazardd::feed::protocol::ServerMsg;
-use hazardd::health::{ComponentReport, State};
+use common::{Daemon, Fixtures, wait_hazard};
+use hazardd::health::State;
 use mpr::device::{DeviceEncoder, SweepGeometry, synth_amplitudes};
 use mpr::frame::{FrameType, encode_frame};
 use mpr::msg::Message;
 use pty_support::Pty;
 
 const T: Duration = Duration::from_secs(10);
-
-async fn radar_health(c: &mut hazardd::feed::client::FeedClient) -> ComponentReport {
-    match wait_for(c, T, |m| matches!(m, ServerMsg::Health { .. })).await {
-        ServerMsg::Health { components, .. } => {
-            components.into_iter().find(|c| c.name == "radar").unwrap()
-        }
-        _ => unreachable!(),
-    }
-}
 
 fn sweeps(dev: &mut DeviceEncoder, n: usize) -> Vec<u8> {
     let g = SweepGeometry::default();
@@ -71,7 +61,7 @@ async fn radar_sweeps_health_lost_and_back() {
     assert_eq!(back.id, lost.id);
     let mut pty = writer.join().unwrap();
     let h = loop {
-        let h = radar_health(&mut c).await;
+        let h = common::component_health(&mut c, "radar").await;
         if h.items >= 4 {
             break h;
         }
@@ -89,7 +79,7 @@ async fn radar_sweeps_health_lost_and_back() {
     wire.extend(sweeps(&mut dev, 1));
     pty.paced_write(&wire);
     let h = loop {
-        let h = radar_health(&mut c).await;
+        let h = common::component_health(&mut c, "radar").await;
         if h.items >= 5 {
             break h;
         }
@@ -112,7 +102,7 @@ async fn radar_sweeps_health_lost_and_back() {
     pty.paced_write(&wire);
     let mut state = State::Ok;
     for _ in 0..20 {
-        state = radar_health(&mut c).await.state;
+        state = common::component_health(&mut c, "radar").await.state;
         if state == State::Degraded {
             break;
         }

@@ -293,3 +293,18 @@ pub async fn wait_raised(
     }
     found.into_iter().flatten().collect()
 }
+
+/// The next health report's entry for component `name`.
+pub async fn component_health(c: &mut FeedClient, name: &str) -> hazardd::health::ComponentReport {
+    match wait_for(c, Duration::from_secs(10), |m| {
+        matches!(m, ServerMsg::Health { .. })
+    })
+    .await
+    {
+        ServerMsg::Health { components, .. } => components
+            .into_iter()
+            .find(|x| x.name == name)
+            .unwrap_or_else(|| panic!("{name} is not in the health report")),
+        _ => unreachable!(),
+    }
+}
