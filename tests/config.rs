@@ -2,6 +2,8 @@
 //! exact, and a table of invalid cases gives the message each must produce.
 
 mod common;
+#[path = "support/output.rs"]
+mod output;
 
 use std::path::Path;
 
@@ -200,8 +202,7 @@ fn check_config_and_default_config_commands() {
         .arg("default-config")
         .output()
         .unwrap();
-    assert!(out.status.success());
-    let printed = String::from_utf8(out.stdout).unwrap();
+    let printed = output::stdout(&out);
     assert_eq!(printed, DEFAULT_TOML);
     let missing = std::process::Command::new(common::bin("hazardd"))
         .args(["check-config", "/nonexistent/hazardd.toml"])

@@ -1,6 +1,8 @@
 //! Flashover indicators (deliverable 3.3.1–3.3.2): door rectangles and the
 //! vertical gradient, on simulated frames and on the real FLIR frames.
 
+#[path = "support/output.rs"]
+mod output;
 #[path = "support/real_data.rs"]
 mod support;
 
@@ -19,12 +21,7 @@ fn the_simulated_hot_door_is_a_rectangle_with_a_gradient_where_the_ground_truth_
         .arg(dir.path().join("thermal/frame_00000.pgm"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     let rects = v["rectangles"].as_array().unwrap();
     assert_eq!(rects.len(), 1, "the door, not the round radiator: {v}");
     assert_eq!(rects[0]["gradient"], true);

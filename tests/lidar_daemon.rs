@@ -3,6 +3,8 @@
 //! in-process pcap source.
 
 mod common;
+#[path = "support/output.rs"]
+mod output;
 #[path = "support/real_data.rs"]
 mod support;
 
@@ -99,12 +101,7 @@ async fn udp_lidar_lost_recovered_and_recorded() {
         .arg(&files[0])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     assert_eq!(v["packets"], 293);
     assert_eq!(v["position_packets"], 57);
     assert_eq!(

@@ -1,6 +1,9 @@
 //! The perception pipeline on the simulated foggy workshop (fused vs
 //! LiDAR-only, as the paper's Fig. 9), and `hazardd hotspots`.
 
+#[path = "support/output.rs"]
+mod output;
+
 use std::path::Path;
 
 use hazardd::sim::scenario::Scenario;
@@ -78,12 +81,7 @@ fn hotspots_command_on_ascii_and_binary_pcd() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     let hs = v["hotspots"].as_array().unwrap();
     assert_eq!(hs.len(), 2, "{v}");
     assert_eq!(hs[0]["points"], 3);

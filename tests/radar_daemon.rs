@@ -1,6 +1,8 @@
 //! The daemon's radar task over a real pseudo-terminal, and `radar-dump`.
 
 mod common;
+#[path = "support/output.rs"]
+mod output;
 #[path = "support/pty.rs"]
 mod pty_support;
 
@@ -144,16 +146,7 @@ fn radar_dump_of_a_file_with_garbage_gives_frames_and_counts() {
         .arg(&path)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = output::json_lines(&out);
     assert_eq!(lines.len(), 4);
     assert_eq!(lines[0]["frame_type"], "sweep");
     assert_eq!(lines[0]["sweep"]["returns"], 180);
@@ -171,15 +164,7 @@ fn radar_dump_of_a_file_with_garbage_gives_frames_and_counts() {
         .arg(&path)
         .output()
         .unwrap();
-    assert!(out.status.success());
-    let last: serde_json::Value = serde_json::from_str(
-        String::from_utf8(out.stdout)
-            .unwrap()
-            .lines()
-            .last()
-            .unwrap(),
-    )
-    .unwrap();
+    let last = output::json_lines(&out).pop().unwrap();
     assert_eq!(last["frames"], 0);
 }
 
@@ -199,8 +184,7 @@ fn radar_dump_of_a_live_device() {
     let mut dev = DeviceEncoder::new();
     pty.paced_write(&sweeps(&mut dev, 2));
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success());
-    let text = String::from_utf8(out.stdout).unwrap();
+    let text = output::stdout(&out);
     assert!(
         text.lines().next().unwrap().contains("\"connected\""),
         "{text}"

@@ -1,6 +1,9 @@
 //! The wire-level simulator: deterministic bytes, and what it puts on the
 //! wire decodes with the real drivers into the configured scene.
 
+#[path = "support/output.rs"]
+mod output;
+
 use std::path::Path;
 
 use bytes::BytesMut;
@@ -268,12 +271,7 @@ fn sim_command_writes_every_output() {
         .arg(dir.path().join("out"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     assert_eq!(v["seed"], 9);
     for f in [
         "lidar.pcap",

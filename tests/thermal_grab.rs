@@ -1,5 +1,7 @@
 //! `hazardd thermal-grab` against Aravis's fake GigE Vision camera.
 
+#[path = "support/output.rs"]
+mod output;
 #[path = "support/real_data.rs"]
 mod support;
 
@@ -33,12 +35,7 @@ fn thermal_grab_saves_pgm_frames_and_prints_the_summary() {
         .unwrap();
     let _ = fake.kill();
     let _ = fake.wait();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     for k in [
         "frames",
         "incomplete_frames",

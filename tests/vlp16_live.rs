@@ -1,6 +1,8 @@
 //! The live UDP source on loopback, fed by a real capture, gives the same
 //! rotations as decoding the file; and the decode / replay-udp commands.
 
+#[path = "support/output.rs"]
+mod output;
 #[path = "support/real_data.rs"]
 mod support;
 
@@ -140,12 +142,7 @@ fn decode_command_writes_pcd_and_csv_and_prints_the_summary() {
             .arg(dir.path().join(format))
             .output()
             .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let v = output::json(&out);
         for k in [
             "packets",
             "position_packets",
@@ -244,8 +241,7 @@ async fn replay_udp_command_sends_at_recorded_pacing() {
         n += 1;
     }
     let out = child.await.unwrap();
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = output::json(&out);
     assert_eq!(v["data"], 293);
     assert_eq!(v["position"], 57);
     assert_eq!(n, 293);
