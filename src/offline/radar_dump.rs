@@ -38,11 +38,11 @@ fn frame_json(f: &Frame, scan: &mut RadarScan, counts: &mut DumpCounts) -> serde
                 v["sweep"] = json!({
                     "t_start_us": s.t_start_us,
                     "t_end_us": s.t_end_us,
-                    "n_angles": s.n_angles,
-                    "n_bins": s.n_bins,
-                    "r_min_m": s.r_min_m,
-                    "bin_m": s.bin_m,
-                    "format": s.format,
+                    "n_angles": s.geometry.n_angles,
+                    "n_bins": s.geometry.n_bins,
+                    "r_min_m": s.geometry.r_min_m,
+                    "bin_m": s.geometry.bin_m,
+                    "format": s.geometry.format,
                     "returns": returns,
                 });
             }

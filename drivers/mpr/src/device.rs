@@ -3,48 +3,14 @@
 use bytes::BytesMut;
 
 use crate::frame::{FrameType, encode_frame};
-use crate::msg::{AmpFormat, Message, SweepView, encode_sweep};
+pub use crate::msg::SweepGeometry;
+use crate::msg::{Message, SweepView, encode_sweep};
 
 /// Builds device frames with a running sequence number, reusing buffers.
 #[derive(Debug, Default)]
 pub struct DeviceEncoder {
     seq: u16,
     payload: Vec<u8>,
-}
-
-/// Geometry of a sweep the device sends.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SweepGeometry {
-    /// Angles per sweep.
-    pub n_angles: u16,
-    /// Range bins per angle.
-    pub n_bins: u16,
-    /// Range of bin 0.
-    pub r_min_m: f32,
-    /// Range step.
-    pub bin_m: f32,
-    /// First angle, radians.
-    pub angle0_rad: f32,
-    /// Angle step, radians.
-    pub dangle_rad: f32,
-    /// Amplitude format.
-    pub format: AmpFormat,
-}
-
-impl Default for SweepGeometry {
-    /// The default of PROTOCOL.md's link budget: 180 × 2° over 360°, 148 bins
-    /// of 10 cm from 0.2 m, u8 dB.
-    fn default() -> Self {
-        SweepGeometry {
-            n_angles: 180,
-            n_bins: 148,
-            r_min_m: 0.2,
-            bin_m: 0.1,
-            angle0_rad: -std::f32::consts::PI,
-            dangle_rad: 2f32.to_radians(),
-            format: AmpFormat::U8HalfDb,
-        }
-    }
 }
 
 impl DeviceEncoder {
@@ -76,17 +42,7 @@ impl DeviceEncoder {
         amplitudes: &[u8],
         out: &mut BytesMut,
     ) {
-        let h = SweepView::header(
-            t_start_us,
-            t_end_us,
-            g.n_angles,
-            g.n_bins,
-            g.r_min_m,
-            g.bin_m,
-            g.angle0_rad,
-            g.dangle_rad,
-            g.format,
-        );
+        let h = SweepView::header(t_start_us, t_end_us, *g);
         encode_sweep(&h, amplitudes, &mut self.payload);
         let seq = self.next_seq();
         encode_frame(FrameType::Sweep, seq, &self.payload, out);

@@ -29,6 +29,10 @@ struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
+    /// `what` names the message in length errors.
+    fn new(b: &'a [u8], what: &'static str) -> Reader<'a> {
+        Reader { b, what }
+    }
     fn take(&mut self, n: usize) -> Result<&'a [u8], MsgError> {
         if self.b.len() < n {
             return Err(MsgError::Length {
@@ -92,14 +96,11 @@ impl AmpFormat {
 /// Sweep header length.
 pub const SWEEP_HEADER_LEN: usize = 37;
 
-/// A sweep borrowed from its frame's payload.
+/// The geometry a sweep header announces: what the device sends and what
+/// [`SweepView`] reads back.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SweepView<'a> {
-    /// Device time of the first angle, µs.
-    pub t_start_us: u64,
-    /// Device time of the last angle, µs.
-    pub t_end_us: u64,
-    /// Angles in the sweep.
+pub struct SweepGeometry {
+    /// Angles per sweep.
     pub n_angles: u16,
     /// Range bins per angle.
     pub n_bins: u16,
@@ -107,12 +108,39 @@ pub struct SweepView<'a> {
     pub r_min_m: f32,
     /// Range step.
     pub bin_m: f32,
-    /// First angle, radians, counter-clockwise.
+    /// First angle, radians.
     pub angle0_rad: f32,
     /// Angle step, radians.
     pub dangle_rad: f32,
     /// Amplitude format.
     pub format: AmpFormat,
+}
+
+impl Default for SweepGeometry {
+    /// The default of PROTOCOL.md's link budget: 180 × 2° over 360°, 148 bins
+    /// of 10 cm from 0.2 m, u8 dB.
+    fn default() -> Self {
+        SweepGeometry {
+            n_angles: 180,
+            n_bins: 148,
+            r_min_m: 0.2,
+            bin_m: 0.1,
+            angle0_rad: -std::f32::consts::PI,
+            dangle_rad: 2f32.to_radians(),
+            format: AmpFormat::U8HalfDb,
+        }
+    }
+}
+
+/// A sweep borrowed from its frame's payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepView<'a> {
+    /// Device time of the first angle, µs.
+    pub t_start_us: u64,
+    /// Device time of the last angle, µs.
+    pub t_end_us: u64,
+    /// Geometry from the header.
+    pub geometry: SweepGeometry,
     amps: &'a [u8],
 }
 
@@ -120,10 +148,7 @@ impl<'a> SweepView<'a> {
     /// Parses and checks that the amplitude block has exactly the size the
     /// header announces.
     pub fn parse(p: &'a [u8]) -> Result<SweepView<'a>, MsgError> {
-        let mut r = Reader {
-            b: p,
-            what: "sweep",
-        };
+        let mut r = Reader::new(p, "sweep");
         let t_start_us = r.u64()?;
         let t_end_us = r.u64()?;
         let n_angles = r.u16()?;
@@ -157,13 +182,15 @@ impl<'a> SweepView<'a> {
         Ok(SweepView {
             t_start_us,
             t_end_us,
-            n_angles,
-            n_bins,
-            r_min_m,
-            bin_m,
-            angle0_rad,
-            dangle_rad,
-            format,
+            geometry: SweepGeometry {
+                n_angles,
+                n_bins,
+                r_min_m,
+                bin_m,
+                angle0_rad,
+                dangle_rad,
+                format,
+            },
             amps: r.b,
         })
     }
@@ -171,8 +198,8 @@ impl<'a> SweepView<'a> {
     /// Amplitude in dB of bin `bin` at angle `a` (both in range).
     #[inline]
     pub fn amplitude_db(&self, a: usize, bin: usize) -> f32 {
-        let i = a * self.n_bins as usize + bin;
-        match self.format {
+        let i = a * self.geometry.n_bins as usize + bin;
+        match self.geometry.format {
             AmpFormat::U8HalfDb => self
                 .amps
                 .get(i)
@@ -193,7 +220,8 @@ impl<'a> SweepView<'a> {
 
     /// The raw amplitudes of angle `a`, for fast peak search.
     pub fn row(&self, a: usize) -> &'a [u8] {
-        let w = self.n_bins as usize * self.format.bytes();
+        let g = &self.geometry;
+        let w = g.n_bins as usize * g.format.bytes();
         self.amps.get(a * w..(a + 1) * w).unwrap_or(&[])
     }
 }
@@ -203,12 +231,13 @@ pub fn encode_sweep(s: &SweepView<'_>, amplitudes: &[u8], out: &mut Vec<u8>) {
     out.clear();
     out.extend_from_slice(&s.t_start_us.to_le_bytes());
     out.extend_from_slice(&s.t_end_us.to_le_bytes());
-    out.extend_from_slice(&s.n_angles.to_le_bytes());
-    out.extend_from_slice(&s.n_bins.to_le_bytes());
-    for f in [s.r_min_m, s.bin_m, s.angle0_rad, s.dangle_rad] {
+    let g = &s.geometry;
+    out.extend_from_slice(&g.n_angles.to_le_bytes());
+    out.extend_from_slice(&g.n_bins.to_le_bytes());
+    for f in [g.r_min_m, g.bin_m, g.angle0_rad, g.dangle_rad] {
         out.extend_from_slice(&f.to_le_bytes());
     }
-    out.push(match s.format {
+    out.push(match g.format {
         AmpFormat::U16Linear => 0,
         AmpFormat::U8HalfDb => 1,
     });
@@ -217,28 +246,11 @@ pub fn encode_sweep(s: &SweepView<'_>, amplitudes: &[u8], out: &mut Vec<u8>) {
 
 impl<'a> SweepView<'a> {
     /// A header-only view for [`encode_sweep`] (amplitudes passed apart).
-    #[allow(clippy::too_many_arguments)]
-    pub fn header(
-        t_start_us: u64,
-        t_end_us: u64,
-        n_angles: u16,
-        n_bins: u16,
-        r_min_m: f32,
-        bin_m: f32,
-        angle0_rad: f32,
-        dangle_rad: f32,
-        format: AmpFormat,
-    ) -> SweepView<'static> {
+    pub fn header(t_start_us: u64, t_end_us: u64, geometry: SweepGeometry) -> SweepView<'static> {
         SweepView {
             t_start_us,
             t_end_us,
-            n_angles,
-            n_bins,
-            r_min_m,
-            bin_m,
-            angle0_rad,
-            dangle_rad,
-            format,
+            geometry,
             amps: &[],
         }
     }
@@ -325,10 +337,7 @@ impl Message {
         let p = &f.payload[..];
         let m = match f.ty {
             FrameType::Hello => {
-                let mut r = Reader {
-                    b: p,
-                    what: "hello",
-                };
+                let mut r = Reader::new(p, "hello");
                 Message::Hello {
                     serial: r.u32()?,
                     firmware: r.u16()?,
@@ -336,10 +345,7 @@ impl Message {
                 }
             }
             FrameType::ConfigAck => {
-                let mut r = Reader {
-                    b: p,
-                    what: "config_ack",
-                };
+                let mut r = Reader::new(p, "config_ack");
                 Message::ConfigAck {
                     key: r.u16()?,
                     value: r.f32()?,
@@ -347,10 +353,7 @@ impl Message {
                 }
             }
             FrameType::Detections => {
-                let mut r = Reader {
-                    b: p,
-                    what: "detections",
-                };
+                let mut r = Reader::new(p, "detections");
                 let t_start_us = r.u64()?;
                 let t_end_us = r.u64()?;
                 let n = r.u16()? as usize;
@@ -376,10 +379,7 @@ impl Message {
                 }
             }
             FrameType::Status => {
-                let mut r = Reader {
-                    b: p,
-                    what: "status",
-                };
+                let mut r = Reader::new(p, "status");
                 Message::Status {
                     rf_temp_c: r.i16()? as f32 / 100.0,
                     board_temp_c: r.i16()? as f32 / 100.0,
@@ -389,10 +389,7 @@ impl Message {
                 }
             }
             FrameType::Error => {
-                let mut r = Reader {
-                    b: p,
-                    what: "error",
-                };
+                let mut r = Reader::new(p, "error");
                 Message::Error {
                     code: r.u16()?,
                     message: r.string()?,
@@ -401,7 +398,7 @@ impl Message {
             FrameType::Start => Message::Start,
             FrameType::Stop => Message::Stop,
             FrameType::Set => {
-                let mut r = Reader { b: p, what: "set" };
+                let mut r = Reader::new(p, "set");
                 Message::Set {
                     key: r.u16()?,
                     value: r.f32()?,
@@ -545,18 +542,45 @@ mod tests {
 
     #[test]
     fn sweeps_check_their_size() {
-        let h = SweepView::header(10, 20, 3, 4, 0.2, 0.1, 0.0, 0.1, AmpFormat::U8HalfDb);
+        let h = SweepView::header(
+            10,
+            20,
+            SweepGeometry {
+                n_angles: 3,
+                n_bins: 4,
+                r_min_m: 0.2,
+                bin_m: 0.1,
+                angle0_rad: 0.0,
+                dangle_rad: 0.1,
+                format: AmpFormat::U8HalfDb,
+            },
+        );
         let mut out = vec![];
         encode_sweep(&h, &[0u8; 12], &mut out);
         let s = SweepView::parse(&out).unwrap();
-        assert_eq!((s.n_angles, s.n_bins, s.t_end_us), (3, 4, 20));
+        assert_eq!(
+            (s.geometry.n_angles, s.geometry.n_bins, s.t_end_us),
+            (3, 4, 20)
+        );
         out.pop();
         assert!(matches!(
             SweepView::parse(&out),
             Err(MsgError::Length { .. })
         ));
         assert!(SweepView::parse(&[]).is_err());
-        let h = SweepView::header(0, 0, 1, 1, 0.2, 0.0, 0.0, 0.1, AmpFormat::U16Linear);
+        let h = SweepView::header(
+            0,
+            0,
+            SweepGeometry {
+                n_angles: 1,
+                n_bins: 1,
+                r_min_m: 0.2,
+                bin_m: 0.0,
+                angle0_rad: 0.0,
+                dangle_rad: 0.1,
+                format: AmpFormat::U16Linear,
+            },
+        );
         encode_sweep(&h, &[1, 0], &mut out);
         assert!(
             matches!(SweepView::parse(&out), Err(MsgError::Invalid(_))),

@@ -92,12 +92,13 @@ impl RadarScan {
         self.t_start_us = s.t_start_us;
         self.t_end_us = s.t_end_us;
         self.host_ns = host_ns;
-        let n = s.n_bins as usize;
-        let first = (((cfg.min_range_m - s.r_min_m) / s.bin_m).ceil().max(0.0) as usize).min(n);
-        let last = (((cfg.max_range_m - s.r_min_m) / s.bin_m).floor().max(-1.0) as isize + 1)
+        let g = &s.geometry;
+        let n = g.n_bins as usize;
+        let first = (((cfg.min_range_m - g.r_min_m) / g.bin_m).ceil().max(0.0) as usize).min(n);
+        let last = (((cfg.max_range_m - g.r_min_m) / g.bin_m).floor().max(-1.0) as isize + 1)
             .clamp(0, n as isize) as usize;
-        for a in 0..s.n_angles as usize {
-            let angle = s.angle0_rad + s.dangle_rad * a as f32;
+        for a in 0..g.n_angles as usize {
+            let angle = g.angle0_rad + g.dangle_rad * a as f32;
             let peak = peak_bin(s, a, first, last);
             let ret = peak.and_then(|(bin, db)| {
                 if db < cfg.threshold_db {
@@ -116,7 +117,7 @@ impl RadarScan {
                 } else {
                     0.0
                 };
-                Some((s.r_min_m + (bin as f32 + off) * s.bin_m, db))
+                Some((g.r_min_m + (bin as f32 + off) * g.bin_m, db))
             });
             self.push(angle, ret);
         }
@@ -147,7 +148,7 @@ fn peak_bin(s: &SweepView<'_>, a: usize, first: usize, last: usize) -> Option<(u
         return None;
     }
     let row = s.row(a);
-    let best = match s.format {
+    let best = match s.geometry.format {
         AmpFormat::U8HalfDb => row
             .get(first..last)?
             .iter()
@@ -168,10 +169,22 @@ fn peak_bin(s: &SweepView<'_>, a: usize, first: usize, last: usize) -> Option<(u
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::encode_sweep;
+    use crate::msg::{SweepGeometry, encode_sweep};
 
     fn sweep(format: AmpFormat, amps: &[u8], n_angles: u16, n_bins: u16) -> Vec<u8> {
-        let h = SweepView::header(100, 400_000, n_angles, n_bins, 0.2, 0.1, -1.0, 0.5, format);
+        let h = SweepView::header(
+            100,
+            400_000,
+            SweepGeometry {
+                n_angles,
+                n_bins,
+                r_min_m: 0.2,
+                bin_m: 0.1,
+                angle0_rad: -1.0,
+                dangle_rad: 0.5,
+                format,
+            },
+        );
         let mut out = vec![];
         encode_sweep(&h, amps, &mut out);
         out
