@@ -106,6 +106,41 @@ pub fn settings(s: &Scenario) -> (VirtualScanConfig, FusionConfig, CameraConfig)
     (vs, fu, cam)
 }
 
+/// The simulator's sensor geometry: no vertical offset (its beams start at
+/// the optical centre).
+fn sim_decoder() -> DecoderConfig {
+    DecoderConfig {
+        vertical_offset: false,
+        ..Default::default()
+    }
+}
+
+/// Plays the scenario's simulated LiDAR wire bytes for `duration_s` through
+/// the real decoder and assembler, calling `f` on each complete rotation:
+/// the replay both evaluations score.
+fn for_each_rotation(
+    s: &Scenario,
+    seed: u64,
+    duration_s: f64,
+    decoder: DecoderConfig,
+    mut f: impl FnMut(&vlp16::Rotation),
+) -> anyhow::Result<()> {
+    let decoder = Decoder::new(decoder);
+    let mut asm = Assembler::new(AssemblerConfig::default());
+    let mut lidar = LidarSim::new(s, seed);
+    let n_packets = (duration_s * 1e6 / crate::sim::sensors::PACKET_US) as usize;
+    for _ in 0..n_packets {
+        let (_, bytes) = lidar.next_packet();
+        let p = DataPacket::parse(bytes)?;
+        asm.push(&decoder, &p, 0, &mut |r| {
+            if r.complete {
+                f(r);
+            }
+        });
+    }
+    Ok(())
+}
+
 /// Runs the evaluation.
 pub fn eval(
     s: &Scenario,
@@ -164,13 +199,6 @@ pub fn eval(
     let (mut fog_points, mut fog_rejected, mut type_i, mut type_ii) = (0u64, 0u64, 0u64, 0u64);
     let (mut lrr_sum, mut lrr_n) = (0.0f64, 0usize);
     let mut rotations = 0;
-    let decoder = Decoder::new(DecoderConfig {
-        vertical_offset: false,
-        min_range_m: 0.3,
-        ..Default::default()
-    });
-    let mut asm = Assembler::new(AssemblerConfig::default());
-    let mut lidar = LidarSim::new(s, seed);
     let (mut vscan, mut fusion, mut pts, mut tempered) = (
         Scan2d::default(),
         Fusion::default(),
@@ -179,105 +207,101 @@ pub fn eval(
     );
     let (mut clusterer, mut hot, mut hot_idx, mut lrr) =
         (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
-    let n_packets = (duration_s * 1e6 / crate::sim::sensors::PACKET_US) as usize;
-    for _ in 0..n_packets {
-        let (_, bytes) = lidar.next_packet();
-        let p = DataPacket::parse(bytes)?;
-        asm.push(&decoder, &p, 0, &mut |r| {
-            if !r.complete {
-                return;
+    let decoder = DecoderConfig {
+        min_range_m: 0.3,
+        ..sim_decoder()
+    };
+    for_each_rotation(s, seed, duration_s, decoder, |r| {
+        rotations += 1;
+        let t = r.stamp.device_us_past_hour as f64 * 1e-6 + 0.05;
+        let pose = pose_at(s, t);
+        let (origin, yaw) = sensor_pose(&pose, &s.sensors.lidar.mount);
+        virtual_scan(r, &vs_cfg, &mut vscan);
+        let radar_scan = scans
+            .get((t * s.sensors.radar.sweep_rate_hz).round() as usize)
+            .or_else(|| scans.last());
+        // Fog points: LiDAR ranges clearly shorter than the true surface.
+        let mut is_fog = vec![false; vscan.len()];
+        for (b, fog) in is_fog.iter_mut().enumerate() {
+            if vscan.no_return[b] {
+                continue;
             }
-            rotations += 1;
-            let t = r.stamp.device_us_past_hour as f64 * 1e-6 + 0.05;
-            let pose = pose_at(s, t);
-            let (origin, yaw) = sensor_pose(&pose, &s.sensors.lidar.mount);
-            virtual_scan(r, &vs_cfg, &mut vscan);
-            let radar_scan = scans
-                .get((t * s.sensors.radar.sweep_rate_hz).round() as usize)
-                .or_else(|| scans.last());
-            // Fog points: LiDAR ranges clearly shorter than the true surface.
-            let mut is_fog = vec![false; vscan.len()];
-            for (b, fog) in is_fog.iter_mut().enumerate() {
-                if vscan.no_return[b] {
-                    continue;
-                }
-                let q = vscan.point[b];
-                let n = ((q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) as f64).sqrt();
-                let (sy, cy) = yaw.sin_cos();
-                let (qx, qy, qz) = (q[0] as f64, q[1] as f64, q[2] as f64);
-                let d = [(cy * qx - sy * qy) / n, (sy * qx + cy * qy) / n, qz / n];
-                if let Some(h) = scene.cast(origin, d, 130.0)
-                    && n < h.t - 0.3
-                {
-                    *fog = true;
-                    fog_points += 1;
-                }
+            let q = vscan.point[b];
+            let n = ((q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) as f64).sqrt();
+            let (sy, cy) = yaw.sin_cos();
+            let (qx, qy, qz) = (q[0] as f64, q[1] as f64, q[2] as f64);
+            let d = [(cy * qx - sy * qy) / n, (sy * qx + cy * qy) / n, qz / n];
+            if let Some(h) = scene.cast(origin, d, 130.0)
+                && n < h.t - 0.3
+            {
+                *fog = true;
+                fog_points += 1;
             }
-            match radar_scan {
-                Some(rs) => {
-                    fuse(&vscan, rs, &fu_cfg, &mut fusion);
-                    type_i += fusion.stats.type_i as u64;
-                    type_ii += fusion.stats.type_ii as u64;
-                    for (b, _) in is_fog.iter().enumerate().filter(|(_, f)| **f) {
-                        if !fusion.radar.no_return[b]
-                            && vscan.range[b] < fusion.radar.range[b] - fu_cfg.type_i_margin_m
-                        {
-                            fog_rejected += 1;
-                        }
-                    }
-                    if let Some(m) = laser_radar_ratio(&vscan, &fusion.radar, &mut lrr) {
-                        lrr_sum += m as f64;
-                        lrr_n += 1;
+        }
+        match radar_scan {
+            Some(rs) => {
+                fuse(&vscan, rs, &fu_cfg, &mut fusion);
+                type_i += fusion.stats.type_i as u64;
+                type_ii += fusion.stats.type_ii as u64;
+                for (b, _) in is_fog.iter().enumerate().filter(|(_, f)| **f) {
+                    if !fusion.radar.no_return[b]
+                        && vscan.range[b] < fusion.radar.range[b] - fu_cfg.type_i_margin_m
+                    {
+                        fog_rejected += 1;
                     }
                 }
-                None => fusion.obstacle.clear(),
+                if let Some(m) = laser_radar_ratio(&vscan, &fusion.radar, &mut lrr) {
+                    lrr_sum += m as f64;
+                    lrr_n += 1;
+                }
             }
-            if lidar_only_mode || radar_scan.is_none() {
-                lidar_only(&vscan, &mut pts);
-            } else {
-                pts.clear();
-                pts.extend_from_slice(&fusion.obstacle);
-            }
-            let Some((_, frame)) = frames
+            None => fusion.obstacle.clear(),
+        }
+        if lidar_only_mode || radar_scan.is_none() {
+            lidar_only(&vscan, &mut pts);
+        } else {
+            pts.clear();
+            pts.extend_from_slice(&fusion.obstacle);
+        }
+        let Some((_, frame)) = frames
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .filter(|(ft, _)| (ft - t).abs() <= 0.25)
+        else {
+            return;
+        };
+        temper(&proj, frame, &pts, &mut tempered);
+        for h in detect(
+            &mut clusterer,
+            &tempered,
+            t_max_k,
+            &cluster,
+            &mut hot,
+            &mut hot_idx,
+        ) {
+            let (sy, cy) = yaw.sin_cos();
+            let (hx, hy) = (h.position[0], h.position[1]);
+            let m = [origin[0] + cy * hx - sy * hy, origin[1] + sy * hx + cy * hy];
+            let best = targets
                 .iter()
-                .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
-                .filter(|(ft, _)| (ft - t).abs() <= 0.25)
-            else {
-                return;
-            };
-            temper(&proj, frame, &pts, &mut tempered);
-            for h in detect(
-                &mut clusterer,
-                &tempered,
-                t_max_k,
-                &cluster,
-                &mut hot,
-                &mut hot_idx,
-            ) {
-                let (sy, cy) = yaw.sin_cos();
-                let (hx, hy) = (h.position[0], h.position[1]);
-                let m = [origin[0] + cy * hx - sy * hy, origin[1] + sy * hx + cy * hy];
-                let best = targets
-                    .iter()
-                    .enumerate()
-                    .map(|(i, tg)| {
-                        (
-                            i,
-                            ((tg.center[0] - m[0]).powi(2) + (tg.center[1] - m[1]).powi(2)).sqrt(),
-                        )
-                    })
-                    .min_by(|a, b| a.1.total_cmp(&b.1));
-                match best {
-                    Some((i, d)) if d <= match_radius => {
-                        tp += 1;
-                        err_sum += d;
-                        found[i] = true;
-                    }
-                    _ => fp += 1,
+                .enumerate()
+                .map(|(i, tg)| {
+                    (
+                        i,
+                        ((tg.center[0] - m[0]).powi(2) + (tg.center[1] - m[1]).powi(2)).sqrt(),
+                    )
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((i, d)) if d <= match_radius => {
+                    tp += 1;
+                    err_sum += d;
+                    found[i] = true;
                 }
+                _ => fp += 1,
             }
-        });
-    }
+        }
+    })?;
     let det = tp + fp;
     Ok(EvalOut {
         scenario: s.name.clone(),
@@ -348,12 +372,6 @@ pub fn eval_flashover(
     let (_, _, cam) = settings(s);
     let proj = Projector::new(cam);
     let th = &s.sensors.thermal;
-    let decoder = Decoder::new(DecoderConfig {
-        vertical_offset: false,
-        ..Default::default()
-    });
-    let mut asm = Assembler::new(AssemblerConfig::default());
-    let mut lidar = LidarSim::new(s, seed);
     let mut prev: Option<vlp16::Rotation> = None;
     let mut smoke = SmokeDetector::new(cfg.baseline_rotations);
     let mut out = FlashoverScore {
@@ -363,59 +381,51 @@ pub fn eval_flashover(
         warning_delay_s: None,
         sqme: Vec::new(),
     };
-    let n_packets = (duration_s * 1e6 / crate::sim::sensors::PACKET_US) as usize;
     let mut frame_cache: Option<(usize, thermal::ThermalFrame)> = None;
-    for _ in 0..n_packets {
-        let (_, bytes) = lidar.next_packet();
-        let p = DataPacket::parse(bytes)?;
-        asm.push(&decoder, &p, 0, &mut |r| {
-            if !r.complete {
-                return;
-            }
-            let t = r.stamp.device_us_past_hour as f64 * 1e-6;
-            let k = (t * th.rate_hz).round() as usize;
-            if frame_cache.as_ref().is_none_or(|(fk, _)| *fk != k) {
-                let ft = k as f64 / th.rate_hz;
-                let ck = render_thermal(s, ft).centikelvin;
-                frame_cache = Some((
-                    k,
-                    thermal::ThermalFrame::from_centikelvin(th.width, th.height, &ck),
-                ));
-            }
-            let Some((_, frame)) = frame_cache.as_ref() else {
-                return;
+    for_each_rotation(s, seed, duration_s, sim_decoder(), |r| {
+        let t = r.stamp.device_us_past_hour as f64 * 1e-6;
+        let k = (t * th.rate_hz).round() as usize;
+        if frame_cache.as_ref().is_none_or(|(fk, _)| *fk != k) {
+            let ft = k as f64 / th.rate_hz;
+            let ck = render_thermal(s, ft).centikelvin;
+            frame_cache = Some((
+                k,
+                thermal::ThermalFrame::from_centikelvin(th.width, th.height, &ck),
+            ));
+        }
+        let Some((_, frame)) = frame_cache.as_ref() else {
+            return;
+        };
+        let doors = detect_doors(frame, &DoorConfig::default());
+        let Some(door) = doors.iter().max_by(|a, b| {
+            let h = |d: &crate::pipeline::doors::DoorRect| {
+                d.profile_c.iter().copied().fold(f32::MIN, f32::max)
             };
-            let doors = detect_doors(frame, &DoorConfig::default());
-            let Some(door) = doors.iter().max_by(|a, b| {
-                let h = |d: &crate::pipeline::doors::DoorRect| {
-                    d.profile_c.iter().copied().fold(f32::MIN, f32::max)
-                };
-                h(a).total_cmp(&h(b))
-            }) else {
-                prev = Some(r.clone());
-                return;
-            };
-            let mut is_smoke = false;
-            if let (Some(pr), Some(b)) = (&prev, box_from_rect(r, &proj, &door.corners, 1.0))
-                && let Some(q) = sqme(pr, r, &b)
-            {
-                out.sqme.push((t, q.sqme));
-                is_smoke = smoke
-                    .push(q.sqme, cfg.sqme_factor, cfg.sqme_floor_m)
-                    .unwrap_or(false);
-            }
-            match verdict(door, is_smoke, cfg) {
-                Verdict::Warning => {
-                    out.first_warning_s.get_or_insert(t);
-                }
-                Verdict::Partial => {
-                    out.first_partial_s.get_or_insert(t);
-                }
-                Verdict::None => {}
-            }
+            h(a).total_cmp(&h(b))
+        }) else {
             prev = Some(r.clone());
-        });
-    }
+            return;
+        };
+        let mut is_smoke = false;
+        if let (Some(pr), Some(b)) = (&prev, box_from_rect(r, &proj, &door.corners, 1.0))
+            && let Some(q) = sqme(pr, r, &b)
+        {
+            out.sqme.push((t, q.sqme));
+            is_smoke = smoke
+                .push(q.sqme, cfg.sqme_factor, cfg.sqme_floor_m)
+                .unwrap_or(false);
+        }
+        match verdict(door, is_smoke, cfg) {
+            Verdict::Warning => {
+                out.first_warning_s.get_or_insert(t);
+            }
+            Verdict::Partial => {
+                out.first_partial_s.get_or_insert(t);
+            }
+            Verdict::None => {}
+        }
+        prev = Some(r.clone());
+    })?;
     out.warning_delay_s = match (out.first_warning_s, out.smoke_onset_s) {
         (Some(w), Some(o)) => Some(w - o),
         _ => None,
