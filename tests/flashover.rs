@@ -42,6 +42,67 @@ fn the_simulated_hot_door_is_a_rectangle_with_a_gradient_where_the_ground_truth_
     }
 }
 
+/// The four synthetic frames of the acceptance, rendered by the simulator
+/// from the pre-flashover room: a door with a gradient beside a warm round
+/// pile, the same door hot at the bottom, and no door at all.
+#[test]
+fn simulated_frames_get_the_right_verdicts() {
+    use hazardd::pipeline::flashover::{FlashoverConfig, Verdict, verdict};
+    use hazardd::sim::sensors::render_thermal;
+    let base = Scenario::load(Path::new("config/scenarios/pre-flashover.toml")).unwrap();
+    let cfg = DoorConfig::default();
+    let fcfg = FlashoverConfig {
+        flashover_c: 300.0,
+        ..Default::default()
+    };
+    let frame = |s: &Scenario| {
+        let r = render_thermal(s, 0.0);
+        let th = &s.sensors.thermal;
+        let f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
+        (f, r.doors)
+    };
+    // Warm pixels (≥ 50 °C) outside every door rectangle: the pile is
+    // there to be rejected, not missing.
+    let warm_outside = |f: &thermal::ThermalFrame, doors: &[(String, [[f64; 2]; 4])]| {
+        (0..f.height)
+            .flat_map(|y| (0..f.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| {
+                let inside = doors.iter().any(|(_, c)| {
+                    (c[0][0] - 3.0..=c[1][0] + 3.0).contains(&(x as f64))
+                        && (c[0][1] - 3.0..=c[3][1] + 3.0).contains(&(y as f64))
+                });
+                !inside && f.celsius(x, y).is_some_and(|c| c >= 50.0)
+            })
+            .count()
+    };
+
+    let (f, truth) = frame(&base);
+    assert!(warm_outside(&f, &truth) > 2000, "the warm pile is in view");
+    let r = detect(&f, &cfg);
+    assert_eq!(r.len(), 1, "only the door is a rectangle: {r:?}");
+    for (a, b) in r[0].corners.iter().zip(&truth[0].1) {
+        assert!((a[0] - b[0]).abs() <= 3.0 && (a[1] - b[1]).abs() <= 3.0);
+    }
+    assert!(r[0].gradient, "{:?}", r[0].profile_c);
+    assert_eq!(verdict(&r[0], true, &fcfg), Verdict::Warning);
+    assert_eq!(verdict(&r[0], false, &fcfg), Verdict::Partial);
+
+    let mut hot_bottom = base.clone();
+    let d = &mut hot_bottom.doors[0];
+    (d.top_c, d.bottom_c) = (d.bottom_c, d.top_c);
+    let (f, _) = frame(&hot_bottom);
+    let r = detect(&f, &cfg);
+    assert_eq!(r.len(), 1, "still a rectangle: {r:?}");
+    assert!(!r[0].gradient, "hot at the bottom: {:?}", r[0].profile_c);
+    assert_eq!(verdict(&r[0], true, &fcfg), Verdict::None);
+
+    let mut no_door = base.clone();
+    no_door.doors.clear();
+    let (f, _) = frame(&no_door);
+    assert!(warm_outside(&f, &[]) > 2000);
+    assert!(detect(&f, &cfg).is_empty(), "no door, no rectangle");
+}
+
 #[test]
 fn the_real_frames_raise_no_flashover_indication() {
     for name in ["ax8_ambient_cc0", "flirone_mug_cc0", "sc660_heron_gpl"] {

@@ -285,12 +285,7 @@ pub fn eval(
             let best = targets
                 .iter()
                 .enumerate()
-                .map(|(i, tg)| {
-                    (
-                        i,
-                        ((tg.center[0] - m[0]).powi(2) + (tg.center[1] - m[1]).powi(2)).sqrt(),
-                    )
-                })
+                .map(|(i, tg)| (i, (tg.center[0] - m[0]).hypot(tg.center[1] - m[1])))
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {
                 Some((i, d)) if d <= match_radius => {

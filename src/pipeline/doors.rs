@@ -12,7 +12,7 @@
 //! must drop by at least `min_drop_c` (a uniformly warm plate has every
 //! T′ = 0 and is no gradient).
 
-use image::{GrayImage, Luma};
+use image::GrayImage;
 use imageproc::contours::{BorderType, find_contours};
 use imageproc::geometry::approximate_polygon_dp;
 use imageproc::point::Point;
@@ -117,18 +117,105 @@ pub fn has_gradient(p: &[f32], cfg: &DoorConfig) -> bool {
         && p[0] - p[p.len() - 1] >= cfg.min_drop_c
 }
 
+/// Pixel rectangle `[x0, y0, x1, y1)` of the frame.
+type Region = [usize; 4];
+
+/// The hot-pixel mask (1 at or above `t` kelvin) and the regions that hold
+/// every connected hot area, each grown by one pixel (clamped to the frame)
+/// so that contour tracing inside a region sees what it would see in the
+/// whole frame.
+///
+/// This goes beyond Fig. 4 for speed only: instead of tracing contours over
+/// the whole 640×480 frame (OpenCV's findContours, or imageproc's, scans
+/// and copies every pixel), a cheap X–Y cut splits the mask at empty rows
+/// and then at empty columns, and the tracer runs on those crops. 8-connected
+/// contours cannot cross an empty row or column, so the result is the same.
+fn hot_regions(frame: &ThermalFrame, t: f32, mask: &mut Vec<u8>, out: &mut Vec<Region>) {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    // 0 or 255, as the contour tracer's input; OR-folds (no early exit) so
+    // the scans vectorise.
+    let any = |s: &[u8]| s.iter().fold(0u8, |a, &m| a | m) != 0;
+    mask.clear();
+    mask.extend(frame.kelvin.iter().map(|&k| if k >= t { 255u8 } else { 0 }));
+    out.clear();
+    let mut cols = vec![0u8; w];
+    let mut y = 0;
+    while y < h {
+        if !any(&mask[y * w..(y + 1) * w]) {
+            y += 1;
+            continue;
+        }
+        let y0 = y;
+        while y < h && any(&mask[y * w..(y + 1) * w]) {
+            y += 1;
+        }
+        // Band y0..y: which columns hold a hot pixel.
+        cols.iter_mut().for_each(|c| *c = 0);
+        for row in mask[y0 * w..y * w].chunks_exact(w) {
+            cols.iter_mut().zip(row).for_each(|(c, &m)| *c |= m);
+        }
+        let mut x = 0;
+        while x < w {
+            if cols[x] == 0 {
+                x += 1;
+                continue;
+            }
+            let x0 = x;
+            while x < w && cols[x] != 0 {
+                x += 1;
+            }
+            // Tighten the rows to those hot within these columns.
+            let hot = |r: usize| any(&mask[r * w + x0..r * w + x]);
+            let (mut r0, mut r1) = (y0, y);
+            while r0 < r1 && !hot(r0) {
+                r0 += 1;
+            }
+            while r1 > r0 && !hot(r1 - 1) {
+                r1 -= 1;
+            }
+            out.push([
+                x0.saturating_sub(1),
+                r0.saturating_sub(1),
+                (x + 1).min(w),
+                (r1 + 1).min(h),
+            ]);
+        }
+    }
+}
+
 /// Finds door-like rectangles in a radiometric frame.
 pub fn detect(frame: &ThermalFrame, cfg: &DoorConfig) -> Vec<DoorRect> {
-    let t = cfg.threshold_c + 273.15;
-    let mask = GrayImage::from_fn(frame.width, frame.height, |x, y| {
-        Luma([if frame.kelvin[(y * frame.width + x) as usize] >= t {
-            255
-        } else {
-            0
-        }])
-    });
+    let (mut mask, mut regions) = (Vec::new(), Vec::new());
+    hot_regions(frame, cfg.threshold_c + 273.15, &mut mask, &mut regions);
+    let w = frame.width as usize;
+    let mut contours = Vec::new();
+    for &[x0, y0, x1, y1] in &regions {
+        let mut px = Vec::with_capacity((x1 - x0) * (y1 - y0));
+        for r in y0..y1 {
+            px.extend_from_slice(&mask[r * w + x0..r * w + x1]);
+        }
+        let Some(crop) = GrayImage::from_raw((x1 - x0) as u32, (y1 - y0) as u32, px) else {
+            continue;
+        };
+        for mut c in find_contours::<i32>(&crop) {
+            for p in &mut c.points {
+                p.x += x0 as i32;
+                p.y += y0 as i32;
+            }
+            contours.push(c);
+        }
+    }
+    rectangles(frame, cfg, contours)
+}
+
+/// The door-like rectangles among traced contours (frame coordinates).
+fn rectangles(
+    frame: &ThermalFrame,
+    cfg: &DoorConfig,
+    contours: Vec<imageproc::contours::Contour<i32>>,
+) -> Vec<DoorRect> {
     let mut out = Vec::new();
-    for c in find_contours::<i32>(&mask) {
+    for c in contours {
         if c.border_type != BorderType::Outer || c.points.len() < 8 {
             continue;
         }
@@ -172,6 +259,7 @@ pub fn detect(frame: &ThermalFrame, cfg: &DoorConfig) -> Vec<DoorRect> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use image::Luma;
 
     /// A 20 °C frame with painted regions.
     fn frame(paint: impl Fn(u32, u32) -> Option<f32>) -> ThermalFrame {
@@ -222,5 +310,58 @@ mod tests {
         assert!(!r[0].gradient);
         // No door.
         assert!(detect(&frame(|_, _| None), &cfg).is_empty());
+    }
+
+    #[test]
+    fn cropping_finds_what_the_whole_frame_finds() {
+        // Rectangles and blobs at random places, touching the borders too.
+        let mut rng = fastrand::Rng::with_seed(7);
+        let cfg = DoorConfig {
+            min_area_px: 50.0,
+            ..DoorConfig::default()
+        };
+        let mut found = 0;
+        for _ in 0..40 {
+            let shapes: Vec<[i64; 5]> = (0..rng.usize(1..6))
+                .map(|_| {
+                    [
+                        rng.i64(-20..320),
+                        rng.i64(-20..240),
+                        rng.i64(5..60),
+                        rng.i64(10..120),
+                        rng.i64(0..2),
+                    ]
+                })
+                .collect();
+            let f = frame(|x, y| {
+                let (x, y) = (x as i64, y as i64);
+                shapes.iter().find_map(|&[x0, y0, sw, sh, round]| {
+                    let inside = if round == 1 {
+                        let (dx, dy) = (x - x0 - sw / 2, y - y0 - sh / 2);
+                        dx * dx * sh * sh + dy * dy * sw * sw <= sw * sw * sh * sh / 4
+                    } else {
+                        (x0..x0 + sw).contains(&x) && (y0..y0 + sh).contains(&y)
+                    };
+                    inside.then(|| 200.0 - (y - y0) as f32)
+                })
+            });
+            let t = cfg.threshold_c + 273.15;
+            let mask = GrayImage::from_fn(f.width, f.height, |x, y| {
+                Luma([if f.kelvin[(y * f.width + x) as usize] >= t {
+                    255
+                } else {
+                    0
+                }])
+            });
+            let whole = rectangles(&f, &cfg, find_contours::<i32>(&mask));
+            let mut cropped = detect(&f, &cfg);
+            let key = |r: &DoorRect| (r.corners[0][1] as i64, r.corners[0][0] as i64);
+            let mut whole = whole;
+            whole.sort_by_key(key);
+            cropped.sort_by_key(key);
+            assert_eq!(cropped, whole);
+            found += whole.len();
+        }
+        assert!(found > 20, "the test must see rectangles: {found}");
     }
 }

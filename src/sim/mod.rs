@@ -117,7 +117,7 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
         "scenario": s.name,
         "seed": seed,
         "hot_targets": s.heat_sources.iter().map(|h| json!({
-            "name": h.name, "position": [h.center[0], h.center[1], h.height_m / 2.0], "temperature_c": h.temperature_c
+            "name": h.name, "position": h.centroid(), "temperature_c": h.temperature_c
         })).collect::<Vec<_>>(),
         "doors": s.doors.iter().map(|d| json!({
             "name": d.name, "from": d.from, "to": d.to, "height_m": d.height_m, "top_c": d.top_c, "bottom_c": d.bottom_c

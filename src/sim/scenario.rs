@@ -115,20 +115,49 @@ pub struct Door {
     pub rise_c_per_s: f64,
 }
 
-/// A heated target or a person: a vertical cylinder.
+/// A heated target or a person: a vertical cylinder standing on the
+/// floor, or a sphere (a warm shape that is not rectangular in the thermal
+/// image, like the second contour of the deliverable's Fig. 11).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HeatSource {
     /// Name.
     pub name: String,
-    /// Position of the axis.
+    /// Position of the axis (cylinder) or of the centre (sphere).
     pub center: [f64; 2],
     /// Radius.
     pub radius_m: f64,
-    /// Height.
+    /// Height of the top: the cylinder stands on the floor; the sphere's
+    /// centre is `radius_m` below this.
     pub height_m: f64,
     /// Surface temperature.
     pub temperature_c: f64,
+    /// The shape.
+    #[serde(default)]
+    pub shape: HeatShape,
+}
+
+/// Shape of a heat source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeatShape {
+    /// A vertical cylinder from the floor to `height_m`.
+    #[default]
+    Cylinder,
+    /// A sphere whose top is at `height_m`.
+    Sphere,
+}
+
+impl HeatSource {
+    /// The centre of the source's volume, which is where a hotspot detector
+    /// should put it.
+    pub fn centroid(&self) -> [f64; 3] {
+        let z = match self.shape {
+            HeatShape::Cylinder => self.height_m / 2.0,
+            HeatShape::Sphere => self.height_m - self.radius_m,
+        };
+        [self.center[0], self.center[1], z]
+    }
 }
 
 /// An axis-aligned fog/smoke volume.

@@ -1,8 +1,8 @@
 //! Ray casting against the scenario's 3D scene: vertical walls and doors,
-//! boxes, vertical cylinders (heat sources), floor and ceiling; and the
+//! boxes, vertical cylinders and spheres (heat sources), floor and ceiling; and the
 //! path length of a ray inside the fog volumes.
 
-use super::scenario::Scenario;
+use super::scenario::{HeatShape, HeatSource, Scenario};
 
 /// What a ray hit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +75,34 @@ pub fn aabb(o: [f64; 3], d: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> Option<(f64
     Some((t0, t1))
 }
 
+/// Distance to a heat source along unit `d`, if the ray hits it from
+/// outside.
+fn heat_hit(o: [f64; 3], d: [f64; 3], h: &HeatSource) -> Option<f64> {
+    let c = h.centroid();
+    let p = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
+    // |p + t d'|² = r², over x, y only for the cylinder.
+    let dims = match h.shape {
+        HeatShape::Cylinder => 2,
+        HeatShape::Sphere => 3,
+    };
+    let (mut a, mut b, mut cc) = (0.0, 0.0, -h.radius_m * h.radius_m);
+    for k in 0..dims {
+        a += d[k] * d[k];
+        b += 2.0 * p[k] * d[k];
+        cc += p[k] * p[k];
+    }
+    if a < 1e-12 {
+        return None;
+    }
+    let disc = b * b - 4.0 * a * cc;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / (2.0 * a);
+    let z = o[2] + t * d[2];
+    (h.shape == HeatShape::Sphere || (0.0..=h.height_m).contains(&z)).then_some(t)
+}
+
 impl<'a> Scene<'a> {
     /// Wraps a scenario.
     pub fn new(s: &'a Scenario) -> Scene<'a> {
@@ -127,21 +155,7 @@ impl<'a> Scene<'a> {
             }
         }
         for (i, h) in s.heat_sources.iter().enumerate() {
-            // |o.xy + t d.xy − c|² = r²
-            let (px, py) = (o[0] - h.center[0], o[1] - h.center[1]);
-            let a = d[0] * d[0] + d[1] * d[1];
-            if a < 1e-12 {
-                continue;
-            }
-            let b = 2.0 * (px * d[0] + py * d[1]);
-            let c = px * px + py * py - h.radius_m * h.radius_m;
-            let disc = b * b - 4.0 * a * c;
-            if disc < 0.0 {
-                continue;
-            }
-            let t = (-b - disc.sqrt()) / (2.0 * a);
-            let z = o[2] + t * d[2];
-            if (0.0..=h.height_m).contains(&z) {
+            if let Some(t) = heat_hit(o, d, h) {
                 consider(t, Surface::Heat(i));
             }
         }
@@ -220,7 +234,8 @@ name = "box room"
 walls = [ { from = [0, 0], to = [10, 0] }, { from = [10, 0], to = [10, 8] },
           { from = [10, 8], to = [0, 8] }, { from = [0, 8], to = [0, 0] } ]
 boxes = [ { name = "cupboard", center = [5, 4], size = [1, 1, 2] } ]
-heat_sources = [ { name = "t1", center = [2, 4], radius_m = 0.2, height_m = 1.0, temperature_c = 150 } ]
+heat_sources = [ { name = "t1", center = [2, 4], radius_m = 0.2, height_m = 1.0, temperature_c = 150 },
+                 { name = "ball", center = [2, 6], radius_m = 0.5, height_m = 1.5, temperature_c = 60, shape = "sphere" } ]
 doors = [ { name = "d", from = [9.99, 2], to = [9.99, 3], height_m = 2.0, top_c = 80, bottom_c = 20 } ]
 fog = [ { center = [7, 4, 1], size = [2, 2, 2], density = 1.0 } ]
 [robot]
@@ -242,6 +257,20 @@ speed_mps = 0
         assert_eq!(h.surface, Surface::Heat(0));
         assert!((h.t - 1.3).abs() < 1e-9);
         assert_eq!(sc.temperature_c(&h, 0.0), 150.0);
+        // The sphere (centre z = 1.0): hit at its equator, missed above its
+        // top where a cylinder of the same height would be hit.
+        let h = sc.cast([0.5, 6.0, 1.0], [1.0, 0.0, 0.0], 100.0).unwrap();
+        assert_eq!(h.surface, Surface::Heat(1));
+        assert!((h.t - 1.0).abs() < 1e-9);
+        let h = sc.cast([0.5, 6.45, 1.4], [1.0, 0.0, 0.0], 100.0).unwrap();
+        assert_eq!(
+            h.surface,
+            Surface::Wall(1),
+            "outside the sphere's silhouette"
+        );
+        let h = sc.cast([0.5, 6.0, 1.4], [1.0, 0.0, 0.0], 100.0).unwrap();
+        assert_eq!(h.surface, Surface::Heat(1));
+        assert!((h.t - (1.5 - 0.3)).abs() < 1e-9, "{h:?}");
         let h = sc.cast([3.0, 4.0, 1.0], [1.0, 0.0, 0.0], 100.0).unwrap();
         assert_eq!(h.surface, Surface::Box(0));
         assert!((h.t - 1.5).abs() < 1e-9);
