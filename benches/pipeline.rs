@@ -118,7 +118,7 @@ fn bench(c: &mut Criterion) {
     let frame = thermal::ThermalFrame::from_centikelvin(
         640,
         480,
-        &hazardd::sim::sensors::render_thermal(&s, 0.0).centikelvin,
+        &hazardd::sim::camera::render_thermal(&s, 0.0).centikelvin,
     );
     let (vcfg, fcfg) = (VirtualScanConfig::default(), FusionConfig::default());
     let proj = Projector::new(CameraConfig::default());
@@ -157,7 +157,7 @@ fn bench(c: &mut Criterion) {
     let door_frame = thermal::ThermalFrame::from_centikelvin(
         640,
         480,
-        &hazardd::sim::sensors::render_thermal(&pre, 0.0).centikelvin,
+        &hazardd::sim::camera::render_thermal(&pre, 0.0).centikelvin,
     );
     let dcfg = hazardd::pipeline::doors::DoorConfig::default();
     g.bench_function("doors_640x480", |b| {

@@ -147,6 +147,21 @@ pub struct SimConfig {
     pub seed: Option<u64>,
     /// Speed: 1.0 = real time.
     pub rate: f64,
+    /// Which robot pose the simulated LiDAR publishes as the daemon's pose.
+    pub pose: SimPose,
+    /// Gas readings from the scenario's dispersion model at the robot, per
+    /// second of simulated time, into the gas monitor (0: none).
+    pub gas_hz: f64,
+}
+
+/// `[sim] pose`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimPose {
+    /// The scenario's true pose (a perfect localisation).
+    Truth,
+    /// Noisy wheel odometry (`robot.odometry_noise`), which drifts.
+    Odometry,
 }
 
 impl Default for SimConfig {
@@ -155,6 +170,8 @@ impl Default for SimConfig {
             scenario: PathBuf::from("config/scenarios/foggy-workshop.toml"),
             seed: None,
             rate: 1.0,
+            pose: SimPose::Truth,
+            gas_hz: 1.0,
         }
     }
 }
@@ -781,6 +798,8 @@ impl Config {
             1,
             1000,
         );
+        v.positive("sim.rate", self.sim.rate);
+        v.non_negative("sim.gas_hz", self.sim.gas_hz);
         let t = &self.tracker;
         v.range("tracker.raise_after", t.raise_after as u64, 1, 1000);
         v.range("tracker.clear_after_ms", t.clear_after_ms, 1, 86_400_000);

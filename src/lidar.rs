@@ -403,6 +403,9 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
     let scenario = crate::sim::scenario::Scenario::load(&sim_cfg.scenario)?;
     let seed = sim_cfg.seed.unwrap_or(scenario.seed);
     let mut sim = crate::sim::sensors::LidarSim::new(&scenario, seed);
+    let mut odometry = crate::sim::sensors::Odometry::new(&scenario, seed);
+    let mut gas = crate::sim::gas::GasField::new(&scenario);
+    let mut next_gas = 0.0;
     let mut d = Driver::new(cfg)?;
     let from: SocketAddr = "192.168.1.201:2368".parse()?;
     let start = tokio::time::Instant::now();
@@ -425,12 +428,37 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
             crate::sim::sensors::position_packet(t, &mut pos);
             d.position(ctx, from, &pos, host_ns);
             next_pos += 0.1;
-            let p = crate::sim::sensors::pose_at(&scenario, t);
+            let truth = crate::sim::sensors::pose_at(&scenario, t);
+            let odom = odometry.update(&truth);
+            let p = match sim_cfg.pose {
+                crate::config::SimPose::Truth => truth,
+                crate::config::SimPose::Odometry => odom,
+            };
             ctx.hub.pose.send_replace(Some(crate::feed::protocol::Pose {
                 x: p.x,
                 y: p.y,
                 yaw: p.yaw,
             }));
+            if sim_cfg.gas_hz > 0.0 && t >= next_gas && !gas.species.is_empty() {
+                next_gas += 1.0 / sim_cfg.gas_hz;
+                gas.advance_to(t);
+                // Measured where the robot truly is.
+                let readings = gas
+                    .species
+                    .iter()
+                    .map(|sp| crate::feed::protocol::Reading {
+                        sensor: "sim-gas".into(),
+                        species: Some(sp.clone()),
+                        ppm: Some(gas.ppm(sp, truth.x, truth.y)),
+                        position: None,
+                        sensor_time_s: Some(t),
+                    })
+                    .collect();
+                ctx.hub.readings.send(crate::hub::IngestBatch {
+                    readings,
+                    received: Instant::now(),
+                });
+            }
         }
         if last_report.elapsed() >= Duration::from_millis(250) {
             d.reconfigure(&ctx.config().lidar);

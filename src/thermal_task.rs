@@ -56,7 +56,7 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
         // Rendering is CPU work: keep it off the async workers.
         let s = scenario.clone();
         let r =
-            tokio::task::spawn_blocking(move || crate::sim::sensors::render_thermal(&s, t)).await?;
+            tokio::task::spawn_blocking(move || crate::sim::camera::render_thermal(&s, t)).await?;
         let th = &scenario.sensors.thermal;
         let mut f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
         f.host_ns = vlp16::source::now_ns();

@@ -161,6 +161,55 @@ flashover_c = 300.0
     );
 }
 
+/// The simulated LiDAR task also reads the scenario's gas model at the
+/// robot and feeds the gas monitor: a CO source beside a parked robot
+/// raises harmful_gas within seconds, at the robot's position.
+#[tokio::test]
+async fn simulated_gas_reaches_the_gas_monitor() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc_path = dir.path().join("garage.toml");
+    std::fs::write(
+        &sc_path,
+        r#"
+name = "garage"
+walls = [ { from = [0, 0], to = [6, 0] }, { from = [6, 0], to = [6, 4] },
+          { from = [6, 4], to = [0, 4] }, { from = [0, 4], to = [0, 0] } ]
+gas = [ { species = "CO", position = [2.3, 2.0], rate = 200.0 } ]
+[robot]
+waypoints = [[2.0, 2.0]]
+speed_mps = 0
+"#,
+    )
+    .unwrap();
+    let cfg = format!(
+        r#"
+[daemon]
+state_dir = "{state}"
+[monitors.wifi]
+enabled = false
+[lidar]
+enabled = true
+source = "sim"
+[sim]
+scenario = "{scenario}"
+gas_hz = 2.0
+"#,
+        state = dir.path().join("state").display(),
+        scenario = sc_path.display()
+    );
+    let d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.subscriber(None).await;
+    let got = common::wait_raised(&mut c, &["harmful_gas"], Duration::from_secs(30)).await;
+    let h = &got[0];
+    assert!(h.value.as_ref().unwrap().value >= 50.0, "{h:?}");
+    let p = h.position.expect("at the robot");
+    assert!(
+        (p[0] - 2.0).abs() < 0.2 && (p[1] - 2.0).abs() < 0.2,
+        "{p:?}"
+    );
+    assert!(format!("{h:?}").contains("sim-gas"), "{h:?}");
+}
+
 trait IntoHazard {
     fn into_hazard(self) -> (u64, hazardd::hazard::Hazard);
 }

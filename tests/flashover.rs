@@ -48,7 +48,7 @@ fn the_simulated_hot_door_is_a_rectangle_with_a_gradient_where_the_ground_truth_
 #[test]
 fn simulated_frames_get_the_right_verdicts() {
     use hazardd::pipeline::flashover::{FlashoverConfig, Verdict, verdict};
-    use hazardd::sim::sensors::render_thermal;
+    use hazardd::sim::camera::render_thermal;
     let base = Scenario::load(Path::new("config/scenarios/pre-flashover.toml")).unwrap();
     let cfg = DoorConfig::default();
     let fcfg = FlashoverConfig {

@@ -282,6 +282,12 @@ fn sim_command_writes_every_output() {
     ] {
         assert!(dir.path().join("out").join(f).exists(), "{f}");
     }
+    let poses: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("out/poses.json")).unwrap()).unwrap();
+    for k in ["x", "y", "yaw"] {
+        assert!(poses[1]["odometry"][k].as_f64().is_some(), "{}", poses[1]);
+    }
+    assert!(poses[1]["gas_ppm"].is_object(), "{}", poses[1]);
     std::fs::write(dir.path().join("bad.toml"), "name = 1").unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_hazardd"))
         .arg("sim")
@@ -292,4 +298,54 @@ fn sim_command_writes_every_output() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad.toml"));
+}
+
+/// Odometry follows the true path without noise, drifts with it (more
+/// with more noise), and is part of the poses; the gas model's readings
+/// along the path rise once the source starts, nearer the source more.
+#[test]
+fn poses_carry_odometry_with_the_configured_noise_and_gas_along_the_path() {
+    use hazardd::sim::sensors::{Odometry, pose_at};
+    let mut s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let drift = |s: &Scenario, seed: u64| {
+        let mut o = Odometry::new(s, seed);
+        let mut worst = 0.0f64;
+        for i in 0..=600 {
+            let p = pose_at(s, i as f64 * 0.1);
+            let e = o.update(&p);
+            worst = worst.max((e.x - p.x).hypot(e.y - p.y));
+        }
+        worst
+    };
+    s.robot.odometry_noise = 0.0;
+    assert!(drift(&s, 1) < 1e-9, "no noise, no drift");
+    s.robot.odometry_noise = 0.01;
+    let small: Vec<f64> = (1..=8).map(|k| drift(&s, k)).collect();
+    s.robot.odometry_noise = 0.05;
+    let large: Vec<f64> = (1..=8).map(|k| drift(&s, k)).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // 24 m travelled: a few centimetres to decimetres at 0.01 /√m.
+    assert!((0.01..1.0).contains(&mean(&small)), "{small:?}");
+    assert!(mean(&large) > 2.0 * mean(&small), "{large:?} vs {small:?}");
+    assert_eq!(drift(&s, 3), drift(&s, 3), "deterministic for a seed");
+
+    // The gas model along the path (what poses.json records).
+    let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let mut g = hazardd::sim::gas::GasField::new(&s);
+    let mut along = Vec::new();
+    for i in 0..=450 {
+        let p = pose_at(&s, i as f64 * 0.1);
+        g.advance_to(p.t);
+        along.push((p.t, g.ppm("CO", p.x, p.y)));
+    }
+    let before: f64 = along.iter().filter(|(t, _)| *t < 5.0).map(|x| x.1).sum();
+    assert_eq!(before, 0.0, "the source starts at 5 s");
+    let peak = along.iter().map(|x| x.1).fold(0.0, f64::max);
+    assert!(peak > 10.0, "the robot passes through the plume: {peak}");
+    let at = |x: f64, y: f64| g.ppm("CO", x, y);
+    assert!(at(9.5, 6.5) > at(6.0, 4.5), "highest at the source");
+    assert!(
+        at(6.0, 4.5) > at(1.0, 1.0),
+        "carried by the draught, not yet into the far corner"
+    );
 }

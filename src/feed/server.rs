@@ -68,9 +68,8 @@ pub async fn serve(
                         let cfg = cfg.clone();
                         let shutdown = shutdown.clone();
                         clients.spawn(async move {
-                            let _permit = permit;
                             tracing::debug!(%peer, "feed client connected");
-                            match Client::new(stream, hub, cfg, shutdown).run().await {
+                            match Client::new(permit, stream, hub, cfg, shutdown).run().await {
                                 Ok(reason) => tracing::info!(%peer, %reason, "feed client closed"),
                                 Err(e) => tracing::info!(%peer, error = %e, "feed client dropped"),
                             }
@@ -114,6 +113,10 @@ pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 }
 
 struct Client {
+    /// The client's slot under `max_clients`. First field, so it is freed
+    /// before the socket closes: a client that sees the close and connects
+    /// again finds its slot free.
+    _permit: tokio::sync::OwnedSemaphorePermit,
     lines: FramedRead<tokio::net::tcp::OwnedReadHalf, LinesCodec>,
     wr: OwnedWriteHalf,
     hub: Arc<Hub>,
@@ -137,6 +140,7 @@ enum Flow {
 
 impl Client {
     fn new(
+        permit: tokio::sync::OwnedSemaphorePermit,
         stream: TcpStream,
         hub: Arc<Hub>,
         cfg: watch::Receiver<Arc<Config>>,
@@ -146,6 +150,7 @@ impl Client {
         let (rd, wr) = stream.into_split();
         let authed = cfg.borrow().feed.auth_token.is_none();
         Client {
+            _permit: permit,
             lines: FramedRead::new(rd, LinesCodec::new_with_max_length(max_line)),
             wr,
             hub,

@@ -14,9 +14,10 @@ use crate::pipeline::hotspot::{ClusterConfig, Clusterer, detect};
 use crate::pipeline::lrr::laser_radar_ratio;
 use crate::pipeline::temperature_mapping::{CameraConfig, Projector, temper};
 use crate::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
+use crate::sim::camera::render_thermal;
 use crate::sim::scenario::Scenario;
 use crate::sim::scene::Scene;
-use crate::sim::sensors::{LidarSim, RadarSim, pose_at, render_thermal, sensor_pose};
+use crate::sim::sensors::{LidarSim, RadarSim, pose_at, sensor_pose};
 
 /// Hotspot scores.
 #[derive(Debug, Clone, Serialize)]

@@ -3,6 +3,8 @@
 //! serial frames, radiometric thermal frames — plus poses and ground truth,
 //! deterministic for a seed. Models: docs/simulator.md.
 
+pub mod camera;
+pub mod gas;
 pub mod scenario;
 pub mod scene;
 pub mod sensors;
@@ -16,10 +18,10 @@ use serde::Serialize;
 use serde_json::json;
 use vlp16::pcap::CaptureWriter;
 
+use camera::render_thermal;
+use gas::GasField;
 use scenario::Scenario;
-use sensors::{
-    LidarSim, RadarSim, RotationTruth, pose_at, position_packet, render_thermal, wifi_dbm,
-};
+use sensors::{LidarSim, Odometry, RadarSim, RotationTruth, pose_at, position_packet, wifi_dbm};
 
 /// What `hazardd sim` wrote.
 #[derive(Debug, Clone, Serialize)]
@@ -102,11 +104,26 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
         }));
         files.push(p);
     }
-    // Poses (10 Hz) with the Wi-Fi level along the path.
+    // Poses (10 Hz) with the odometry estimate, the Wi-Fi level and the gas
+    // concentrations along the path.
+    let mut odom = Odometry::new(s, seed);
+    let mut gas = GasField::new(s);
     let poses: Vec<_> = (0..=(duration_s * 10.0) as usize)
         .map(|i| {
             let p = pose_at(s, i as f64 * 0.1);
-            json!({"t_s": p.t, "x": p.x, "y": p.y, "yaw": p.yaw, "wifi_dbm": wifi_dbm(s, p.x, p.y)})
+            let o = odom.update(&p);
+            gas.advance_to(p.t);
+            let ppm: serde_json::Map<String, serde_json::Value> = gas
+                .species
+                .iter()
+                .map(|sp| (sp.clone(), json!(gas.ppm(sp, p.x, p.y))))
+                .collect();
+            json!({
+                "t_s": p.t, "x": p.x, "y": p.y, "yaw": p.yaw,
+                "odometry": {"x": o.x, "y": o.y, "yaw": o.yaw},
+                "wifi_dbm": wifi_dbm(s, p.x, p.y),
+                "gas_ppm": ppm,
+            })
         })
         .collect();
     let poses_path = out.join("poses.json");
@@ -123,11 +140,20 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
             "name": d.name, "from": d.from, "to": d.to, "height_m": d.height_m, "top_c": d.top_c, "bottom_c": d.bottom_c
         })).collect::<Vec<_>>(),
         "fog": s.fog,
+        "gas": {
+            "t_s": gas.t_s, "origin": gas.origin, "cell_m": gas.cell_m, "nx": gas.nx, "ny": gas.ny,
+            "ppm": gas.species.iter().zip(&gas.c).map(|(sp, c)| (sp.clone(), json!(c)))
+                .collect::<serde_json::Map<String, serde_json::Value>>(),
+        },
         "rotations": rotations,
         "thermal_frames": frames,
     });
     let truth_path = out.join("ground_truth.json");
-    std::fs::write(&truth_path, serde_json::to_string_pretty(&truth)?)?;
+    // Compact: the Type I returns alone are tens of thousands of triples per
+    // simulated second.
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&truth_path)?);
+    serde_json::to_writer(&mut w, &truth)?;
+    std::io::Write::flush(&mut w)?;
     files.push(truth_path);
     Ok(SimSummary {
         scenario: s.name.clone(),

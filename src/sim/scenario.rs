@@ -42,6 +42,9 @@ pub struct Scenario {
     /// Gas sources.
     #[serde(default)]
     pub gas: Vec<GasSource>,
+    /// Parameters of the gas advection-diffusion model.
+    #[serde(default)]
+    pub gas_model: GasModel,
     /// The Wi-Fi access point.
     #[serde(default)]
     pub wifi: Option<Wifi>,
@@ -188,6 +191,34 @@ pub struct GasSource {
     pub position: [f64; 2],
     /// Emission, ppm·m²/s (2D model).
     pub rate: f64,
+    /// Time the source starts emitting.
+    #[serde(default)]
+    pub start_s: f64,
+}
+
+/// `[gas_model]`: a 2D advection-diffusion model over the floor plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GasModel {
+    /// Grid cell size.
+    pub cell_m: f64,
+    /// (Turbulent) diffusivity, m²/s; indoor air mixes at 0.01–0.1.
+    pub diffusivity_m2_s: f64,
+    /// A uniform air flow (draught), m/s.
+    pub wind_mps: [f64; 2],
+    /// First-order loss (ventilation), 1/s.
+    pub decay_per_s: f64,
+}
+
+impl Default for GasModel {
+    fn default() -> Self {
+        GasModel {
+            cell_m: 0.25,
+            diffusivity_m2_s: 0.05,
+            wind_mps: [0.0, 0.0],
+            decay_per_s: 0.0,
+        }
+    }
 }
 
 /// Wi-Fi access point with a log-distance path-loss model.
@@ -366,6 +397,11 @@ impl Scenario {
         anyhow::ensure!(
             !s.robot.waypoints.is_empty() || s.robot.circle_center.is_some(),
             "{}: robot needs waypoints or circle_center",
+            path.display()
+        );
+        anyhow::ensure!(
+            s.gas_model.cell_m > 0.01 && s.gas_model.diffusivity_m2_s >= 0.0,
+            "{}: gas_model.cell_m must be > 0.01 and diffusivity_m2_s >= 0",
             path.display()
         );
         anyhow::ensure!(

@@ -2,7 +2,7 @@
 //! boxes, vertical cylinders and spheres (heat sources), floor and ceiling; and the
 //! path length of a ray inside the fog volumes.
 
-use super::scenario::{HeatShape, HeatSource, Scenario};
+use super::scenario::{Fog, HeatShape, HeatSource, Scenario};
 
 /// What a ray hit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,7 +39,8 @@ pub struct Scene<'a> {
     pub s: &'a Scenario,
 }
 
-fn seg_hit(o: [f64; 3], d: [f64; 3], a: [f64; 2], b: [f64; 2]) -> Option<f64> {
+/// Distance along `d` (its x, y part) to the vertical segment `a`–`b`.
+pub(crate) fn seg_hit(o: [f64; 3], d: [f64; 3], a: [f64; 2], b: [f64; 2]) -> Option<f64> {
     // Solve o.xy + t d.xy = a + u (b - a), t > 0, u in [0, 1].
     let e = [b[0] - a[0], b[1] - a[1]];
     let den = d[0] * e[1] - d[1] * e[0];
@@ -76,8 +77,8 @@ pub fn aabb(o: [f64; 3], d: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> Option<(f64
 }
 
 /// Distance to a heat source along unit `d`, if the ray hits it from
-/// outside.
-fn heat_hit(o: [f64; 3], d: [f64; 3], h: &HeatSource) -> Option<f64> {
+/// outside: the sphere, or the cylinder's side or top cap.
+pub(crate) fn heat_hit(o: [f64; 3], d: [f64; 3], h: &HeatSource) -> Option<f64> {
     let c = h.centroid();
     let p = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
     // |p + t d'|² = r², over x, y only for the cylinder.
@@ -91,16 +92,44 @@ fn heat_hit(o: [f64; 3], d: [f64; 3], h: &HeatSource) -> Option<f64> {
         b += 2.0 * p[k] * d[k];
         cc += p[k] * p[k];
     }
-    if a < 1e-12 {
-        return None;
-    }
     let disc = b * b - 4.0 * a * cc;
-    if disc < 0.0 {
+    let side = (a > 1e-12 && disc >= 0.0)
+        .then(|| (-b - disc.sqrt()) / (2.0 * a))
+        .filter(|&t| {
+            t > 1e-6
+                && (h.shape == HeatShape::Sphere || (0.0..=h.height_m).contains(&(o[2] + t * d[2])))
+        });
+    if h.shape == HeatShape::Sphere || d[2].abs() < 1e-12 {
+        return side;
+    }
+    let t = (h.height_m - o[2]) / d[2];
+    let (x, y) = (p[0] + t * d[0], p[1] + t * d[1]);
+    let cap = (t > 1e-6 && x * x + y * y <= h.radius_m * h.radius_m).then_some(t);
+    match (side, cap) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Plan-view distance from `o` to the segment `a`–`b`.
+fn seg_dist(o: [f64; 3], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let e = [b[0] - a[0], b[1] - a[1]];
+    let l2 = (e[0] * e[0] + e[1] * e[1]).max(1e-12);
+    let u = (((o[0] - a[0]) * e[0] + (o[1] - a[1]) * e[1]) / l2).clamp(0.0, 1.0);
+    (o[0] - a[0] - u * e[0]).hypot(o[1] - a[1] - u * e[1])
+}
+
+/// Where a fog volume is at time `t_s` (corners), if it has started.
+pub(crate) fn fog_box(f: &Fog, t_s: f64) -> Option<([f64; 3], [f64; 3])> {
+    if t_s < f.start_s {
         return None;
     }
-    let t = (-b - disc.sqrt()) / (2.0 * a);
-    let z = o[2] + t * d[2];
-    (h.shape == HeatShape::Sphere || (0.0..=h.height_m).contains(&z)).then_some(t)
+    let dt = t_s - f.start_s;
+    let c: [f64; 3] = std::array::from_fn(|k| f.center[k] + f.velocity[k] * dt);
+    Some((
+        std::array::from_fn(|k| c[k] - f.size[k] / 2.0),
+        std::array::from_fn(|k| c[k] + f.size[k] / 2.0),
+    ))
 }
 
 impl<'a> Scene<'a> {
@@ -109,62 +138,140 @@ impl<'a> Scene<'a> {
         Scene { s }
     }
 
+    /// Every object a ray can hit, floor and ceiling included.
+    pub fn objects(&self) -> impl Iterator<Item = Surface> + '_ {
+        let s = self.s;
+        (0..s.walls.len())
+            .map(Surface::Wall)
+            .chain((0..s.doors.len()).map(Surface::Door))
+            .chain((0..s.boxes.len()).map(Surface::Box))
+            .chain((0..s.heat_sources.len()).map(Surface::Heat))
+            .chain([Surface::Floor, Surface::Ceiling])
+    }
+
+    /// Distance along unit `d` from `o` to one object, if the ray hits it.
+    pub fn hit_object(&self, o: [f64; 3], d: [f64; 3], what: Surface) -> Option<f64> {
+        let s = self.s;
+        let z_in = |t: f64, top: f64| (0.0..=top).contains(&(o[2] + t * d[2]));
+        match what {
+            Surface::Wall(i) => {
+                let w = s.walls.get(i)?;
+                seg_hit(o, d, w.from, w.to).filter(|&t| z_in(t, s.ceiling_m))
+            }
+            Surface::Door(i) => {
+                let door = s.doors.get(i)?;
+                // Doors sit in front of their wall: win ties.
+                seg_hit(o, d, door.from, door.to)
+                    .filter(|&t| z_in(t, door.height_m))
+                    .map(|t| t - 1e-4)
+            }
+            Surface::Box(i) => {
+                let b = s.boxes.get(i)?;
+                let (hx, hy) = (b.size[0] / 2.0, b.size[1] / 2.0);
+                let lo = [b.center[0] - hx, b.center[1] - hy, 0.0];
+                let hi = [b.center[0] + hx, b.center[1] + hy, b.size[2]];
+                aabb(o, d, lo, hi).map(|(t0, _)| t0)
+            }
+            Surface::Heat(i) => heat_hit(o, d, s.heat_sources.get(i)?),
+            Surface::Floor => (d[2] < -1e-9).then(|| -o[2] / d[2]),
+            Surface::Ceiling => (d[2] > 1e-9).then(|| (s.ceiling_m - o[2]) / d[2]),
+        }
+    }
+
     /// The nearest hit of the ray from `o` along unit `d`.
     pub fn cast(&self, o: [f64; 3], d: [f64; 3], max_t: f64) -> Option<Hit> {
-        let s = self.s;
+        self.cast_among(o, d, max_t, self.objects())
+    }
+
+    /// The nearest hit among `objects` (for instance those `cull` kept).
+    pub fn cast_among(
+        &self,
+        o: [f64; 3],
+        d: [f64; 3],
+        max_t: f64,
+        objects: impl IntoIterator<Item = Surface>,
+    ) -> Option<Hit> {
         let mut best: Option<Hit> = None;
-        let mut consider = |t: f64, surface: Surface| {
-            if t > 1e-6 && t < max_t && best.is_none_or(|b| t < b.t) {
+        for surface in objects {
+            if let Some(t) = self.hit_object(o, d, surface)
+                && t > 1e-6
+                && t < max_t
+                && best.is_none_or(|b| t < b.t)
+            {
                 best = Some(Hit {
                     t,
                     surface,
                     z: o[2] + t * d[2],
                 });
             }
+        }
+        best
+    }
+
+    /// The objects a ray from `o` may hit when its plan-view bearing
+    /// (radians, counter-clockwise from the map's x axis) is within `half`
+    /// of `bearing`: a conservative cull by each object's bearing range as
+    /// seen from `o`, widened by `margin`. Objects within `near` of `o` and
+    /// the floor and ceiling are always kept.
+    pub fn cull(&self, o: [f64; 3], bearing: f64, half: f64, margin: f64, out: &mut Vec<Surface>) {
+        let s = self.s;
+        let near = 0.5;
+        let bear = |p: [f64; 2]| (p[1] - o[1]).atan2(p[0] - o[0]);
+        let dist = |p: [f64; 2]| (p[0] - o[0]).hypot(p[1] - o[1]);
+        let wrap = |a: f64| {
+            (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
         };
-        for (i, w) in s.walls.iter().enumerate() {
-            if let Some(t) = seg_hit(o, d, w.from, w.to) {
-                let z = o[2] + t * d[2];
-                if (0.0..=s.ceiling_m).contains(&z) {
-                    consider(t, Surface::Wall(i));
+        // The bearing range covering points `ps`, as (centre, half-width);
+        // `None` (keep) if any is near.
+        let range = |ps: &[[f64; 2]]| -> Option<(f64, f64)> {
+            let b0 = bear(ps[0]);
+            let (mut lo, mut hi) = (0.0f64, 0.0f64);
+            for &p in ps {
+                if dist(p) < near {
+                    return None;
                 }
+                let r = wrap(bear(p) - b0);
+                (lo, hi) = (lo.min(r), hi.max(r));
+            }
+            Some((b0 + (lo + hi) / 2.0, (hi - lo) / 2.0))
+        };
+        let keep = |r: Option<(f64, f64)>| {
+            r.is_none_or(|(c, h)| wrap(c - bearing).abs() <= h + half + margin)
+        };
+        out.clear();
+        for (i, w) in s.walls.iter().enumerate() {
+            if keep(range(&[w.from, w.to]).filter(|_| seg_dist(o, w.from, w.to) >= near)) {
+                out.push(Surface::Wall(i));
             }
         }
-        for (i, door) in s.doors.iter().enumerate() {
-            if let Some(t) = seg_hit(o, d, door.from, door.to) {
-                let z = o[2] + t * d[2];
-                if (0.0..=door.height_m).contains(&z) {
-                    // Doors sit in front of their wall: win ties.
-                    consider(t - 1e-4, Surface::Door(i));
-                }
+        for (i, d) in s.doors.iter().enumerate() {
+            if keep(range(&[d.from, d.to]).filter(|_| seg_dist(o, d.from, d.to) >= near)) {
+                out.push(Surface::Door(i));
             }
         }
         for (i, b) in s.boxes.iter().enumerate() {
-            let lo = [
-                b.center[0] - b.size[0] / 2.0,
-                b.center[1] - b.size[1] / 2.0,
-                0.0,
+            let (hx, hy) = (b.size[0] / 2.0 + near, b.size[1] / 2.0 + near);
+            let inside = (o[0] - b.center[0]).abs() < hx && (o[1] - b.center[1]).abs() < hy;
+            let (hx, hy) = (b.size[0] / 2.0, b.size[1] / 2.0);
+            let (cx, cy) = (b.center[0], b.center[1]);
+            let corners = [
+                [cx - hx, cy - hy],
+                [cx + hx, cy - hy],
+                [cx + hx, cy + hy],
+                [cx - hx, cy + hy],
             ];
-            let hi = [
-                b.center[0] + b.size[0] / 2.0,
-                b.center[1] + b.size[1] / 2.0,
-                b.size[2],
-            ];
-            if let Some((t0, _)) = aabb(o, d, lo, hi) {
-                consider(t0, Surface::Box(i));
+            if inside || keep(range(&corners)) {
+                out.push(Surface::Box(i));
             }
         }
         for (i, h) in s.heat_sources.iter().enumerate() {
-            if let Some(t) = heat_hit(o, d, h) {
-                consider(t, Surface::Heat(i));
+            let dc = dist(h.center);
+            let r = (dc > h.radius_m + near).then(|| (bear(h.center), (h.radius_m / dc).asin()));
+            if keep(r) {
+                out.push(Surface::Heat(i));
             }
         }
-        if d[2] < -1e-9 {
-            consider(-o[2] / d[2], Surface::Floor);
-        } else if d[2] > 1e-9 {
-            consider((s.ceiling_m - o[2]) / d[2], Surface::Ceiling);
-        }
-        best
+        out.extend([Surface::Floor, Surface::Ceiling]);
     }
 
     /// Surface temperature at a hit, °C, at time `t_s`.
@@ -195,25 +302,9 @@ impl<'a> Scene<'a> {
     ) {
         out.clear();
         for f in &self.s.fog {
-            if t_s < f.start_s {
+            let Some((lo, hi)) = fog_box(f, t_s) else {
                 continue;
-            }
-            let dt = t_s - f.start_s;
-            let c = [
-                f.center[0] + f.velocity[0] * dt,
-                f.center[1] + f.velocity[1] * dt,
-                f.center[2] + f.velocity[2] * dt,
-            ];
-            let lo = [
-                c[0] - f.size[0] / 2.0,
-                c[1] - f.size[1] / 2.0,
-                c[2] - f.size[2] / 2.0,
-            ];
-            let hi = [
-                c[0] + f.size[0] / 2.0,
-                c[1] + f.size[1] / 2.0,
-                c[2] + f.size[2] / 2.0,
-            ];
+            };
             if let Some((a, b)) = aabb(o, d, lo, hi)
                 && a < max_t
             {
@@ -244,6 +335,39 @@ speed_mps = 0
 "#,
         )
         .unwrap()
+    }
+
+    /// Culling by bearing never changes what a ray hits.
+    #[test]
+    fn culled_casts_hit_what_full_casts_hit() {
+        let s = room();
+        let sc = Scene::new(&s);
+        let mut rng = fastrand::Rng::with_seed(3);
+        let mut kept = Vec::new();
+        let (mut rays, mut tested) = (0, 0);
+        for _ in 0..300 {
+            let o = [rng.f64() * 10.0, rng.f64() * 8.0, rng.f64() * 2.0];
+            let (bearing, half) = (rng.f64() * 7.0 - 3.5, rng.f64() * 0.1);
+            sc.cull(o, bearing, half, 0.01, &mut kept);
+            for _ in 0..20 {
+                let a = bearing + (rng.f64() * 2.0 - 1.0) * half;
+                let e: f64 = rng.f64() * 0.6 - 0.3;
+                let d = [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()];
+                assert_eq!(
+                    sc.cast_among(o, d, 100.0, kept.iter().copied()),
+                    sc.cast(o, d, 100.0),
+                    "{o:?} {d:?} {kept:?}"
+                );
+                rays += 1;
+                tested += kept.len();
+            }
+        }
+        let all = sc.objects().count();
+        assert!(
+            tested * 2 < rays * all,
+            "culling keeps {tested} of {}",
+            rays * all
+        );
     }
 
     #[test]

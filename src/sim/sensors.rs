@@ -74,6 +74,59 @@ pub fn pose_at(s: &Scenario, t: f64) -> Pose {
     }
 }
 
+/// Wheel odometry: the true motion between two updates, in the robot's
+/// frame, with Gaussian noise on the forward, lateral and heading
+/// increments whose standard deviation is `robot.odometry_noise` ×
+/// √(distance travelled) (m or rad: a random walk per metre), integrated
+/// from the true start pose. Deterministic for a seed.
+pub struct Odometry {
+    rng: fastrand::Rng,
+    noise: f64,
+    last: Option<Pose>,
+    est: Pose,
+}
+
+impl Odometry {
+    /// Odometry for scenario `s` with its own RNG stream.
+    pub fn new(s: &Scenario, seed: u64) -> Odometry {
+        Odometry {
+            rng: fastrand::Rng::with_seed(seed ^ 0x0D0_4E7E),
+            noise: s.robot.odometry_noise,
+            last: None,
+            est: pose_at(s, 0.0),
+        }
+    }
+
+    /// The odometry estimate once the robot has reached `truth`.
+    pub fn update(&mut self, truth: &Pose) -> Pose {
+        let Some(last) = self.last.replace(*truth) else {
+            self.est = *truth;
+            return self.est;
+        };
+        // The true increment in the previous pose's frame.
+        let (sl, cl) = last.yaw.sin_cos();
+        let (dx, dy) = (truth.x - last.x, truth.y - last.y);
+        let (fwd, lat) = (cl * dx + sl * dy, -sl * dx + cl * dy);
+        let turn = (truth.yaw - last.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        let sigma = self.noise * fwd.hypot(lat).sqrt();
+        let (fwd, lat, turn) = if sigma > 0.0 {
+            let mut n = || gauss(&mut self.rng) * sigma;
+            (fwd + n(), lat + n(), turn + n())
+        } else {
+            (fwd, lat, turn)
+        };
+        let (se, ce) = self.est.yaw.sin_cos();
+        self.est = Pose {
+            t: truth.t,
+            x: self.est.x + ce * fwd - se * lat,
+            y: self.est.y + se * fwd + ce * lat,
+            yaw: self.est.yaw + turn,
+        };
+        self.est
+    }
+}
+
 /// Sensor origin and yaw in the map frame.
 pub fn sensor_pose(p: &Pose, m: &Mount) -> ([f64; 3], f64) {
     let (s, c) = p.yaw.sin_cos();
@@ -116,6 +169,8 @@ pub struct LidarSim<'a> {
     pub rotations: Vec<RotationTruth>,
     last_block_az: Option<u16>,
     fog: Vec<(f64, f64, f64)>,
+    /// The scene's objects the current packet's rays may hit.
+    kept: Vec<super::scene::Surface>,
 }
 
 /// Packet period, µs.
@@ -135,6 +190,7 @@ impl<'a> LidarSim<'a> {
             rotations: Vec::new(),
             last_block_az: None,
             fog: Vec::new(),
+            kept: Vec::new(),
         }
     }
 
@@ -150,43 +206,69 @@ impl<'a> LidarSim<'a> {
         self.enc.clear_channels();
         self.enc
             .set_timestamp(((t0 * 1e6) as u64 % 3_600_000_000) as u32);
+        // Every ray's bearing first, to cull the scene once per packet (the
+        // packet spans about 5° of azimuth).
+        let mut az_raw = [0u16; BLOCKS];
+        let mut bearing = [[0.0f64; CHANNELS]; BLOCKS];
         for b in 0..BLOCKS {
             let tb = t0 * 1e6 + b as f64 * vlp16::decode::BLOCK_US as f64;
             let az_b = (tb * deg_per_us * 100.0).rem_euclid(36000.0);
-            let az_raw = (az_b.round() as u32 % 36000) as u16;
-            if self.last_block_az.is_none_or(|prev| az_raw < prev) {
+            az_raw[b] = (az_b.round() as u32 % 36000) as u16;
+            for (c, out) in bearing[b].iter_mut().enumerate() {
+                let tau = vlp16::decode::FIRING_US as f64 * (c % LASERS) as f64
+                    + vlp16::decode::SEQUENCE_US as f64 * (c / LASERS) as f64;
+                // Clockwise from the sensor's forward axis (VLP-16 azimuth),
+                // so counter-clockwise yaw in the map is yaw − azimuth.
+                let az = (az_raw[b] as f64 + tau * deg_per_us * 100.0) * 0.01;
+                *out = yaw - az.to_radians();
+            }
+        }
+        let (first, last) = (bearing[0][0], bearing[BLOCKS - 1][CHANNELS - 1]);
+        let span = (last - first + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        let mut kept = std::mem::take(&mut self.kept);
+        // The robot moves under a millimetre during a packet: 1° of margin.
+        self.scene.cull(
+            origin,
+            first + span / 2.0,
+            span.abs() / 2.0,
+            0.0175,
+            &mut kept,
+        );
+        for b in 0..BLOCKS {
+            if self.last_block_az.is_none_or(|prev| az_raw[b] < prev) {
                 self.rotations.push(RotationTruth {
                     first_packet: k,
                     t_s: t0,
                     ..Default::default()
                 });
             }
-            self.last_block_az = Some(az_raw);
-            self.enc.set_azimuth(b, az_raw);
-            for c in 0..CHANNELS {
-                let laser = c % LASERS;
-                let tau = vlp16::decode::FIRING_US as f64 * laser as f64
-                    + vlp16::decode::SEQUENCE_US as f64 * (c / LASERS) as f64;
-                // Clockwise from the sensor's forward axis (VLP-16 azimuth),
-                // so counter-clockwise yaw in the map is yaw − azimuth.
-                let az = (az_raw as f64 + tau * deg_per_us * 100.0) * 0.01;
-                let a = yaw - az.to_radians();
-                let (ce, se) = self.elev[laser];
-                let d = [ce * a.cos(), ce * a.sin(), se];
-                let (dist, refl) = self.ray(origin, d, t0, k, b, c);
+            self.last_block_az = Some(az_raw[b]);
+            self.enc.set_azimuth(b, az_raw[b]);
+            for (c, a) in bearing[b].iter().enumerate() {
+                let (sa, ca) = a.sin_cos();
+                let (ce, se) = self.elev[c % LASERS];
+                let d = [ce * ca, ce * sa, se];
+                let hit = self
+                    .scene
+                    .cast_among(origin, d, 130.0, kept.iter().copied());
+                let (dist, refl) = self.ray(hit, origin, d, t0, k, b, c);
                 if let Some(r) = dist
                     && r < 130.0
                 {
-                    self.enc.set_channel(b, c, (r / 0.002).round() as u16, refl);
+                    self.enc.set_channel(b, c, (r / 0.002 + 0.5) as u16, refl);
                 }
             }
         }
+        self.kept = kept;
         self.packets += 1;
         (t0, self.enc.bytes())
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn ray(
         &mut self,
+        hit: Option<super::scene::Hit>,
         o: [f64; 3],
         d: [f64; 3],
         t: f64,
@@ -196,7 +278,7 @@ impl<'a> LidarSim<'a> {
     ) -> (Option<f64>, u8) {
         let scenario: &'a Scenario = self.s;
         let l = &scenario.sensors.lidar;
-        let Some(hit) = self.scene.cast(o, d, 130.0) else {
+        let Some(hit) = hit else {
             return (None, 0);
         };
         self.scene.fog_segments(o, d, hit.t, t, &mut self.fog);
@@ -213,13 +295,15 @@ impl<'a> LidarSim<'a> {
             self.fog.sort_by(|a, b| a.0.total_cmp(&b.0));
             for &(a, e, dens) in &self.fog {
                 let lambda = l.type_i_per_m * dens;
-                p_none *= (-lambda * (e - a)).exp();
+                // P(no echo in this segment); the echo distance
+                // x = −ln u / λ falls inside it exactly when u > p_seg.
+                let p_seg = (-lambda * (e - a)).exp();
+                p_none *= p_seg;
                 optical += dens * (e - a);
                 if echo.is_none() {
                     let u = self.rng.f64().max(1e-12);
-                    let x = -u.ln() / lambda.max(1e-12);
-                    if x < e - a {
-                        echo = Some(a + x);
+                    if u > p_seg {
+                        echo = Some(a + -u.ln() / lambda.max(1e-12));
                     }
                 }
             }
@@ -230,7 +314,8 @@ impl<'a> LidarSim<'a> {
                 return (Some(r), 2);
             }
             // Type II: too little light comes back (two-way transmittance).
-            if (-2.0 * optical).exp() < l.type_ii_transmittance {
+            // exp(−2·optical) < T, without the exp.
+            if optical > -0.5 * l.type_ii_transmittance.ln() {
                 rot.type_ii += 1;
                 return (None, 0);
             }
@@ -331,90 +416,6 @@ impl<'a> RadarSim<'a> {
     }
 }
 
-/// A rendered thermal frame and the door rectangles in it.
-pub struct ThermalRender {
-    /// Centi-kelvin, row-major.
-    pub centikelvin: Vec<u16>,
-    /// Door corners in pixels, clockwise from the top left, per door that
-    /// is fully in front of the camera.
-    pub doors: Vec<(String, [[f64; 2]; 4])>,
-}
-
-/// Renders the thermal camera's view at time `t`.
-pub fn render_thermal(s: &Scenario, t: f64) -> ThermalRender {
-    let th = &s.sensors.thermal;
-    let scene = Scene::new(s);
-    let pose = pose_at(s, t);
-    let (o, yaw) = sensor_pose(&pose, &th.mount);
-    let pitch = th.mount.pitch_deg.to_radians();
-    let (w, h) = (th.width as usize, th.height as usize);
-    let f = (w as f64 / 2.0) / (th.hfov_deg.to_radians() / 2.0).tan();
-    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
-    // Camera axes in the map: forward, left, up (pitch tilts forward down).
-    let (sy, cyaw) = yaw.sin_cos();
-    let (sp, cp) = pitch.sin_cos();
-    let fwd = [cyaw * cp, sy * cp, -sp];
-    let left = [-sy, cyaw, 0.0];
-    let up = [cyaw * sp, sy * sp, cp];
-    let mut out = Vec::with_capacity(w * h);
-    let mut fog = Vec::new();
-    for v in 0..h {
-        for u in 0..w {
-            let (xr, yd) = ((u as f64 + 0.5 - cx) / f, (v as f64 + 0.5 - cy) / f);
-            let mut d = [0.0; 3];
-            for k in 0..3 {
-                d[k] = fwd[k] - xr * left[k] - yd * up[k];
-            }
-            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            for x in &mut d {
-                *x /= n;
-            }
-            let temp = match scene.cast(o, d, 100.0) {
-                Some(hit) => {
-                    let t_surf = scene.temperature_c(&hit, t);
-                    scene.fog_segments(o, d, hit.t, t, &mut fog);
-                    let optical: f64 = fog.iter().map(|(a, b, dens)| dens * (b - a)).sum();
-                    let tau = (-th.smoke_attenuation * optical).exp();
-                    tau * t_surf + (1.0 - tau) * s.ambient_c
-                }
-                None => s.ambient_c,
-            };
-            out.push(((temp + 273.15) * 100.0).round().clamp(0.0, 65535.0) as u16);
-        }
-    }
-    let project = |p: [f64; 3]| -> Option<[f64; 2]> {
-        let r = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
-        let zf = r[0] * fwd[0] + r[1] * fwd[1] + r[2] * fwd[2];
-        if zf <= 0.05 {
-            return None;
-        }
-        let xl = r[0] * left[0] + r[1] * left[1] + r[2] * left[2];
-        let yu = r[0] * up[0] + r[1] * up[1] + r[2] * up[2];
-        Some([cx - f * xl / zf, cy - f * yu / zf])
-    };
-    let mut doors = Vec::new();
-    for d in &s.doors {
-        let c = [
-            project([d.from[0], d.from[1], d.height_m]),
-            project([d.to[0], d.to[1], d.height_m]),
-            project([d.to[0], d.to[1], 0.0]),
-            project([d.from[0], d.from[1], 0.0]),
-        ];
-        if let [Some(a), Some(b), Some(cc), Some(dd)] = c {
-            // Clockwise from the top left in image coordinates.
-            let mut pts = [a, b, cc, dd];
-            if pts[0][0] > pts[1][0] {
-                pts = [b, a, dd, cc];
-            }
-            doors.push((d.name.clone(), pts));
-        }
-    }
-    ThermalRender {
-        centikelvin: out,
-        doors,
-    }
-}
-
 /// Wi-Fi level at a position: log-distance path loss plus a loss per wall
 /// crossed between the access point and the robot.
 pub fn wifi_dbm(s: &Scenario, x: f64, y: f64) -> Option<f64> {
@@ -430,7 +431,8 @@ pub fn wifi_dbm(s: &Scenario, x: f64, y: f64) -> Option<f64> {
     Some(w.level_at_1m_dbm - 10.0 * w.exponent * d.log10() - w.wall_loss_db * walls as f64)
 }
 
-fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+/// Whether segments a–b and c–d cross (touching does not count).
+pub(crate) fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
     let cross = |o: [f64; 2], p: [f64; 2], q: [f64; 2]| {
         (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
     };
