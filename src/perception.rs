@@ -55,7 +55,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
-    let mut flashover = Flashover::new(cfg.flashover.baseline_rotations);
+    let mut flashover = Flashover::new(&cfg.flashover);
     loop {
         let item = tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -190,18 +190,16 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
     }
 }
 
-/// Flashover indicators across rotations: the previous rotation for SQME
-/// and the smoke baseline.
+/// Flashover indicators across rotations (see
+/// [`crate::pipeline::flashover::FlashoverMonitor`]), raised as hazards.
 struct Flashover {
-    prev: Option<Arc<vlp16::Rotation>>,
-    smoke: crate::pipeline::sqme::SmokeDetector,
+    monitor: crate::pipeline::flashover::FlashoverMonitor,
 }
 
 impl Flashover {
-    fn new(baseline: usize) -> Flashover {
+    fn new(cfg: &crate::pipeline::flashover::FlashoverConfig) -> Flashover {
         Flashover {
-            prev: None,
-            smoke: crate::pipeline::sqme::SmokeDetector::new(baseline),
+            monitor: crate::pipeline::flashover::FlashoverMonitor::new(cfg),
         }
     }
 
@@ -214,36 +212,12 @@ impl Flashover {
         rotation: &Arc<vlp16::Rotation>,
         to_map: &dyn Fn(f64, f64) -> Option<[f64; 3]>,
     ) {
-        use crate::pipeline::flashover::{Verdict, verdict};
+        use crate::pipeline::flashover::Verdict;
         let doors = crate::pipeline::doors::detect(frame, &cfg.doors);
-        let hottest = |d: &crate::pipeline::doors::DoorRect| {
-            d.profile_c.iter().copied().fold(f32::MIN, f32::max)
-        };
-        let Some(door) = doors
-            .iter()
-            .max_by(|a, b| hottest(a).total_cmp(&hottest(b)))
-        else {
-            self.prev = Some(rotation.clone());
+        let Some(a) = self.monitor.step(&doors, rotation, proj, &cfg.flashover) else {
             return;
         };
-        let bbox = crate::pipeline::sqme::box_from_rect(rotation, proj, &door.corners, 1.0);
-        let mut smoke = false;
-        let mut sqme_value = None;
-        if let (Some(prev), Some(b)) = (&self.prev, &bbox)
-            && let Some(q) = crate::pipeline::sqme::sqme(prev, rotation, b)
-        {
-            sqme_value = Some(q.sqme);
-            smoke = self
-                .smoke
-                .push(
-                    q.sqme,
-                    cfg.flashover.sqme_factor,
-                    cfg.flashover.sqme_floor_m,
-                )
-                .unwrap_or(false);
-        }
-        self.prev = Some(rotation.clone());
-        let v = verdict(door, smoke, &cfg.flashover);
+        let (v, door, smoke, bbox) = (a.verdict, &a.door, a.smoke, a.bbox);
         if v == Verdict::None {
             return;
         }
@@ -259,7 +233,7 @@ impl Flashover {
             Level::Info
         };
         let mut d = Detection::new(HazardKind::FlashoverWarning, "", level)
-            .with_value((hottest(door) * 10.0).round() as f64 / 10.0, "degC")
+            .with_value((door.hottest_c() * 10.0).round() as f64 / 10.0, "degC")
             .with_source("thermal")
             .with_source("vlp16")
             .with_detail("rectangle", true)
@@ -272,11 +246,10 @@ impl Flashover {
                     .map(|t| (*t * 10.0).round() as f64 / 10.0)
                     .collect::<Vec<_>>(),
             )
-            .with_detail("hot", hottest(door) >= cfg.flashover.flashover_c)
+            .with_detail("hot", door.hottest_c() >= cfg.flashover.flashover_c)
             .at(pos);
-        if let Some(q) = sqme_value {
-            d = d.with_detail("sqme_m", (q * 1000.0).round() / 1000.0);
-        }
+        // Explicitly null when not measured: the tracker merges details.
+        d = d.with_detail("sqme_m", a.sqme.map(|q| (q * 1000.0).round() / 1000.0));
         ctx.hub.detect(d);
     }
 }

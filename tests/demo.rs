@@ -18,12 +18,16 @@ async fn the_demo_config_streams_simulated_lidar_and_radar() {
             &format!("state_dir = \"{}\"", dir.path().join("state").display()),
         )
         .replace(
-            "scenario = \"config/scenarios/foggy-workshop.toml\"",
+            "scenario = \"config/scenarios/fire-demo.toml\"",
             &format!(
-                "scenario = \"{}/config/scenarios/foggy-workshop.toml\"",
+                "scenario = \"{}/config/scenarios/fire-demo.toml\"",
                 env!("CARGO_MANIFEST_DIR")
             ),
         );
+    assert!(
+        cfg.contains(env!("CARGO_MANIFEST_DIR")),
+        "the demo's scenario"
+    );
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
     let mut seen = (false, false);
@@ -72,9 +76,13 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
             &format!("state_dir = \"{}\"", dir.path().join("state").display()),
         )
         .replace(
-            "scenario = \"config/scenarios/foggy-workshop.toml\"",
+            "scenario = \"config/scenarios/fire-demo.toml\"",
             &format!("scenario = \"{}\"", sc_path.display()),
         ) + "\n[tracker]\nraise_after = 1\n";
+    assert!(
+        cfg.contains("workshop.toml"),
+        "the workshop instead of the demo scene"
+    );
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
     let got = common::wait_raised(
@@ -93,6 +101,52 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
         "{p:?}"
     );
     assert!(hot.value.as_ref().unwrap().value > 60.0, "{hot:?}");
+}
+
+/// `hazardd run --config config/demo.toml` shows every kind of remote
+/// hazard the pipeline detects, and gas from the monitors.
+#[tokio::test]
+async fn the_demo_scene_raises_hotspots_low_visibility_flashover_and_gas() {
+    let dir = tempfile::tempdir().unwrap();
+    // Smaller frames (debug builds), and the gas a little sooner.
+    let scenario = std::fs::read_to_string("config/scenarios/fire-demo.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240")
+        .replace("rate = 60.0, start_s = 2.0", "rate = 400.0, start_s = 0.0");
+    let sc_path = dir.path().join("fire.toml");
+    std::fs::write(&sc_path, scenario).unwrap();
+    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
+    let cfg = demo
+        .replace(
+            "state_dir = \"/tmp/hazardd-demo\"",
+            &format!("state_dir = \"{}\"", dir.path().join("state").display()),
+        )
+        .replace(
+            "scenario = \"config/scenarios/fire-demo.toml\"",
+            &format!("scenario = \"{}\"", sc_path.display()),
+        );
+    assert!(cfg.contains("fire.toml"));
+    let d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.subscriber(None).await;
+    let got = common::wait_raised(
+        &mut c,
+        &[
+            "remote_hotspot",
+            "remote_low_visibility",
+            "flashover_warning",
+            "harmful_gas",
+        ],
+        Duration::from_secs(60),
+    )
+    .await;
+    assert!(got[1].value.as_ref().unwrap().value >= 0.5, "{:?}", got[1]);
+    assert_eq!(got[2].details["gradient"], true, "{:?}", got[2]);
+    // The warning itself, once the smoke rises in front of the door.
+    common::wait_for(&mut c, Duration::from_secs(30), |m| {
+        matches!(m, ServerMsg::Hazard { hazard, .. } if hazard.kind.as_str() == "flashover_warning"
+            && serde_json::to_value(hazard.level).unwrap() == "critical")
+    })
+    .await;
 }
 
 #[tokio::test]
@@ -159,6 +213,23 @@ flashover_c = 300.0
         (p[0] - 8.0).abs() < 1.5 && (p[1] - 3.0).abs() < 1.5,
         "{p:?}"
     );
+    // While the smoke rises past the door the warning holds: no flapping
+    // back to a partial indication at every rotation.
+    let end = tokio::time::Instant::now() + Duration::from_secs(2);
+    let mut updates = 0;
+    while let Ok(Ok(Some((_, m)))) = tokio::time::timeout_at(end, c.next()).await {
+        if let ServerMsg::Hazard { hazard, .. } = m
+            && hazard.kind.as_str() == "flashover_warning"
+        {
+            updates += 1;
+            assert_eq!(
+                serde_json::to_value(hazard.level).unwrap(),
+                "critical",
+                "{hazard:?}"
+            );
+        }
+    }
+    assert!(updates >= 1, "the warning is refreshed while it lasts");
 }
 
 /// The simulated LiDAR task also reads the scenario's gas model at the

@@ -111,7 +111,7 @@ fn the_real_frames_raise_no_flashover_indication() {
         };
         let f = thermal::ThermalFrame::read(&p).unwrap();
         for r in detect(&f, &DoorConfig::default()) {
-            let hottest = r.profile_c.iter().copied().fold(f32::MIN, f32::max);
+            let hottest = r.hottest_c();
             assert!(
                 !(r.gradient && hottest >= 100.0),
                 "{name}: a hot door with a gradient? {r:?}"

@@ -363,13 +363,12 @@ pub fn eval_flashover(
     cfg: &crate::pipeline::flashover::FlashoverConfig,
 ) -> anyhow::Result<FlashoverScore> {
     use crate::pipeline::doors::{DoorConfig, detect as detect_doors};
-    use crate::pipeline::flashover::{Verdict, verdict};
-    use crate::pipeline::sqme::{SmokeDetector, box_from_rect, sqme};
+    use crate::pipeline::flashover::{FlashoverMonitor, Verdict};
+    use std::sync::Arc;
     let (_, _, cam) = settings(s);
     let proj = Projector::new(cam);
     let th = &s.sensors.thermal;
-    let mut prev: Option<vlp16::Rotation> = None;
-    let mut smoke = SmokeDetector::new(cfg.baseline_rotations);
+    let mut monitor = FlashoverMonitor::new(cfg);
     let mut out = FlashoverScore {
         smoke_onset_s: s.fog.iter().map(|f| f.start_s).reduce(f64::min),
         first_partial_s: None,
@@ -393,25 +392,13 @@ pub fn eval_flashover(
             return;
         };
         let doors = detect_doors(frame, &DoorConfig::default());
-        let Some(door) = doors.iter().max_by(|a, b| {
-            let h = |d: &crate::pipeline::doors::DoorRect| {
-                d.profile_c.iter().copied().fold(f32::MIN, f32::max)
-            };
-            h(a).total_cmp(&h(b))
-        }) else {
-            prev = Some(r.clone());
+        let Some(a) = monitor.step(&doors, &Arc::new(r.clone()), &proj, cfg) else {
             return;
         };
-        let mut is_smoke = false;
-        if let (Some(pr), Some(b)) = (&prev, box_from_rect(r, &proj, &door.corners, 1.0))
-            && let Some(q) = sqme(pr, r, &b)
-        {
-            out.sqme.push((t, q.sqme));
-            is_smoke = smoke
-                .push(q.sqme, cfg.sqme_factor, cfg.sqme_floor_m)
-                .unwrap_or(false);
+        if let Some(q) = a.sqme {
+            out.sqme.push((t, q));
         }
-        match verdict(door, is_smoke, cfg) {
+        match a.verdict {
             Verdict::Warning => {
                 out.first_warning_s.get_or_insert(t);
             }
@@ -420,7 +407,6 @@ pub fn eval_flashover(
             }
             Verdict::None => {}
         }
-        prev = Some(r.clone());
     })?;
     out.warning_delay_s = match (out.first_warning_s, out.smoke_onset_s) {
         (Some(w), Some(o)) => Some(w - o),

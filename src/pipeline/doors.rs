@@ -66,6 +66,13 @@ pub struct DoorRect {
     pub gradient: bool,
 }
 
+impl DoorRect {
+    /// The hottest sample of the profile, °C.
+    pub fn hottest_c(&self) -> f32 {
+        self.profile_c.iter().copied().fold(f32::MIN, f32::max)
+    }
+}
+
 /// Corner angle in degrees at `b` between `a` and `c`.
 fn angle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
     let (u, v) = ([a[0] - b[0], a[1] - b[1]], [c[0] - b[0], c[1] - b[1]]);

@@ -4,8 +4,18 @@
 //! deliverable; its experiment used a 35 °C plate, so it is config). All
 //! four give a flashover warning; a hot door with a gradient but no smoke
 //! yet gives a partial indication at a lower level.
+//!
+//! Beyond the deliverable, the smoke indicator is held for
+//! `smoke_hold_rotations` after SQME last exceeded its threshold: dense
+//! smoke can swallow every LiDAR return behind the rectangle (no SQME at
+//! all) or make SQME dip for a rotation, and an operator's warning must not
+//! flap at 10 Hz.
+
+use std::sync::Arc;
 
 use super::doors::DoorRect;
+use super::sqme::{Box3, SmokeDetector, box_from_rect, sqme};
+use super::temperature_mapping::Projector;
 
 /// Thresholds.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -21,6 +31,9 @@ pub struct FlashoverConfig {
     pub sqme_floor_m: f64,
     /// Rotations learnt as the static baseline.
     pub baseline_rotations: usize,
+    /// Smoke stays indicated this many rotations after the last SQME above
+    /// the threshold.
+    pub smoke_hold_rotations: usize,
 }
 
 impl Default for FlashoverConfig {
@@ -31,6 +44,7 @@ impl Default for FlashoverConfig {
             sqme_factor: 3.0,
             sqme_floor_m: 0.02,
             baseline_rotations: 10,
+            smoke_hold_rotations: 20,
         }
     }
 }
@@ -49,7 +63,7 @@ pub enum Verdict {
 
 /// Combines the indicators.
 pub fn verdict(door: &DoorRect, smoke: bool, cfg: &FlashoverConfig) -> Verdict {
-    let hottest = door.profile_c.iter().copied().fold(f32::MIN, f32::max);
+    let hottest = door.hottest_c();
     if !door.gradient || hottest < cfg.partial_c {
         return Verdict::None;
     }
@@ -57,6 +71,81 @@ pub fn verdict(door: &DoorRect, smoke: bool, cfg: &FlashoverConfig) -> Verdict {
         Verdict::Warning
     } else {
         Verdict::Partial
+    }
+}
+
+/// What the indicators say about the hottest door of one rotation.
+#[derive(Debug, Clone)]
+pub struct Assessment {
+    /// The door (the hottest rectangle in the frame).
+    pub door: DoorRect,
+    /// The LiDAR box around it (LiDAR frame), if points fell inside.
+    pub bbox: Option<Box3>,
+    /// SQME against the previous rotation, if both had points in the box.
+    pub sqme: Option<f64>,
+    /// The (held) smoke indicator.
+    pub smoke: bool,
+    /// The combined verdict.
+    pub verdict: Verdict,
+}
+
+/// The flashover indicators across rotations: the previous rotation for
+/// SQME, the smoke baseline and the smoke hold. One per camera, fed every
+/// rotation that has a recent thermal frame.
+#[derive(Debug, Clone)]
+pub struct FlashoverMonitor {
+    prev: Option<Arc<vlp16::Rotation>>,
+    smoke: SmokeDetector,
+    /// Rotations since SQME last indicated smoke.
+    since_smoke: Option<usize>,
+}
+
+impl FlashoverMonitor {
+    /// A monitor learning its baseline over `cfg.baseline_rotations`.
+    pub fn new(cfg: &FlashoverConfig) -> FlashoverMonitor {
+        FlashoverMonitor {
+            prev: None,
+            smoke: SmokeDetector::new(cfg.baseline_rotations),
+            since_smoke: None,
+        }
+    }
+
+    /// Assesses the hottest of `doors` (detected in the frame nearest the
+    /// rotation) with the LiDAR `rotation`; `None` without a door.
+    pub fn step(
+        &mut self,
+        doors: &[DoorRect],
+        rotation: &Arc<vlp16::Rotation>,
+        proj: &Projector,
+        cfg: &FlashoverConfig,
+    ) -> Option<Assessment> {
+        let prev = self.prev.replace(rotation.clone());
+        let door = doors
+            .iter()
+            .max_by(|a, b| a.hottest_c().total_cmp(&b.hottest_c()))?;
+        let bbox = box_from_rect(rotation, proj, &door.corners, 1.0);
+        let q = match (&prev, &bbox) {
+            (Some(p), Some(b)) => sqme(p, rotation, b).map(|q| q.sqme),
+            _ => None,
+        };
+        let now = q
+            .and_then(|q| self.smoke.push(q, cfg.sqme_factor, cfg.sqme_floor_m))
+            .unwrap_or(false);
+        self.since_smoke = if now {
+            Some(0)
+        } else {
+            self.since_smoke.map(|n| n + 1)
+        };
+        let smoke = self
+            .since_smoke
+            .is_some_and(|n| n <= cfg.smoke_hold_rotations);
+        Some(Assessment {
+            verdict: verdict(door, smoke, cfg),
+            door: door.clone(),
+            bbox,
+            sqme: q,
+            smoke,
+        })
     }
 }
 

@@ -179,6 +179,10 @@ pub struct Fog {
     /// Time the volume appears.
     #[serde(default)]
     pub start_s: f64,
+    /// Puffs: the volume starts over from `center` every `period_s` (smoke
+    /// that keeps rising from a source), if set.
+    #[serde(default)]
+    pub period_s: Option<f64>,
 }
 
 /// A gas source for the advection-diffusion model.

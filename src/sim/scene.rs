@@ -124,7 +124,10 @@ pub(crate) fn fog_box(f: &Fog, t_s: f64) -> Option<([f64; 3], [f64; 3])> {
     if t_s < f.start_s {
         return None;
     }
-    let dt = t_s - f.start_s;
+    let dt = match f.period_s {
+        Some(p) if p > 0.0 => (t_s - f.start_s) % p,
+        _ => t_s - f.start_s,
+    };
     let c: [f64; 3] = std::array::from_fn(|k| f.center[k] + f.velocity[k] * dt);
     Some((
         std::array::from_fn(|k| c[k] - f.size[k] / 2.0),
