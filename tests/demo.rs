@@ -8,26 +8,31 @@ use common::{Daemon, wait_for};
 use hazardd::feed::protocol::ServerMsg;
 use hazardd::health::State;
 
-#[tokio::test]
-async fn the_demo_config_streams_simulated_lidar_and_radar() {
-    let dir = tempfile::tempdir().unwrap();
+/// config/demo.toml with its state in `dir` and its scenario at `scenario`.
+fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
     let demo = std::fs::read_to_string("config/demo.toml").unwrap();
     let cfg = demo
         .replace(
             "state_dir = \"/tmp/hazardd-demo\"",
-            &format!("state_dir = \"{}\"", dir.path().join("state").display()),
+            &format!("state_dir = \"{}\"", dir.join("state").display()),
         )
         .replace(
             "scenario = \"config/scenarios/fire-demo.toml\"",
-            &format!(
-                "scenario = \"{}/config/scenarios/fire-demo.toml\"",
-                env!("CARGO_MANIFEST_DIR")
-            ),
+            &format!("scenario = \"{}\"", scenario.display()),
         );
     assert!(
-        cfg.contains(env!("CARGO_MANIFEST_DIR")),
-        "the demo's scenario"
+        cfg.contains(&scenario.display().to_string()),
+        "the demo's [sim] scenario line changed"
     );
+    cfg
+}
+
+#[tokio::test]
+async fn the_demo_config_streams_simulated_lidar_and_radar() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/fire-demo.toml");
+    let cfg = demo_config(dir.path(), &scenario);
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
     let mut seen = (false, false);
@@ -69,20 +74,7 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
         .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
     let sc_path = dir.path().join("workshop.toml");
     std::fs::write(&sc_path, scenario).unwrap();
-    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
-    let cfg =
-        demo.replace(
-            "state_dir = \"/tmp/hazardd-demo\"",
-            &format!("state_dir = \"{}\"", dir.path().join("state").display()),
-        )
-        .replace(
-            "scenario = \"config/scenarios/fire-demo.toml\"",
-            &format!("scenario = \"{}\"", sc_path.display()),
-        ) + "\n[tracker]\nraise_after = 1\n";
-    assert!(
-        cfg.contains("workshop.toml"),
-        "the workshop instead of the demo scene"
-    );
+    let cfg = demo_config(dir.path(), &sc_path) + "\n[tracker]\nraise_after = 1\n";
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
     let got = common::wait_raised(
@@ -115,17 +107,7 @@ async fn the_demo_scene_raises_hotspots_low_visibility_flashover_and_gas() {
         .replace("rate = 60.0, start_s = 2.0", "rate = 400.0, start_s = 0.0");
     let sc_path = dir.path().join("fire.toml");
     std::fs::write(&sc_path, scenario).unwrap();
-    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
-    let cfg = demo
-        .replace(
-            "state_dir = \"/tmp/hazardd-demo\"",
-            &format!("state_dir = \"{}\"", dir.path().join("state").display()),
-        )
-        .replace(
-            "scenario = \"config/scenarios/fire-demo.toml\"",
-            &format!("scenario = \"{}\"", sc_path.display()),
-        );
-    assert!(cfg.contains("fire.toml"));
+    let cfg = demo_config(dir.path(), &sc_path);
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.subscriber(None).await;
     let got = common::wait_raised(

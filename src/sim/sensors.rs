@@ -252,7 +252,7 @@ impl<'a> LidarSim<'a> {
                 let hit = self
                     .scene
                     .cast_among(origin, d, 130.0, kept.iter().copied());
-                let (dist, refl) = self.ray(hit, origin, d, t0, k, b, c);
+                let (dist, refl) = self.ray(hit, origin, d, t0, [k as u32, b as u32, c as u32]);
                 if let Some(r) = dist
                     && r < 130.0
                 {
@@ -265,16 +265,15 @@ impl<'a> LidarSim<'a> {
         (t0, self.enc.bytes())
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// Fog effects and noise on one ray's hit; `at` is [packet, block,
+    /// channel] for the ground truth.
     fn ray(
         &mut self,
         hit: Option<super::scene::Hit>,
         o: [f64; 3],
         d: [f64; 3],
         t: f64,
-        k: usize,
-        b: usize,
-        c: usize,
+        at: [u32; 3],
     ) -> (Option<f64>, u8) {
         let scenario: &'a Scenario = self.s;
         let l = &scenario.sensors.lidar;
@@ -310,7 +309,7 @@ impl<'a> LidarSim<'a> {
             rot.expected_type_i += 1.0 - p_none;
             if let Some(r) = echo {
                 rot.returns += 1;
-                rot.fog_returns.push([k as u32, b as u32, c as u32]);
+                rot.fog_returns.push(at);
                 return (Some(r), 2);
             }
             // Type II: too little light comes back (two-way transmittance).
