@@ -8,6 +8,11 @@ use common::{Daemon, wait_for};
 use hazardd::feed::protocol::ServerMsg;
 use hazardd::health::State;
 
+/// Each test runs a daemon simulating every sensor in real time; in a debug
+/// build on two cores, five at once starve each other of the CPU their
+/// deadlines assume. One at a time.
+static ONE_DAEMON: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// config/demo.toml with its state in `dir` and its scenario at `scenario`.
 fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
     let demo = std::fs::read_to_string("config/demo.toml").unwrap();
@@ -29,6 +34,7 @@ fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
 
 #[tokio::test]
 async fn the_demo_config_streams_simulated_lidar_and_radar() {
+    let _one = ONE_DAEMON.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let scenario =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/fire-demo.toml");
@@ -67,6 +73,7 @@ async fn the_demo_config_streams_simulated_lidar_and_radar() {
 
 #[tokio::test]
 async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_frame() {
+    let _one = ONE_DAEMON.lock().await;
     let dir = tempfile::tempdir().unwrap();
     // The workshop with a smaller thermal image (debug builds render slowly).
     let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
@@ -99,6 +106,7 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
 /// hazard the pipeline detects, and gas from the monitors.
 #[tokio::test]
 async fn the_demo_scene_raises_hotspots_low_visibility_flashover_and_gas() {
+    let _one = ONE_DAEMON.lock().await;
     let dir = tempfile::tempdir().unwrap();
     // Smaller frames (debug builds), and the gas a little sooner.
     let scenario = std::fs::read_to_string("config/scenarios/fire-demo.toml")
@@ -133,10 +141,16 @@ async fn the_demo_scene_raises_hotspots_low_visibility_flashover_and_gas() {
 
 #[tokio::test]
 async fn the_simulated_pre_flashover_room_raises_a_flashover_warning() {
+    let _one = ONE_DAEMON.lock().await;
     let dir = tempfile::tempdir().unwrap();
+    // Smaller frames (debug builds); the smoke keeps rising from 4 s on
+    // (puffs every 4 s), so that however late a loaded machine delivers
+    // the warning, the smoke is still there while the test watches it hold.
     let scenario = std::fs::read_to_string("config/scenarios/pre-flashover.toml")
         .unwrap()
-        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240")
+        .replace("start_s = 4.0 }", "start_s = 4.0, period_s = 4.0 }");
+    assert!(scenario.contains("period_s"));
     let sc_path = dir.path().join("room.toml");
     std::fs::write(&sc_path, scenario).unwrap();
     let cfg = format!(
@@ -197,7 +211,7 @@ flashover_c = 300.0
     );
     // While the smoke rises past the door the warning holds: no flapping
     // back to a partial indication at every rotation.
-    let end = tokio::time::Instant::now() + Duration::from_secs(2);
+    let end = tokio::time::Instant::now() + Duration::from_secs(4);
     let mut updates = 0;
     while let Ok(Ok(Some((_, m)))) = tokio::time::timeout_at(end, c.next()).await {
         if let ServerMsg::Hazard { hazard, .. } = m
@@ -219,6 +233,7 @@ flashover_c = 300.0
 /// raises harmful_gas within seconds, at the robot's position.
 #[tokio::test]
 async fn simulated_gas_reaches_the_gas_monitor() {
+    let _one = ONE_DAEMON.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let sc_path = dir.path().join("garage.toml");
     std::fs::write(
