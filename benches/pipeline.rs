@@ -5,7 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::fusion::{Fusion, FusionConfig, fuse};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
-use hazardd::pipeline::temperature_mapping::{CameraConfig, Projector, temper};
+use hazardd::pipeline::temperature_mapping::{CameraConfig, Projector, Tempered, temper};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
 use hazardd::sim::scenario::Scenario;
 use std::hint::black_box;
@@ -122,7 +122,8 @@ fn bench(c: &mut Criterion) {
     );
     let (vcfg, fcfg) = (VirtualScanConfig::default(), FusionConfig::default());
     let proj = Projector::new(CameraConfig::default());
-    let (mut vs, mut fu, mut tempered) = (Scan2d::default(), Fusion::default(), Vec::new());
+    let (mut vs, mut fu, mut tempered) =
+        (Scan2d::default(), Fusion::default(), Tempered::default());
     g.bench_function("rotation_virtual_scan", |b| {
         b.iter(|| virtual_scan(black_box(&rot), &vcfg, &mut vs))
     });
@@ -142,7 +143,7 @@ fn bench(c: &mut Criterion) {
             temper(&proj, &frame, &fu.obstacle, &mut tempered);
             black_box(hazardd::pipeline::hotspot::detect(
                 &mut cl,
-                &tempered,
+                &tempered.points,
                 333.15,
                 &ClusterConfig::default(),
                 &mut hot,

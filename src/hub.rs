@@ -74,8 +74,12 @@ pub struct Hub {
     pub input: channel::Sender<HubInput>,
     /// `ingest` readings, for the gas monitor.
     pub readings: channel::Sender<IngestBatch>,
-    /// The latest robot pose (from `ingest` until SLAM provides it).
+    /// The latest robot pose (from `ingest` until SLAM provides it); set
+    /// it with [`Hub::set_pose`], which also keeps the history.
     pub pose: watch::Sender<Option<Pose>>,
+    /// Recent poses with their host times, to bring sensors sampled at
+    /// different times to one instant.
+    pub pose_history: Mutex<crate::pose::PoseHistory>,
     /// Latest machine figures from the internal monitor.
     pub system: Mutex<SystemReport>,
     /// Latest radar scan (host time inside), for fusion.
@@ -108,6 +112,14 @@ pub struct HubReceivers {
 }
 
 impl Hub {
+    /// Publishes the robot pose, measured at host time `host_ns`.
+    pub fn set_pose(&self, p: Pose, host_ns: i64) {
+        if let Ok(mut h) = self.pose_history.lock() {
+            h.push(host_ns, p);
+        }
+        self.pose.send_replace(Some(p));
+    }
+
     /// Creates the hub; `client_queue` sizes the per-client backlog.
     pub fn new(
         log_dir: PathBuf,
@@ -137,6 +149,7 @@ impl Hub {
             input,
             readings,
             pose,
+            pose_history: Mutex::new(crate::pose::PoseHistory::new(5_000_000_000)),
             system: Mutex::new(SystemReport::default()),
             radar_scan,
             thermal_frame,

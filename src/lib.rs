@@ -20,6 +20,7 @@ pub mod offline;
 pub mod pcd;
 pub mod perception;
 pub mod pipeline;
+pub mod pose;
 pub mod radar;
 pub mod sim;
 pub mod supervisor;

@@ -434,11 +434,14 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
                 crate::config::SimPose::Truth => truth,
                 crate::config::SimPose::Odometry => odom,
             };
-            ctx.hub.pose.send_replace(Some(crate::feed::protocol::Pose {
-                x: p.x,
-                y: p.y,
-                yaw: p.yaw,
-            }));
+            ctx.hub.set_pose(
+                crate::feed::protocol::Pose {
+                    x: p.x,
+                    y: p.y,
+                    yaw: p.yaw,
+                },
+                host_ns,
+            );
             if sim_cfg.gas_hz > 0.0 && t >= next_gas && !gas.species.is_empty() {
                 next_gas += 1.0 / sim_cfg.gas_hz;
                 gas.advance_to(t);

@@ -20,7 +20,7 @@ use crate::hub::LidarScan;
 use crate::pipeline::fusion::{FusedPoint, Fusion, fuse, lidar_only};
 use crate::pipeline::hotspot::{Clusterer, detect};
 use crate::pipeline::lrr::laser_radar_ratio;
-use crate::pipeline::temperature_mapping::{Projector, temper};
+use crate::pipeline::temperature_mapping::{Projector, Tempered, temper};
 use crate::supervisor::TaskCtx;
 
 fn age_ms(host_ns: i64) -> u64 {
@@ -49,8 +49,11 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
     let mut cfg = effective(&ctx)?;
     let mut loaded = ctx.config().perception.clone();
     let mut proj = Projector::new(cfg.camera);
-    let (mut fusion, mut pts, mut tempered) =
-        (Fusion::default(), Vec::<FusedPoint>::new(), Vec::new());
+    let (mut fusion, mut pts, mut tempered) = (
+        Fusion::default(),
+        Vec::<FusedPoint>::new(),
+        Tempered::default(),
+    );
     let (mut clusterer, mut hot, mut idx, mut lrr) =
         (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
     let mut tick = tokio::time::interval(Duration::from_secs(1));
@@ -101,7 +104,19 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         };
         match &radar {
             Some(r) => {
-                fuse(&scan, r, &cfg.fusion, &mut fusion);
+                // The radar scan at the rotation's time: mid-sweep (it
+                // arrives when complete) to mid-rotation (10 Hz), through
+                // the pose history.
+                let radar_ns =
+                    r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2;
+                let motion = ctx
+                    .hub
+                    .pose_history
+                    .lock()
+                    .map(|h| h.motion(radar_ns, host_ns + 50_000_000))
+                    .unwrap_or([0.0; 3]);
+                let fusion_cfg = cfg.fusion.compensated(motion, [mx, my, myaw.to_radians()]);
+                fuse(&scan, r, &fusion_cfg, &mut fusion);
                 pts.clear();
                 pts.extend_from_slice(&fusion.obstacle);
                 if let Some(m) = laser_radar_ratio(&scan, &fusion.radar, &mut lrr) {
@@ -138,7 +153,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                 let t_max = (cfg.hotspot_threshold_c + 273.15) as f32;
                 for h in detect(
                     &mut clusterer,
-                    &tempered,
+                    &tempered.points,
                     t_max,
                     &cfg.cluster,
                     &mut hot,

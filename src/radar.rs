@@ -241,7 +241,8 @@ impl SimSource {
             if let Ok(Some(f)) = self.codec.decode(&mut self.buf) {
                 return Event::Frame(f);
             }
-            let t = self.next_sweep as f64 / self.scenario.sensors.radar.sweep_rate_hz;
+            // Sweep k covers [k, k + 1) periods and is sent when complete.
+            let t = (self.next_sweep + 1) as f64 / self.scenario.sensors.radar.sweep_rate_hz;
             let due = self.start + Duration::from_secs_f64(t / self.rate);
             if due > tokio::time::Instant::now() + timeout {
                 tokio::time::sleep(timeout).await;

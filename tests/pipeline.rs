@@ -39,8 +39,11 @@ fn fusion_removes_the_false_hotspots_of_pure_lidar_scans() {
         fused.fusion
     );
     assert!(fused.hotspots.true_positives > 0);
+    // Fig. 9: fog echoes in front of the hot targets take their
+    // temperature in pure LiDAR scans; fusion (with the radar scan brought
+    // to the rotation's time) leaves at most a stray one.
     assert!(
-        fused.hotspots.precision > lidar.hotspots.precision + 0.3,
+        fused.hotspots.precision >= 0.9 && lidar.hotspots.precision < 0.2,
         "fused {} vs LiDAR-only {}",
         fused.hotspots.precision,
         lidar.hotspots.precision

@@ -283,7 +283,7 @@ impl Client {
             ClientMsg::Subscribe { topics, since_seq } => self.subscribe(topics, since_seq).await?,
             ClientMsg::Ingest { readings, pose } => {
                 if let Some(p) = pose {
-                    self.hub.pose.send_replace(Some(p));
+                    self.hub.set_pose(p, vlp16::source::now_ns());
                 }
                 let known: Vec<String> = self
                     .cfg

@@ -12,7 +12,7 @@ use vlp16::{DataPacket, Decoder, DecoderConfig};
 use crate::pipeline::fusion::{FusedPoint, Fusion, FusionConfig, fuse, lidar_only};
 use crate::pipeline::hotspot::{ClusterConfig, Clusterer, detect};
 use crate::pipeline::lrr::laser_radar_ratio;
-use crate::pipeline::temperature_mapping::{CameraConfig, Projector, temper};
+use crate::pipeline::temperature_mapping::{CameraConfig, Projector, Tempered, temper};
 use crate::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
 use crate::sim::camera::render_thermal;
 use crate::sim::scenario::Scenario;
@@ -103,6 +103,7 @@ pub fn settings(s: &Scenario) -> (VirtualScanConfig, FusionConfig, CameraConfig)
         pitch_deg: t.mount.pitch_deg,
         z_min_m: vs.z_min_m as f64,
         z_max_m: vs.z_max_m as f64,
+        ..CameraConfig::default()
     };
     (vs, fu, cam)
 }
@@ -204,7 +205,7 @@ pub fn eval(
         Scan2d::default(),
         Fusion::default(),
         Vec::<FusedPoint>::new(),
-        Vec::new(),
+        Tempered::default(),
     );
     let (mut clusterer, mut hot, mut hot_idx, mut lrr) =
         (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
@@ -218,9 +219,23 @@ pub fn eval(
         let pose = pose_at(s, t);
         let (origin, yaw) = sensor_pose(&pose, &s.sensors.lidar.mount);
         virtual_scan(r, &vs_cfg, &mut vscan);
-        let radar_scan = scans
-            .get((t * s.sensors.radar.sweep_rate_hz).round() as usize)
-            .or_else(|| scans.last());
+        // The latest complete sweep, as the daemon would have it, brought
+        // to the rotation's time through the poses (mid-sweep to now).
+        let rate = s.sensors.radar.sweep_rate_hz;
+        let radar_k = ((t * rate).floor() as usize)
+            .checked_sub(1)
+            .map(|k| k.min(scans.len().saturating_sub(1)));
+        let radar_scan = radar_k.and_then(|k| scans.get(k));
+        let fu_cfg = {
+            let rp = pose_at(s, (radar_k.unwrap_or(0) as f64 + 0.5) / rate);
+            let (sy, cy) = pose.yaw.sin_cos();
+            let (dx, dy) = (rp.x - pose.x, rp.y - pose.y);
+            let l = &s.sensors.lidar.mount;
+            fu_cfg.compensated(
+                [cy * dx + sy * dy, -sy * dx + cy * dy, rp.yaw - pose.yaw],
+                [l.x, l.y, l.yaw_deg.to_radians()],
+            )
+        };
         // Fog points: LiDAR ranges clearly shorter than the true surface.
         let mut is_fog = vec![false; vscan.len()];
         for (b, fog) in is_fog.iter_mut().enumerate() {
@@ -274,7 +289,7 @@ pub fn eval(
         temper(&proj, frame, &pts, &mut tempered);
         for h in detect(
             &mut clusterer,
-            &tempered,
+            &tempered.points,
             t_max_k,
             &cluster,
             &mut hot,

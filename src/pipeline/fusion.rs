@@ -45,7 +45,7 @@ impl Default for FusionConfig {
             radar_y_m: 0.0,
             radar_yaw_deg: 0.0,
             type_i_margin_m: 0.5,
-            radar_beam_half_width_deg: 1.0,
+            radar_beam_half_width_deg: 2.0,
             radar_z_m: -0.15,
         }
     }
@@ -100,6 +100,33 @@ pub struct Fusion {
     pub slam: Vec<FusedPoint>,
     /// Counters.
     pub stats: FusionStats,
+}
+
+impl FusionConfig {
+    /// The radar extrinsics for a radar scan taken while the robot was
+    /// elsewhere: `motion` is the robot's pose at the radar scan's time in
+    /// the robot frame at the LiDAR rotation's time, and `lidar_mount` the
+    /// LiDAR on the robot, each (x, y, yaw in radians). The issue asks for
+    /// the radar scan in the LiDAR frame "by extrinsics and timestamps": at
+    /// 2.5 Hz a radar scan is up to 0.4 s old, and a robot turning at
+    /// 10 °/s would otherwise see a thin target's radar echo 4° off.
+    pub fn compensated(&self, motion: [f64; 3], lidar_mount: [f64; 3]) -> FusionConfig {
+        use nalgebra::{Isometry2, Vector2};
+        let iso = |p: [f64; 3]| Isometry2::new(Vector2::new(p[0], p[1]), p[2]);
+        let e0 = iso([
+            self.radar_x_m as f64,
+            self.radar_y_m as f64,
+            (self.radar_yaw_deg as f64).to_radians(),
+        ]);
+        let m = iso(lidar_mount);
+        let e = m.inverse() * iso(motion) * m * e0;
+        FusionConfig {
+            radar_x_m: e.translation.x as f32,
+            radar_y_m: e.translation.y as f32,
+            radar_yaw_deg: e.rotation.angle().to_degrees() as f32,
+            ..*self
+        }
+    }
 }
 
 /// Bins the radar scan into the LiDAR scan's bins, in the LiDAR frame.
@@ -207,6 +234,25 @@ mod tests {
             .collect();
         r.from_detections(0, 0, &d, 0);
         r
+    }
+
+    /// A radar scan taken 1 m back and 90° to the right brings its echo to
+    /// where the robot sees it now.
+    #[test]
+    fn motion_compensation_moves_the_radar_to_the_rotations_time() {
+        let cfg = FusionConfig {
+            radar_x_m: 0.1,
+            ..Default::default()
+        };
+        let lidar = [0.1, 0.0, 0.0];
+        assert_eq!(cfg.compensated([0.0; 3], lidar), cfg, "no motion");
+        let c = cfg.compensated([-1.0, 0.0, -std::f64::consts::FRAC_PI_2], lidar);
+        // The robot's old centre is 1 m behind its current centre; the
+        // LiDAR is 0.1 m ahead of the centre, the radar 0.1 m ahead of the
+        // LiDAR, and the radar was turned 90° to the right.
+        assert!((c.radar_x_m - (-1.0 + 0.0 - 0.1)).abs() < 1e-5, "{c:?}");
+        assert!((c.radar_y_m - (-0.2)).abs() < 1e-5, "{c:?}");
+        assert!((c.radar_yaw_deg + 90.0).abs() < 1e-4, "{c:?}");
     }
 
     #[test]

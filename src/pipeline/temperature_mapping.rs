@@ -4,6 +4,16 @@
 //! vertical segment in the image, clipped to the image, and the highest
 //! temperature along it becomes the point's temperature — the tempered
 //! obstacle scan S_Temp. Points whose segment misses the image carry none.
+//!
+//! Beyond the paper, points hidden from the camera carry none either: the
+//! camera sits apart from the LiDAR and the radar, and a coarse radar
+//! beam's range spread over the beam's bins puts a wall point at bearings
+//! where, from the camera, a thin hot object stands in front of it — the
+//! hot object's temperature would then go to the wall behind it (a false
+//! hotspot). A column z-buffer over the scan's own points (each as wide as
+//! `point_footprint_deg` seen from the LiDAR, each taken to fill the
+//! z_min–z_max band as Fig. 4 assumes) drops points more than
+//! `occlusion_margin_m` behind the nearest point in their image column.
 
 use nalgebra::{Matrix3, Matrix3x4, Rotation3, Vector3, Vector4};
 use thermal::ThermalFrame;
@@ -32,6 +42,12 @@ pub struct CameraConfig {
     pub z_min_m: f64,
     /// See `z_min_m`.
     pub z_max_m: f64,
+    /// A point more than this behind the nearest scan point in its image
+    /// column is hidden from the camera and gets no temperature (0: off).
+    pub occlusion_margin_m: f64,
+    /// The bearing width each scan point stands for (the virtual scan's
+    /// bin), degrees.
+    pub point_footprint_deg: f64,
 }
 
 impl Default for CameraConfig {
@@ -49,6 +65,8 @@ impl Default for CameraConfig {
             pitch_deg: 0.0,
             z_min_m: -0.55,
             z_max_m: 1.2,
+            occlusion_margin_m: 0.3,
+            point_footprint_deg: 0.5,
         }
     }
 }
@@ -78,8 +96,25 @@ impl Projector {
 
     /// Projects a point; `None` behind the camera.
     pub fn project(&self, x: [f64; 3]) -> Option<(f64, f64)> {
+        self.project_depth(x).map(|(u, v, _)| (u, v))
+    }
+
+    /// Projects a point: image coordinates and depth along the optical
+    /// axis; `None` behind the camera.
+    pub fn project_depth(&self, x: [f64; 3]) -> Option<(f64, f64, f64)> {
         let h = self.p * Vector4::new(x[0], x[1], x[2], 1.0);
-        (h[2] > 1e-3).then(|| (h[0] / h[2], h[1] / h[2]))
+        (h[2] > 1e-3).then(|| (h[0] / h[2], h[1] / h[2], h[2]))
+    }
+
+    /// The image columns a scan point covers (its footprint's two edges at
+    /// its own height) and its depth; `None` behind the camera.
+    fn footprint(&self, p: &FusedPoint) -> Option<(f64, f64, f64)> {
+        let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
+        let (_, _, depth) = self.project_depth([x, y, z])?;
+        let (s, c) = (self.cfg.point_footprint_deg.to_radians() / 2.0).sin_cos();
+        let (ua, _, _) = self.project_depth([c * x - s * y, s * x + c * y, z])?;
+        let (ub, _, _) = self.project_depth([c * x + s * y, -s * x + c * y, z])?;
+        Some((ua.min(ub), ua.max(ub), depth))
     }
 
     /// The highest temperature (K) along the point's vertical segment from
@@ -143,17 +178,49 @@ fn clip(a: (f64, f64), b: (f64, f64), w: f64, h: f64) -> Option<((f64, f64), (f6
 /// One tempered scan point: x, y, z and temperature in K.
 pub type TemperedPoint = [f32; 4];
 
+/// S_Temp and the buffer that builds it, reused across rotations.
+#[derive(Debug, Clone, Default)]
+pub struct Tempered {
+    /// The tempered points, in scan order.
+    pub points: Vec<TemperedPoint>,
+    /// Nearest depth per image column.
+    zbuf: Vec<f32>,
+}
+
 /// Builds S_Temp from a fused scan and the thermal frame.
-pub fn temper(
-    proj: &Projector,
-    frame: &ThermalFrame,
-    scan: &[FusedPoint],
-    out: &mut Vec<TemperedPoint>,
-) {
-    out.clear();
+pub fn temper(proj: &Projector, frame: &ThermalFrame, scan: &[FusedPoint], out: &mut Tempered) {
+    out.points.clear();
+    let margin = proj.cfg.occlusion_margin_m;
+    let w = frame.width as usize;
+    if margin > 0.0 {
+        out.zbuf.clear();
+        out.zbuf.resize(w, f32::INFINITY);
+        for p in scan {
+            let Some((u0, u1, d)) = proj.footprint(p) else {
+                continue;
+            };
+            let (c0, c1) = (u0.floor().max(0.0), u1.ceil().min(w as f64 - 1.0));
+            if c0 <= c1 {
+                for z in &mut out.zbuf[c0 as usize..=c1 as usize] {
+                    *z = z.min(d as f32);
+                }
+            }
+        }
+    }
     for p in scan {
+        if margin > 0.0 {
+            let hidden = proj
+                .project_depth([p.x as f64, p.y as f64, p.z as f64])
+                .is_some_and(|(u, _, d)| {
+                    let c = u.floor();
+                    (0.0..w as f64).contains(&c) && d > out.zbuf[c as usize] as f64 + margin
+                });
+            if hidden {
+                continue;
+            }
+        }
         if let Some(t) = proj.temperature(frame, p) {
-            out.push([p.x, p.y, p.z, t]);
+            out.points.push([p.x, p.y, p.z, t]);
         }
     }
 }
@@ -198,6 +265,49 @@ mod tests {
         assert!(
             proj.temperature(&f, &off).is_none(),
             "outside the field of view"
+        );
+    }
+
+    /// A wall point straight behind a thin hot post gets no temperature
+    /// (the camera cannot see it); beside the post it does; with the
+    /// filter off it would take the post's temperature.
+    #[test]
+    fn points_hidden_behind_nearer_points_get_no_temperature() {
+        let cfg = CameraConfig {
+            position_m: [0.0; 3],
+            ..Default::default()
+        };
+        // The post fills the centre columns of the image, 150 °C.
+        let mut ck = vec![29315u16; 640 * 480];
+        for row in ck.chunks_exact_mut(640) {
+            row[300..340].fill(42315);
+        }
+        let f = ThermalFrame::from_centikelvin(640, 480, &ck);
+        let pt = |x: f32, y: f32| FusedPoint {
+            x,
+            y,
+            z: 0.0,
+            origin: Origin::Radar,
+        };
+        let scan = [pt(2.0, 0.0), pt(5.0, 0.01), pt(5.0, 1.0)];
+        let mut out = Tempered::default();
+        temper(&Projector::new(cfg), &f, &scan, &mut out);
+        let kept: Vec<[f32; 2]> = out.points.iter().map(|p| [p[0], p[1]]).collect();
+        assert_eq!(
+            kept,
+            vec![[2.0, 0.0], [5.0, 1.0]],
+            "the wall behind the post is hidden"
+        );
+        assert!(out.points[0][3] > 420.0 && out.points[1][3] < 300.0);
+        let off = CameraConfig {
+            occlusion_margin_m: 0.0,
+            ..cfg
+        };
+        temper(&Projector::new(off), &f, &scan, &mut out);
+        assert_eq!(out.points.len(), 3);
+        assert!(
+            out.points[1][3] > 420.0,
+            "unfiltered, the wall takes the post's heat"
         );
     }
 }

@@ -336,6 +336,13 @@ pub struct RadarSim {
     pub sweep_rate_hz: f64,
     /// Range noise (standard deviation).
     pub range_noise_m: f64,
+    /// Full width of a beam: each beam reports the nearest echo within it.
+    #[serde(default = "two")]
+    pub beam_width_deg: f64,
+}
+
+fn two() -> f64 {
+    2.0
 }
 
 impl Default for RadarSim {
@@ -350,6 +357,7 @@ impl Default for RadarSim {
             },
             sweep_rate_hz: 2.5,
             range_noise_m: 0.05,
+            beam_width_deg: 2.0,
         }
     }
 }

@@ -386,14 +386,26 @@ impl<'a> RadarSim<'a> {
         let scenario: &'a Scenario = self.s;
         let r = &scenario.sensors.radar;
         let t = k as f64 / r.sweep_rate_hz;
-        let pose = pose_at(self.s, t);
+        // The sweep takes a whole period; cast from the pose half way
+        // through it (the device sends the sweep once it is complete).
+        let pose = pose_at(self.s, t + 0.5 / r.sweep_rate_hz);
         let (o, yaw) = sensor_pose(&pose, &r.mount);
         let g = self.geom;
         self.targets.clear();
+        // A beam is as wide as `beam_width_deg` and reports its nearest
+        // echo: a narrow object anywhere in the beam shows at its range
+        // (the radar's coarse angular resolution), sampled by sub-rays.
+        const SUB_RAYS: usize = 7;
+        let half = r.beam_width_deg.to_radians() / 2.0;
         for a in 0..g.n_angles {
             let ang = g.angle0_rad as f64 + g.dangle_rad as f64 * a as f64;
-            let w = yaw + ang;
-            let hit = self.scene.cast(o, [w.cos(), w.sin(), 0.0], 15.0);
+            let hit = (0..SUB_RAYS)
+                .filter_map(|i| {
+                    let f = i as f64 / (SUB_RAYS - 1) as f64 * 2.0 - 1.0;
+                    let w = yaw + ang + f * half;
+                    self.scene.cast(o, [w.cos(), w.sin(), 0.0], 15.0)
+                })
+                .min_by(|a, b| a.t.total_cmp(&b.t));
             self.targets.push(
                 hit.map(|h| (h.t + gauss(&mut self.rng) * r.range_noise_m).clamp(0.2, 15.0) as f32),
             );
