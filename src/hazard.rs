@@ -254,6 +254,12 @@ impl Detection {
         self
     }
 
+    /// Builder: attach the sensor's own time of the observation.
+    pub fn with_sensor_time(mut self, t_s: f64) -> Detection {
+        self.sensor_time_s = Some(t_s);
+        self
+    }
+
     /// Builder: attach a position.
     pub fn at(mut self, position: Option<[f64; 3]>) -> Detection {
         self.position = position;

@@ -177,6 +177,12 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                             .with_detail("points", h.points as u64)
                             .with_detail("position_variance", h.position_variance.to_vec())
                             .with_detail("temperature_variance", h.temperature_variance)
+                            // Algorithm 1's per-hotspot frame and stamp: the
+                            // position is in the map frame (the LiDAR-frame
+                            // mean is kept too), the time is the rotation's.
+                            .with_detail("frame", "map")
+                            .with_detail("lidar_position", h.position.to_vec())
+                            .with_sensor_time(rotation_time_s(&rotation))
                             .at(Some(pos)),
                     );
                 }
@@ -203,6 +209,12 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             msg,
         );
     }
+}
+
+/// The rotation's sensor time, s since the Unix epoch (the device clock's
+/// hour resolved by the driver).
+fn rotation_time_s(r: &vlp16::Rotation) -> f64 {
+    r.stamp.device_ns as f64 * 1e-9
 }
 
 /// Flashover indicators across rotations (see

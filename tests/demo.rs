@@ -100,6 +100,19 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
         "{p:?}"
     );
     assert!(hot.value.as_ref().unwrap().value > 60.0, "{hot:?}");
+    // Algorithm 1's features: frame, stamp, spread and size.
+    assert_eq!(hot.details["frame"], "map", "{hot:?}");
+    assert_eq!(
+        hot.details["lidar_position"].as_array().map(Vec::len),
+        Some(3)
+    );
+    assert!(hot.details["points"].as_u64() > Some(0));
+    assert!(hot.details["temperature_variance"].is_number());
+    let t = hot
+        .first_seen
+        .sensor_time_s
+        .expect("the rotation's sensor time");
+    assert!(t > 1.6e9, "device time resolved to the epoch: {t}");
 }
 
 /// `hazardd run --config config/demo.toml` shows every kind of remote
