@@ -12,11 +12,11 @@
 //! must drop by at least `min_drop_c` (a uniformly warm plate has every
 //! T′ = 0 and is no gradient).
 
-use image::GrayImage;
-use imageproc::contours::{BorderType, find_contours};
 use imageproc::geometry::approximate_polygon_dp;
 use imageproc::point::Point;
 use thermal::ThermalFrame;
+
+use super::contours::BorderFollower;
 
 /// Detection settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -195,43 +195,40 @@ pub fn detect(frame: &ThermalFrame, cfg: &DoorConfig) -> Vec<DoorRect> {
     let (mut mask, mut regions) = (Vec::new(), Vec::new());
     hot_regions(frame, cfg.threshold_c + 273.15, &mut mask, &mut regions);
     let w = frame.width as usize;
-    let mut contours = Vec::new();
+    let (mut follower, mut contours, mut crop) =
+        (BorderFollower::default(), Vec::new(), Vec::new());
     for &[x0, y0, x1, y1] in &regions {
-        let mut px = Vec::with_capacity((x1 - x0) * (y1 - y0));
+        crop.clear();
         for r in y0..y1 {
-            px.extend_from_slice(&mask[r * w + x0..r * w + x1]);
+            crop.extend_from_slice(&mask[r * w + x0..r * w + x1]);
         }
-        let Some(crop) = GrayImage::from_raw((x1 - x0) as u32, (y1 - y0) as u32, px) else {
-            continue;
-        };
-        for mut c in find_contours::<i32>(&crop) {
-            for p in &mut c.points {
-                p.x += x0 as i32;
-                p.y += y0 as i32;
-            }
-            contours.push(c);
-        }
+        follower.outer_borders(
+            &crop,
+            x1 - x0,
+            y1 - y0,
+            (x0 as i32, y0 as i32),
+            &mut contours,
+        );
     }
-    rectangles(frame, cfg, contours)
+    rectangles(frame, cfg, &contours)
 }
 
 /// The door-like rectangles among traced contours (frame coordinates).
 fn rectangles(
     frame: &ThermalFrame,
     cfg: &DoorConfig,
-    contours: Vec<imageproc::contours::Contour<i32>>,
+    contours: &[Vec<Point<i32>>],
 ) -> Vec<DoorRect> {
     let mut out = Vec::new();
-    for c in contours {
-        if c.border_type != BorderType::Outer || c.points.len() < 8 {
+    for points in contours {
+        if points.len() < 8 {
             continue;
         }
-        let perimeter: f64 = c
-            .points
+        let perimeter: f64 = points
             .windows(2)
             .map(|w| ((w[1].x - w[0].x) as f64).hypot((w[1].y - w[0].y) as f64))
             .sum();
-        let poly: Vec<Point<i32>> = approximate_polygon_dp(&c.points, 0.02 * perimeter, true);
+        let poly: Vec<Point<i32>> = approximate_polygon_dp(points, 0.02 * perimeter, true);
         if poly.len() != 4 {
             continue;
         }
@@ -266,7 +263,8 @@ fn rectangles(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use image::Luma;
+    use image::{GrayImage, Luma};
+    use imageproc::contours::{BorderType, find_contours};
 
     /// A 20 °C frame with painted regions.
     fn frame(paint: impl Fn(u32, u32) -> Option<f32>) -> ThermalFrame {
@@ -360,7 +358,12 @@ mod tests {
                     0
                 }])
             });
-            let whole = rectangles(&f, &cfg, find_contours::<i32>(&mask));
+            let outer: Vec<Vec<Point<i32>>> = find_contours::<i32>(&mask)
+                .into_iter()
+                .filter(|c| c.border_type == BorderType::Outer)
+                .map(|c| c.points)
+                .collect();
+            let whole = rectangles(&f, &cfg, &outer);
             let mut cropped = detect(&f, &cfg);
             let key = |r: &DoorRect| (r.corners[0][1] as i64, r.corners[0][0] as i64);
             let mut whole = whole;

@@ -2,6 +2,7 @@
 //! preallocated buffers: virtual 2D scan → LiDAR/radar fusion (and the
 //! laser-radar ratio) → temperature mapping → hotspot detection.
 
+pub mod contours;
 pub mod doors;
 pub mod flashover;
 pub mod fusion;
