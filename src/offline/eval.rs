@@ -110,7 +110,7 @@ pub fn settings(s: &Scenario) -> (VirtualScanConfig, FusionConfig, CameraConfig)
 
 /// The simulator's sensor geometry: no vertical offset (its beams start at
 /// the optical centre).
-fn sim_decoder() -> DecoderConfig {
+pub fn sim_decoder() -> DecoderConfig {
     DecoderConfig {
         vertical_offset: false,
         ..Default::default()
@@ -120,7 +120,7 @@ fn sim_decoder() -> DecoderConfig {
 /// Plays the scenario's simulated LiDAR wire bytes for `duration_s` through
 /// the real decoder and assembler, calling `f` on each complete rotation:
 /// the replay both evaluations score.
-fn for_each_rotation(
+pub fn for_each_rotation(
     s: &Scenario,
     seed: u64,
     duration_s: f64,

@@ -1,0 +1,271 @@
+//! `hazardd hotspots` and the clustering under it against PCL itself: the
+//! same clusters with the same members as PCL's EuclideanClusterExtraction
+//! on the same clouds (a simulated VLP-16 rotation, random blobs). The PCL
+//! side is tests/pcl/euclidean.cpp, built here with g++ where libpcl-dev is
+//! installed (.ci/run installs it and sets HAZARDD_REQUIRE_PCL=1, so that a
+//! missing PCL fails CI instead of skipping).
+
+#[path = "support/output.rs"]
+mod output;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use hazardd::pcd::{FieldType, PcdWriter};
+use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
+use hazardd::sim::scenario::Scenario;
+
+/// Builds the PCL harness once; `None` (with a visible message) where PCL
+/// is not installed, unless HAZARDD_REQUIRE_PCL is set.
+fn pcl_harness() -> Option<PathBuf> {
+    let pkgs = Command::new("pkg-config").arg("--list-all").output().ok();
+    let listed = pkgs
+        .map(|o| String::from_utf8_lossy(&o.stdout).to_string())
+        .unwrap_or_default();
+    let Some(seg) = listed
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .find(|n| n.starts_with("pcl_segmentation"))
+    else {
+        assert!(
+            std::env::var_os("HAZARDD_REQUIRE_PCL").is_none(),
+            "HAZARDD_REQUIRE_PCL is set but PCL (libpcl-dev) is not installed"
+        );
+        eprintln!("SKIPPED: PCL is not installed (apt-get install libpcl-dev)");
+        return None;
+    };
+    let version = seg.trim_start_matches("pcl_segmentation");
+    let bin = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pcl_euclidean");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pcl/euclidean.cpp");
+    let fresh = |b: &Path| {
+        let (Ok(b), Ok(s)) = (b.metadata(), src.metadata()) else {
+            return false;
+        };
+        matches!((b.modified(), s.modified()), (Ok(b), Ok(s)) if b >= s)
+    };
+    if !fresh(&bin) {
+        let flags = Command::new("pkg-config")
+            .args(["--cflags", "--libs"])
+            .args(
+                [
+                    "pcl_segmentation",
+                    "pcl_io",
+                    "pcl_search",
+                    "pcl_kdtree",
+                    "pcl_common",
+                ]
+                .map(|p| format!("{p}{version}")),
+            )
+            .output()
+            .expect("pkg-config");
+        assert!(
+            flags.status.success(),
+            "{}",
+            String::from_utf8_lossy(&flags.stderr)
+        );
+        let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+        let out = Command::new("g++")
+            .args(["-O2", "-std=c++17", "-o"])
+            .arg(&bin)
+            .arg(&src)
+            .args(flags.split_whitespace())
+            .output()
+            .expect("g++");
+        assert!(
+            out.status.success(),
+            "building the PCL harness: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Some(bin)
+}
+
+/// Writes x y z (and a constant temperature) as a binary PCD.
+fn write_pcd(path: &Path, pts: &[[f32; 3]], temperature: f32) {
+    let w = PcdWriter {
+        fields: &[
+            ("x", FieldType::F(4)),
+            ("y", FieldType::F(4)),
+            ("z", FieldType::F(4)),
+            ("temperature", FieldType::F(4)),
+        ],
+    };
+    let mut bytes = Vec::new();
+    w.header(pts.len(), &mut bytes).unwrap();
+    for p in pts {
+        for v in [p[0], p[1], p[2], temperature] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// PCL's clusters (members ascending, clusters sorted) and its time.
+fn pcl_clusters(bin: &Path, pcd: &Path, cfg: &ClusterConfig) -> (Vec<Vec<u32>>, f64) {
+    let out = Command::new(bin)
+        .arg(pcd)
+        .arg(cfg.tolerance_m.to_string())
+        .arg(cfg.min_points.to_string())
+        .arg(cfg.max_points.min(i32::MAX as usize).to_string())
+        .arg("5")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let mut lines = text.lines();
+    let ms: f64 = lines
+        .next()
+        .and_then(|l| l.strip_prefix("ms "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut clusters: Vec<Vec<u32>> = lines
+        .map(|l| l.split_whitespace().map(|i| i.parse().unwrap()).collect())
+        .collect();
+    clusters.sort();
+    (clusters, ms)
+}
+
+fn ours(pts: &[[f32; 3]], cfg: &ClusterConfig) -> Vec<Vec<u32>> {
+    let mut out = Vec::new();
+    Clusterer::default().extract(pts, cfg, |m| out.push(m.to_vec()));
+    out.sort();
+    out
+}
+
+/// Points of one simulated VLP-16 rotation of the foggy workshop (fog
+/// echoes included).
+fn rotation() -> Vec<[f32; 3]> {
+    let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let mut out = Vec::new();
+    hazardd::offline::eval::for_each_rotation(
+        &s,
+        7,
+        0.25,
+        hazardd::offline::eval::sim_decoder(),
+        |r| {
+            if out.is_empty() {
+                out.extend(r.iter().map(|c| [c.x, c.y, c.z]));
+            }
+        },
+    )
+    .unwrap();
+    out
+}
+
+/// Blobs of different densities and sizes, and scattered points.
+fn blobs() -> Vec<[f32; 3]> {
+    let mut rng = fastrand::Rng::with_seed(21);
+    let mut pts = Vec::new();
+    for _ in 0..40 {
+        let c = [
+            rng.f32() * 20.0 - 10.0,
+            rng.f32() * 20.0 - 10.0,
+            rng.f32() * 3.0,
+        ];
+        let (n, r) = (rng.usize(1..400), 0.05 + rng.f32() * 0.6);
+        for _ in 0..n {
+            pts.push([
+                c[0] + (rng.f32() - 0.5) * r,
+                c[1] + (rng.f32() - 0.5) * r,
+                c[2] + (rng.f32() - 0.5) * r,
+            ]);
+        }
+    }
+    pts
+}
+
+#[test]
+fn same_clusters_with_the_same_members_as_pcl() {
+    let Some(bin) = pcl_harness() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for (name, pts, cfg) in [
+        (
+            "rotation",
+            rotation(),
+            ClusterConfig {
+                tolerance_m: 0.15,
+                min_points: 1,
+                max_points: usize::MAX,
+            },
+        ),
+        (
+            "blobs",
+            blobs(),
+            ClusterConfig {
+                tolerance_m: 0.08,
+                min_points: 5,
+                max_points: 300,
+            },
+        ),
+    ] {
+        assert!(pts.len() > 1000, "{name}: {}", pts.len());
+        let pcd = dir.path().join(format!("{name}.pcd"));
+        write_pcd(&pcd, &pts, 100.0);
+        let (theirs, ms) = pcl_clusters(&bin, &pcd, &cfg);
+        eprintln!(
+            "{name}: {} points, {} clusters; PCL {ms:.2} ms",
+            pts.len(),
+            theirs.len()
+        );
+        assert!(
+            theirs.len() > 5,
+            "{name}: PCL found {} clusters",
+            theirs.len()
+        );
+        assert_eq!(
+            ours(&pts, &cfg),
+            theirs,
+            "{name}: members differ from PCL's"
+        );
+
+        // The command line: every point is hot, so its hotspots are PCL's
+        // clusters — same sizes, same means.
+        let out = Command::new(env!("CARGO_BIN_EXE_hazardd"))
+            .arg("hotspots")
+            .arg(&pcd)
+            .args([
+                "--threshold",
+                "50",
+                "--tolerance-m",
+                &cfg.tolerance_m.to_string(),
+            ])
+            .args(["--min-points", &cfg.min_points.to_string()])
+            .args([
+                "--max-points",
+                &cfg.max_points.min(u32::MAX as usize).to_string(),
+            ])
+            .output()
+            .unwrap();
+        let v = output::json(&out);
+        let mut got: Vec<(u64, [i64; 3])> = v["hotspots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| {
+                let p = &h["position"];
+                let mm = |k: usize| (p[k].as_f64().unwrap() * 1000.0).round() as i64;
+                (h["points"].as_u64().unwrap(), [mm(0), mm(1), mm(2)])
+            })
+            .collect();
+        let mut want: Vec<(u64, [i64; 3])> = theirs
+            .iter()
+            .map(|m| {
+                let mean = |k: usize| {
+                    let s: f64 = m.iter().map(|&i| pts[i as usize][k] as f64).sum();
+                    (s / m.len() as f64 * 1000.0).round() as i64
+                };
+                (m.len() as u64, [mean(0), mean(1), mean(2)])
+            })
+            .collect();
+        got.sort();
+        want.sort();
+        assert_eq!(got, want, "{name}: hazardd hotspots vs PCL");
+    }
+}

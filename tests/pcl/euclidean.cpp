@@ -1,0 +1,58 @@
+// PCL's EuclideanClusterExtraction on a PCD file, as a reference for
+// hazardd's clustering (tests/pcl.rs builds and runs it where PCL is
+// installed). Usage: euclidean CLOUD.pcd TOLERANCE MIN MAX [REPEATS]
+// Prints "ms <median extraction time, kd-tree build included>" and then
+// one line per cluster: its member indices, ascending.
+#include <pcl/io/pcd_io.h>
+#include <pcl/point_types.h>
+#include <pcl/search/kdtree.h>
+#include <pcl/segmentation/extract_clusters.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+int main(int argc, char** argv) {
+  if (argc < 5) {
+    std::fprintf(stderr, "usage: %s CLOUD.pcd TOLERANCE MIN MAX [REPEATS]\n", argv[0]);
+    return 2;
+  }
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  if (pcl::io::loadPCDFile<pcl::PointXYZ>(argv[1], *cloud) != 0) {
+    std::fprintf(stderr, "cannot read %s\n", argv[1]);
+    return 1;
+  }
+  const double tol = std::atof(argv[2]);
+  const long min_size = std::atol(argv[3]);
+  const long max_size = std::atol(argv[4]);
+  const int repeats = argc > 5 ? std::atoi(argv[5]) : 1;
+  std::vector<pcl::PointIndices> clusters;
+  std::vector<double> times;
+  for (int r = 0; r < repeats; ++r) {
+    clusters.clear();
+    auto t0 = std::chrono::steady_clock::now();
+    pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
+    tree->setInputCloud(cloud);
+    pcl::EuclideanClusterExtraction<pcl::PointXYZ> ec;
+    ec.setClusterTolerance(tol);
+    ec.setMinClusterSize(min_size);
+    ec.setMaxClusterSize(max_size);
+    ec.setSearchMethod(tree);
+    ec.setInputCloud(cloud);
+    ec.extract(clusters);
+    auto t1 = std::chrono::steady_clock::now();
+    times.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+  }
+  std::sort(times.begin(), times.end());
+  std::printf("ms %.3f\n", times[times.size() / 2]);
+  for (auto& c : clusters) {
+    std::sort(c.indices.begin(), c.indices.end());
+    for (size_t i = 0; i < c.indices.size(); ++i) {
+      std::printf(i ? " %d" : "%d", c.indices[i]);
+    }
+    std::printf("\n");
+  }
+  return 0;
+}
