@@ -62,6 +62,8 @@ pub struct Hotspot {
 pub struct Clusterer {
     keys: Vec<([i32; 3], u32)>,
     columns: FxHashMap<[i32; 2], (u32, u32)>,
+    /// The column table when it is dense: (first, end) cell per (x, y).
+    dense: Vec<(u32, u32)>,
     ranges: Vec<(u32, u32, [i32; 3])>,
     bbox: Vec<([f32; 3], [f32; 3])>,
     visited: Vec<bool>,
@@ -72,6 +74,10 @@ pub struct Clusterer {
 /// Points farther out than this, or not finite, are invalid input: they
 /// are never clustered (a saturated cell index would merge them wrongly).
 const MAX_COORD_M: f32 = 1e6;
+
+/// A dense column table up to this many entries (8 MB) is cheaper than
+/// hashing.
+const DENSE_COLUMNS: i64 = 1 << 20;
 
 impl Clusterer {
     /// Euclidean cluster extraction over `pts` (x, y, z); calls `emit` with
@@ -121,6 +127,29 @@ impl Clusterer {
         // contiguous and sorted by z, so a neighbourhood is 25 column
         // lookups, each followed by a short scan in z.
         self.columns.clear();
+        // A dense (x, y) table when the columns' extent is small enough
+        // (every real scan), else the hash map: one array read per lookup.
+        let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+        for r in &self.ranges {
+            for d in 0..2 {
+                lo[d] = lo[d].min(r.2[d] as i64);
+                hi[d] = hi[d].max(r.2[d] as i64);
+            }
+        }
+        // Two spare columns on each side: neighbour lookups stay inside.
+        let (dw, dh) = if self.ranges.is_empty() {
+            (0, 0)
+        } else {
+            (hi[0] - lo[0] + 5, hi[1] - lo[1] + 5)
+        };
+        let dense = dw
+            .checked_mul(dh)
+            .is_some_and(|n| n > 0 && n <= DENSE_COLUMNS.max(8 * self.ranges.len() as i64));
+        self.dense.clear();
+        if dense {
+            self.dense.resize((dw * dh) as usize, (0, 0));
+        }
+        let origin = [lo[0] - 2, lo[1] - 2];
         let mut j = 0;
         while j < self.ranges.len() {
             let c = self.ranges[j].2;
@@ -131,8 +160,26 @@ impl Clusterer {
             {
                 j += 1;
             }
-            self.columns.insert([c[0], c[1]], (first as u32, j as u32));
+            if dense {
+                let k = (c[0] as i64 - origin[0]) * dh + (c[1] as i64 - origin[1]);
+                self.dense[k as usize] = (first as u32, j as u32);
+            } else {
+                self.columns.insert([c[0], c[1]], (first as u32, j as u32));
+            }
         }
+        let column =
+            |dense_tab: &[(u32, u32)], map: &FxHashMap<[i32; 2], (u32, u32)>, col: [i32; 2]| {
+                if dense {
+                    let (x, y) = (col[0] as i64 - origin[0], col[1] as i64 - origin[1]);
+                    if x < 0 || y < 0 || x >= dw || y >= dh {
+                        return None;
+                    }
+                    let e = dense_tab[(x * dh + y) as usize];
+                    (e.1 > e.0).then_some(e)
+                } else {
+                    map.get(&col).copied()
+                }
+            };
         self.visited.clear();
         self.visited.resize(self.ranges.len(), false);
         let mut found = std::mem::take(&mut self.found);
@@ -168,7 +215,7 @@ impl Clusterer {
                             continue;
                         }
                         let col = [c[0].saturating_add(dx), c[1].saturating_add(dy)];
-                        let Some(&(f, e)) = self.columns.get(&col) else {
+                        let Some((f, e)) = column(&self.dense, &self.columns, col) else {
                             continue;
                         };
                         for b in f..e {
