@@ -1,6 +1,8 @@
 //! Pipeline stages per VLP-16 rotation, and Euclidean clustering on 30k
-//! and 300k points at a 0.15 m tolerance (PCL's EuclideanClusterExtraction
-//! takes 2.9 ms and 160 ms on this machine).
+//! and 300k points at a 0.15 m tolerance. The issue quotes PCL's
+//! EuclideanClusterExtraction at 2.9 ms and 160 ms; Debian's PCL 1.13 on
+//! these same clouds here (tests/pcl/euclidean.cpp, kd-tree build
+//! included) takes 79 ms and 728 ms.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::fusion::{Fusion, FusionConfig, fuse};
