@@ -41,9 +41,10 @@ fn fusion_removes_the_false_hotspots_of_pure_lidar_scans() {
     assert!(fused.hotspots.true_positives > 0);
     // Fig. 9: fog echoes in front of the hot targets take their
     // temperature in pure LiDAR scans; fusion (with the radar scan brought
-    // to the rotation's time) leaves at most a stray one.
+    // to the rotation's time) reports no false hotspot.
+    assert_eq!(fused.hotspots.false_positives, 0, "{:?}", fused.hotspots);
     assert!(
-        fused.hotspots.precision >= 0.9 && lidar.hotspots.precision < 0.2,
+        fused.hotspots.precision >= 0.99 && lidar.hotspots.precision < 0.2,
         "fused {} vs LiDAR-only {}",
         fused.hotspots.precision,
         lidar.hotspots.precision

@@ -44,7 +44,7 @@ impl Default for FusionConfig {
             radar_x_m: 0.1,
             radar_y_m: 0.0,
             radar_yaw_deg: 0.0,
-            type_i_margin_m: 0.5,
+            type_i_margin_m: 0.3,
             radar_beam_half_width_deg: 2.0,
             radar_z_m: -0.15,
         }
