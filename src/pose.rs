@@ -15,8 +15,21 @@ pub struct PoseHistory {
     span_ns: i64,
 }
 
-fn wrap(a: f64) -> f64 {
+/// An angle in radians brought into [−π, π).
+pub fn wrap_angle(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// Pose `then` (x, y, yaw) expressed in the frame of pose `now`: (x
+/// forward, y left, yaw), both given in one common frame.
+pub fn relative(then: [f64; 3], now: [f64; 3]) -> [f64; 3] {
+    let (s, c) = now[2].sin_cos();
+    let (dx, dy) = (then[0] - now[0], then[1] - now[1]);
+    [
+        c * dx + s * dy,
+        -s * dx + c * dy,
+        wrap_angle(then[2] - now[2]),
+    ]
 }
 
 impl PoseHistory {
@@ -59,7 +72,7 @@ impl PoseHistory {
                 Some(Pose {
                     x: a.x + (b.x - a.x) * f,
                     y: a.y + (b.y - a.y) * f,
-                    yaw: a.yaw + wrap(b.yaw - a.yaw) * f,
+                    yaw: a.yaw + wrap_angle(b.yaw - a.yaw) * f,
                 })
             }
             (Some(&(_, a)), None) => Some(a),
@@ -74,9 +87,7 @@ impl PoseHistory {
         let (Some(a), Some(b)) = (self.at(then_ns), self.at(now_ns)) else {
             return [0.0; 3];
         };
-        let (s, c) = b.yaw.sin_cos();
-        let (dx, dy) = (a.x - b.x, a.y - b.y);
-        [c * dx + s * dy, -s * dx + c * dy, wrap(a.yaw - b.yaw)]
+        relative([a.x, a.y, a.yaw], [b.x, b.y, b.yaw])
     }
 }
 
@@ -98,7 +109,7 @@ mod tests {
         let p = h.at(150).unwrap();
         assert!((p.x - 0.5).abs() < 1e-12);
         assert!(
-            (wrap(p.yaw - std::f64::consts::PI)).abs() < 1e-9,
+            (wrap_angle(p.yaw - std::f64::consts::PI)).abs() < 1e-9,
             "{}",
             p.yaw
         );

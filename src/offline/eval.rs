@@ -228,11 +228,9 @@ pub fn eval(
         let radar_scan = radar_k.and_then(|k| scans.get(k));
         let fu_cfg = {
             let rp = pose_at(s, (radar_k.unwrap_or(0) as f64 + 0.5) / rate);
-            let (sy, cy) = pose.yaw.sin_cos();
-            let (dx, dy) = (rp.x - pose.x, rp.y - pose.y);
             let l = &s.sensors.lidar.mount;
             fu_cfg.compensated(
-                [cy * dx + sy * dy, -sy * dx + cy * dy, rp.yaw - pose.yaw],
+                crate::pose::relative([rp.x, rp.y, rp.yaw], [pose.x, pose.y, pose.yaw]),
                 [l.x, l.y, l.yaw_deg.to_radians()],
             )
         };

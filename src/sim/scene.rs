@@ -221,9 +221,7 @@ impl<'a> Scene<'a> {
         let near = 0.5;
         let bear = |p: [f64; 2]| (p[1] - o[1]).atan2(p[0] - o[0]);
         let dist = |p: [f64; 2]| (p[0] - o[0]).hypot(p[1] - o[1]);
-        let wrap = |a: f64| {
-            (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-        };
+        let wrap = crate::pose::wrap_angle;
         // The bearing range covering points `ps`, as (centre, half-width);
         // `None` (keep) if any is near.
         let range = |ps: &[[f64; 2]]| -> Option<(f64, f64)> {

@@ -10,6 +10,7 @@ use vlp16::{Model, PacketEncoder, ReturnMode};
 
 use super::scenario::{Mount, Scenario};
 use super::scene::Scene;
+use crate::pose::{relative, wrap_angle};
 
 /// Robot pose in the map frame.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -104,11 +105,7 @@ impl Odometry {
             return self.est;
         };
         // The true increment in the previous pose's frame.
-        let (sl, cl) = last.yaw.sin_cos();
-        let (dx, dy) = (truth.x - last.x, truth.y - last.y);
-        let (fwd, lat) = (cl * dx + sl * dy, -sl * dx + cl * dy);
-        let turn = (truth.yaw - last.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let [fwd, lat, turn] = relative([truth.x, truth.y, truth.yaw], [last.x, last.y, last.yaw]);
         let sigma = self.noise * fwd.hypot(lat).sqrt();
         let (fwd, lat, turn) = if sigma > 0.0 {
             let mut n = || gauss(&mut self.rng) * sigma;
@@ -224,8 +221,7 @@ impl<'a> LidarSim<'a> {
             }
         }
         let (first, last) = (bearing[0][0], bearing[BLOCKS - 1][CHANNELS - 1]);
-        let span = (last - first + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let span = wrap_angle(last - first);
         let mut kept = std::mem::take(&mut self.kept);
         // The robot moves under a millimetre during a packet: 1° of margin.
         self.scene.cull(
