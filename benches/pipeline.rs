@@ -1,91 +1,52 @@
 //! Pipeline stages per VLP-16 rotation, and Euclidean clustering on 30k
 //! and 300k points at a 0.15 m tolerance. The issue quotes PCL's
 //! EuclideanClusterExtraction at 2.9 ms and 160 ms; Debian's PCL 1.13 on
-//! these same clouds here (tests/pcl/euclidean.cpp, kd-tree build
-//! included) takes 79 ms and 728 ms.
+//! these same clouds here takes 69–79 ms and 724–730 ms (tests/pcl.rs
+//! clusters every cloud below with PCL too, checks the members are the
+//! same, and prints PCL's time: `HAZARDD_PCL_REPEATS=5 cargo test
+//! --release --test pcl -- --nocapture benchmark`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::fusion::{Fusion, FusionConfig, fuse};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
 use hazardd::pipeline::temperature_mapping::{CameraConfig, Projector, Tempered, temper};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
+use hazardd::sim::clouds;
 use hazardd::sim::scenario::Scenario;
 use std::hint::black_box;
 
-/// Points on the walls, floor and objects of a room, like a LiDAR sees it.
-fn room_cloud(n: usize, seed: u64) -> Vec<[f32; 3]> {
-    let mut r = fastrand::Rng::with_seed(seed);
-    (0..n)
-        .map(|i| match i % 4 {
-            0 => [r.f32() * 20.0 - 10.0, 8.0 + r.f32() * 0.02, r.f32() * 3.0],
-            1 => [-10.0 + r.f32() * 0.02, r.f32() * 16.0 - 8.0, r.f32() * 3.0],
-            2 => [
-                r.f32() * 20.0 - 10.0,
-                r.f32() * 16.0 - 8.0,
-                -0.6 + r.f32() * 0.02,
-            ],
-            _ => [2.0 + r.f32() * 0.6, 1.0 + r.f32() * 0.6, r.f32() * 1.5],
-        })
-        .collect()
-}
-
-/// Points of simulated VLP-16 rotations (the real workload: ~29k per
-/// rotation), `n` of them, from successive rotations of the workshop.
-fn rotation_cloud(n: usize) -> Vec<[f32; 3]> {
-    let s = Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
-    let mut lidar = hazardd::sim::sensors::LidarSim::new(&s, 2);
-    let dec = vlp16::Decoder::new(vlp16::DecoderConfig::default());
-    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
-    let mut out = Vec::with_capacity(n);
-    let mut k = 0.0f32;
-    while out.len() < n {
-        let (_, b) = lidar.next_packet();
-        let p = vlp16::DataPacket::parse(b).unwrap();
-        asm.push(&dec, &p, 0, &mut |r| {
-            // Offset successive rotations so that 300k points are a larger scene.
-            k += 1.0;
-            out.extend(
-                r.iter()
-                    .map(|c| [c.x + 25.0 * (k % 4.0), c.y + 25.0 * (k / 4.0).floor(), c.z]),
-            );
-        });
-    }
-    out.truncate(n);
-    out
-}
-
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("pipeline");
-    for n in [30_000usize, 300_000] {
-        let pts = rotation_cloud(n);
-        let cfg = ClusterConfig {
-            tolerance_m: 0.15,
-            min_points: 1,
-            max_points: usize::MAX,
-        };
-        let mut cl = Clusterer::default();
-        g.bench_function(format!("euclidean_clusters_{n}"), |b| {
-            b.iter(|| {
-                let mut k = 0;
-                cl.extract(black_box(&pts), &cfg, |m| k += m.len());
-                black_box(k)
-            })
-        });
-    }
-    let dense = room_cloud(30_000, 1);
+    let workshop =
+        Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
     let cfg = ClusterConfig {
         tolerance_m: 0.15,
         min_points: 1,
         max_points: usize::MAX,
     };
-    let mut cl = Clusterer::default();
-    g.bench_function("euclidean_clusters_30000_dense_planes", |b| {
-        b.iter(|| {
-            let mut k = 0;
-            cl.extract(black_box(&dense), &cfg, |m| k += m.len());
-            black_box(k)
-        })
-    });
+    let clouds = [
+        ("30000", clouds::rotations(&workshop, 2, 30_000)),
+        ("300000", clouds::rotations(&workshop, 2, 300_000)),
+        ("30000_dense_planes", clouds::room(30_000, 1)),
+        (
+            "30000_uniform_20m",
+            clouds::uniform(30_000, [20.0, 20.0, 3.0], 1),
+        ),
+        (
+            "300000_uniform_20m",
+            clouds::uniform(300_000, [20.0, 20.0, 3.0], 1),
+        ),
+    ];
+    for (name, pts) in &clouds {
+        let mut cl = Clusterer::default();
+        g.bench_function(format!("euclidean_clusters_{name}"), |b| {
+            b.iter(|| {
+                let mut k = 0;
+                cl.extract(black_box(pts), &cfg, |m| k += m.len());
+                black_box(k)
+            })
+        });
+    }
     // One simulated rotation through the stages.
     let s = Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
     let mut lidar = hazardd::sim::sensors::LidarSim::new(&s, 1);

@@ -13,6 +13,7 @@ use std::process::Command;
 
 use hazardd::pcd::{FieldType, PcdWriter};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
+use hazardd::sim::clouds;
 use hazardd::sim::scenario::Scenario;
 
 /// Builds the PCL harness once; `None` (with a visible message) where PCL
@@ -101,13 +102,18 @@ fn write_pcd(path: &Path, pts: &[[f32; 3]], temperature: f32) {
 }
 
 /// PCL's clusters (members ascending, clusters sorted) and its time.
-fn pcl_clusters(bin: &Path, pcd: &Path, cfg: &ClusterConfig) -> (Vec<Vec<u32>>, f64) {
+fn pcl_clusters(
+    bin: &Path,
+    pcd: &Path,
+    cfg: &ClusterConfig,
+    repeats: usize,
+) -> (Vec<Vec<u32>>, f64) {
     let out = Command::new(bin)
         .arg(pcd)
         .arg(cfg.tolerance_m.to_string())
         .arg(cfg.min_points.to_string())
         .arg(cfg.max_points.min(i32::MAX as usize).to_string())
-        .arg("5")
+        .arg(repeats.to_string())
         .output()
         .unwrap();
     assert!(
@@ -208,7 +214,7 @@ fn same_clusters_with_the_same_members_as_pcl() {
         assert!(pts.len() > 1000, "{name}: {}", pts.len());
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
-        let (theirs, ms) = pcl_clusters(&bin, &pcd, &cfg);
+        let (theirs, ms) = pcl_clusters(&bin, &pcd, &cfg, 5);
         eprintln!(
             "{name}: {} points, {} clusters; PCL {ms:.2} ms",
             pts.len(),
@@ -267,5 +273,55 @@ fn same_clusters_with_the_same_members_as_pcl() {
         got.sort();
         want.sort();
         assert_eq!(got, want, "{name}: hazardd hotspots vs PCL");
+    }
+}
+
+/// The clouds `cargo bench --bench pipeline -- euclidean` times, clustered
+/// as PCL clusters them; prints PCL's time on each (the median of
+/// HAZARDD_PCL_REPEATS runs, default 1) beside ours, the figures the README
+/// compares (`HAZARDD_PCL_REPEATS=5 cargo test --release --test pcl --
+/// --nocapture benchmark`).
+#[test]
+fn benchmark_clouds_are_clustered_as_pcl_clusters_them() {
+    let Some(bin) = pcl_harness() else {
+        return;
+    };
+    let repeats: usize = std::env::var("HAZARDD_PCL_REPEATS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let cfg = ClusterConfig {
+        tolerance_m: 0.15,
+        min_points: 1,
+        max_points: usize::MAX,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for (name, pts) in [
+        ("30000", clouds::rotations(&s, 2, 30_000)),
+        ("300000", clouds::rotations(&s, 2, 300_000)),
+        ("30000_dense_planes", clouds::room(30_000, 1)),
+        (
+            "30000_uniform_20m",
+            clouds::uniform(30_000, [20.0, 20.0, 3.0], 1),
+        ),
+        (
+            "300000_uniform_20m",
+            clouds::uniform(300_000, [20.0, 20.0, 3.0], 1),
+        ),
+    ] {
+        let pcd = dir.path().join(format!("{name}.pcd"));
+        write_pcd(&pcd, &pts, 100.0);
+        let (theirs, pcl_ms) = pcl_clusters(&bin, &pcd, &cfg, repeats);
+        let start = std::time::Instant::now();
+        let got = ours(&pts, &cfg);
+        let ours_ms = start.elapsed().as_secs_f64() * 1e3;
+        eprintln!(
+            "{name}: {} points, {} clusters; PCL {pcl_ms:.1} ms, ours {ours_ms:.1} ms (this build)",
+            pts.len(),
+            theirs.len()
+        );
+        assert_eq!(got.len(), theirs.len(), "{name}: cluster counts");
+        assert!(got == theirs, "{name}: members differ from PCL's");
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod contours;
 pub mod doors;
+pub mod euclidean;
 pub mod flashover;
 pub mod fusion;
 pub mod hotspot;

@@ -4,6 +4,7 @@
 //! deterministic for a seed. Models: docs/simulator.md.
 
 pub mod camera;
+pub mod clouds;
 pub mod gas;
 pub mod scenario;
 pub mod scene;

@@ -294,10 +294,11 @@ pub async fn wait_raised(
     found.into_iter().flatten().collect()
 }
 
-/// The next health report's entry for component `name`.
+/// The entry for component `name` in the next health report that has one
+/// (a report sent while the daemon is still starting may not have it yet).
 pub async fn component_health(c: &mut FeedClient, name: &str) -> hazardd::health::ComponentReport {
     match wait_for(c, Duration::from_secs(10), |m| {
-        matches!(m, ServerMsg::Health { .. })
+        matches!(m, ServerMsg::Health { components, .. } if components.iter().any(|x| x.name == name))
     })
     .await
     {
