@@ -103,8 +103,8 @@ impl Cells {
             self.bbox.push([p[0], p[1], p[2], p[0], p[1], p[2]]);
         } else if let Some(b) = self.bbox.last_mut() {
             for d in 0..3 {
-                b[d] = b[d].min(p[d]);
-                b[d + 3] = b[d + 3].max(p[d]);
+                b[d] = fmin(b[d], p[d]);
+                b[d + 3] = fmax(b[d + 3], p[d]);
             }
         }
         self.pts.push(p);
@@ -478,6 +478,19 @@ fn unite(cells: &Cells, grid: &impl Grid, parent: &mut Vec<u32>, tol2: f32) {
     }
 }
 
+/// The larger of two finite values: one `maxss`, where `f32::max` also
+/// handles NaN (cells hold finite points only).
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+/// The smaller of two finite values (see [`fmax`]).
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
 /// Unites cells `a` and `b` when they are not yet one cluster and hold two
 /// points within the tolerance.
 #[inline(always)]
@@ -487,8 +500,8 @@ fn join(cells: &Cells, parent: &mut [u32], tol2: f32, a: usize, b: usize) {
     let (ba, bb) = (&cells.bbox[a], &cells.bbox[b]);
     let (mut gap, mut span) = (0f32, 0f32);
     for d in 0..3 {
-        let g = (bb[d] - ba[d + 3]).max(ba[d] - bb[d + 3]).max(0.0);
-        let w = (bb[d + 3] - ba[d]).max(ba[d + 3] - bb[d]);
+        let g = fmax(fmax(bb[d] - ba[d + 3], ba[d] - bb[d + 3]), 0.0);
+        let w = fmax(bb[d + 3] - ba[d], ba[d + 3] - bb[d]);
         gap += g * g;
         span += w * w;
     }
