@@ -129,7 +129,8 @@ struct Binned {
 #[derive(Debug, Default)]
 pub struct Clusterer {
     cells: Cells,
-    /// Per input point: its cell, or [`NONE`] when invalid.
+    /// Per input point: its cell, then its cluster label; [`NONE`] when
+    /// invalid.
     cell_of: Vec<u32>,
     /// Valid points with their column and height (dense path), and the
     /// buffer the counting sort moves them through.
@@ -325,16 +326,18 @@ impl Clusterer {
         self.label.clear();
         self.label.resize(self.parent.len(), NONE);
         self.sizes.clear();
-        for &c in &self.cell_of {
-            if c == NONE {
+        // Each point's cell becomes its cluster label.
+        for c in self.cell_of.iter_mut() {
+            if *c == NONE {
                 continue;
             }
-            let r = self.parent[c as usize] as usize;
+            let r = self.parent[*c as usize] as usize;
             if self.label[r] == NONE {
                 self.label[r] = self.sizes.len() as u32;
                 self.sizes.push(0);
             }
-            self.sizes[self.label[r] as usize] += 1;
+            *c = self.label[r];
+            self.sizes[*c as usize] += 1;
         }
         // Sizes become offsets into `members`; dropped clusters get NONE.
         let mut total = 0u32;
@@ -350,14 +353,14 @@ impl Clusterer {
         self.members.clear();
         self.members.resize(total as usize, 0);
         let mut next = std::mem::take(&mut self.sizes);
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            if c == NONE {
+        for (i, &l) in self.cell_of.iter().enumerate() {
+            let Some(slot) = next.get_mut(l as usize) else {
                 continue;
-            }
-            let l = self.label[self.parent[c as usize] as usize] as usize;
-            if next[l] != NONE {
-                self.members[next[l] as usize] = i as u32;
-                next[l] += 1;
+            };
+            // Invalid points (NONE) have no slot; dropped clusters' is NONE.
+            if *slot != NONE {
+                self.members[*slot as usize] = i as u32;
+                *slot += 1;
             }
         }
         // `next` now holds each kept cluster's end: walk them in label order.
@@ -435,7 +438,7 @@ impl Grid for Sparse<'_> {
 /// Joins every pair of neighbouring cells that hold two points within the
 /// tolerance. (Pruning candidates by how far each cell's points reach
 /// into the grid cut the pair tests by a third but cost more than it
-/// saved; so did testing roots before bounding boxes.)
+/// saved; so did full finds before the bounding boxes.)
 fn unite(cells: &Cells, grid: &impl Grid, parent: &mut Vec<u32>, tol2: f32) {
     let n = cells.len();
     parent.clear();
@@ -495,7 +498,13 @@ fn fmin(a: f32, b: f32) -> f32 {
 /// points within the tolerance.
 #[inline(always)]
 fn join(cells: &Cells, parent: &mut [u32], tol2: f32, a: usize, b: usize) {
-    // Bounding boxes first: too far apart, or so close that every pair is
+    // Same parent, same cluster: the trees are shallow (a cell joins as a
+    // root, under the other root), so this one read skips most pairs
+    // already joined; a full find waits until the boxes are close.
+    if parent[a] == parent[b] {
+        return;
+    }
+    // Bounding boxes next: too far apart, or so close that every pair is
     // within the tolerance.
     let (ba, bb) = (&cells.bbox[a], &cells.bbox[b]);
     let (mut gap, mut span) = (0f32, 0f32);
