@@ -11,7 +11,7 @@ use hazardd::pipeline::fusion::{Fusion, FusionConfig, fuse};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
 use hazardd::pipeline::temperature_mapping::{CameraConfig, Projector, Tempered, temper};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
-use hazardd::sim::clouds;
+use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 use std::hint::black_box;
 
@@ -24,19 +24,7 @@ fn bench(c: &mut Criterion) {
         min_points: 1,
         max_points: usize::MAX,
     };
-    let clouds = [
-        ("30000", clouds::rotations(&workshop, 2, 30_000)),
-        ("300000", clouds::rotations(&workshop, 2, 300_000)),
-        ("30000_dense_planes", clouds::room(30_000, 1)),
-        (
-            "30000_uniform_20m",
-            clouds::uniform(30_000, [20.0, 20.0, 3.0], 1),
-        ),
-        (
-            "300000_uniform_20m",
-            clouds::uniform(300_000, [20.0, 20.0, 3.0], 1),
-        ),
-    ];
+    let clouds = samples::clustering_benchmark_clouds(&workshop);
     for (name, pts) in &clouds {
         let mut cl = Clusterer::default();
         g.bench_function(format!("euclidean_clusters_{name}"), |b| {
@@ -48,36 +36,9 @@ fn bench(c: &mut Criterion) {
         });
     }
     // One simulated rotation through the stages.
-    let s = Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
-    let mut lidar = hazardd::sim::sensors::LidarSim::new(&s, 1);
-    let dec = vlp16::Decoder::new(vlp16::DecoderConfig::default());
-    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
-    let mut rot = None;
-    for _ in 0..200 {
-        let (_, b) = lidar.next_packet();
-        let p = vlp16::DataPacket::parse(b).unwrap();
-        asm.push(&dec, &p, 0, &mut |r| {
-            if r.complete && rot.is_none() {
-                rot = Some(r.clone());
-            }
-        });
-    }
-    let rot = rot.unwrap();
-    let mut radar = hazardd::sim::sensors::RadarSim::new(&s, 1);
-    let mut wire = bytes::BytesMut::new();
-    radar.sweep(0, &mut wire);
-    let f = <mpr::MprCodec as tokio_util::codec::Decoder>::decode(
-        &mut mpr::MprCodec::default(),
-        &mut wire,
-    )
-    .unwrap()
-    .unwrap();
-    let mut scan = mpr::RadarScan::default();
-    scan.from_sweep(
-        &mpr::SweepView::parse(&f.payload).unwrap(),
-        &mpr::ScanConfig::default(),
-        0,
-    );
+    let s = workshop;
+    let rot = samples::rotations(&s, 1, 1).remove(0);
+    let scan = samples::radar_scans(&s, 1, 1).unwrap().remove(0);
     let frame = thermal::ThermalFrame::from_centikelvin(
         640,
         480,

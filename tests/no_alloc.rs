@@ -13,39 +13,14 @@ use hazardd::pipeline::fusion::{Fusion, FusionConfig, fuse};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
 use hazardd::pipeline::temperature_mapping::{CameraConfig, Projector, Tempered, temper};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
+use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 
 #[test]
 fn steady_state_perception_allocates_nothing() {
     let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
-    let mut lidar = hazardd::sim::sensors::LidarSim::new(&s, 4);
-    let dec = vlp16::Decoder::new(vlp16::DecoderConfig::default());
-    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
-    let mut rotations = Vec::new();
-    while rotations.len() < 6 {
-        let (_, b) = lidar.next_packet();
-        let p = vlp16::DataPacket::parse(b).unwrap();
-        asm.push(&dec, &p, 0, &mut |r| {
-            if r.complete {
-                rotations.push(r.clone());
-            }
-        });
-    }
-    let mut radar = hazardd::sim::sensors::RadarSim::new(&s, 4);
-    let mut wire = bytes::BytesMut::new();
-    radar.sweep(0, &mut wire);
-    let f = <mpr::MprCodec as tokio_util::codec::Decoder>::decode(
-        &mut mpr::MprCodec::default(),
-        &mut wire,
-    )
-    .unwrap()
-    .unwrap();
-    let mut scan = mpr::RadarScan::default();
-    scan.from_sweep(
-        &mpr::SweepView::parse(&f.payload).unwrap(),
-        &mpr::ScanConfig::default(),
-        0,
-    );
+    let rotations = samples::rotations(&s, 4, 6);
+    let scan = samples::radar_scans(&s, 4, 1).unwrap().remove(0);
     let cam = s.sensors.thermal.clone();
     let frame = thermal::ThermalFrame::from_centikelvin(
         cam.width,

@@ -13,7 +13,7 @@ use std::process::Command;
 
 use hazardd::pcd::{FieldType, PcdWriter};
 use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
-use hazardd::sim::clouds;
+use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 
 /// Builds the PCL harness once; `None` (with a visible message) where PCL
@@ -297,19 +297,7 @@ fn benchmark_clouds_are_clustered_as_pcl_clusters_them() {
         max_points: usize::MAX,
     };
     let dir = tempfile::tempdir().unwrap();
-    for (name, pts) in [
-        ("30000", clouds::rotations(&s, 2, 30_000)),
-        ("300000", clouds::rotations(&s, 2, 300_000)),
-        ("30000_dense_planes", clouds::room(30_000, 1)),
-        (
-            "30000_uniform_20m",
-            clouds::uniform(30_000, [20.0, 20.0, 3.0], 1),
-        ),
-        (
-            "300000_uniform_20m",
-            clouds::uniform(300_000, [20.0, 20.0, 3.0], 1),
-        ),
-    ] {
+    for (name, pts) in samples::clustering_benchmark_clouds(&s) {
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
         let (theirs, pcl_ms) = pcl_clusters(&bin, &pcd, &cfg, repeats);

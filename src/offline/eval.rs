@@ -3,9 +3,7 @@
 //! ground truth: hotspot precision, recall and position error, and the
 //! share of fog points that fusion rejects.
 
-use bytes::BytesMut;
 use serde::Serialize;
-use tokio_util::codec::Decoder as _;
 use vlp16::rotation::{Assembler, AssemblerConfig};
 use vlp16::{DataPacket, Decoder, DecoderConfig};
 
@@ -17,7 +15,7 @@ use crate::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
 use crate::sim::camera::render_thermal;
 use crate::sim::scenario::Scenario;
 use crate::sim::scene::Scene;
-use crate::sim::sensors::{LidarSim, RadarSim, pose_at, sensor_pose};
+use crate::sim::sensors::{LidarSim, pose_at, sensor_pose};
 
 /// Hotspot scores.
 #[derive(Debug, Clone, Serialize)]
@@ -159,21 +157,8 @@ pub fn eval(
     };
     let match_radius = 0.7;
     // Radar scans, decoded from the simulated serial stream.
-    let mut radar = RadarSim::new(s, seed);
-    let mut wire = BytesMut::new();
     let sweeps = (duration_s * s.sensors.radar.sweep_rate_hz).floor() as usize;
-    for k in 0..sweeps {
-        radar.sweep(k, &mut wire);
-    }
-    let mut codec = mpr::MprCodec::default();
-    let mut scans: Vec<mpr::RadarScan> = Vec::new();
-    while let Some(f) = codec.decode(&mut wire)? {
-        if let Ok(sw) = mpr::SweepView::parse(&f.payload) {
-            let mut sc = mpr::RadarScan::default();
-            sc.from_sweep(&sw, &mpr::ScanConfig::default(), 0);
-            scans.push(sc);
-        }
-    }
+    let scans = crate::sim::samples::radar_scans(s, seed, sweeps)?;
     // Thermal frames.
     let th = &s.sensors.thermal;
     let frames: Vec<(f64, thermal::ThermalFrame)> = (0..(duration_s * th.rate_hz).floor() as usize)

@@ -4,8 +4,8 @@
 //! deterministic for a seed. Models: docs/simulator.md.
 
 pub mod camera;
-pub mod clouds;
 pub mod gas;
+pub mod samples;
 pub mod scenario;
 pub mod scene;
 pub mod sensors;
