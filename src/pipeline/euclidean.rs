@@ -11,8 +11,9 @@
 //! in two linear passes; and a union-find joins each cell to the cells of
 //! its forward half-neighbourhood (at most two cells away on each axis)
 //! when any pair of their points is within the tolerance. A dense column
-//! table makes a neighbour column two adjacent reads; clouds too spread
-//! out for it (hundreds of kilometres) fall back to a sort and a hash map.
+//! table and a bit per column find the non-empty neighbour columns with
+//! three word reads; clouds too spread out for it (hundreds of
+//! kilometres) fall back to a sort and a hash map.
 //! Clusters and members come out in PCL's order: clusters by their lowest
 //! member, members ascending.
 
@@ -142,6 +143,8 @@ pub struct Clusterer {
     hist_col: Vec<u32>,
     /// Cell of each sorted position.
     cell_of_pos: Vec<u32>,
+    /// A bit per dense column, set where the column has cells.
+    occupied: Vec<u64>,
     /// Sparse path: cell keys, and each column's cell range.
     keys: Vec<([i64; 3], u32)>,
     columns: FxHashMap<[i64; 2], (u32, u32)>,
@@ -193,7 +196,9 @@ impl Clusterer {
             self.bin_dense(pts, lo, inv, h as u32, columns as usize, zs as usize, valid);
             let grid = Dense {
                 table: &self.hist_col,
-                h: h as i64,
+                cell_of_pos: &self.cell_of_pos,
+                occupied: &self.occupied,
+                h: h as usize,
             };
             unite(&self.cells, &grid, &mut self.parent, tol2);
         } else {
@@ -267,15 +272,12 @@ impl Clusterer {
             self.cell_of[b.i as usize] = cell;
         }
         self.cells.start.push(self.cells.pts.len() as u32);
-        // Each column's end position becomes its end cell, so that a
-        // neighbour column's cells are two adjacent reads.
-        let (mut end_pos, mut end_cell) = (0, 0);
-        for e in self.hist_col.iter_mut() {
-            if *e > end_pos {
-                end_pos = *e;
-                end_cell = self.cell_of_pos[end_pos as usize - 1] + 1;
-            }
-            *e = end_cell;
+        // Which columns have cells: forward neighbours are found from
+        // these bits, and only non-empty ones are looked up.
+        self.occupied.clear();
+        self.occupied.resize(self.hist_col.len() / 64 + 2, 0);
+        for &c in &self.cells.col {
+            self.occupied[c as usize / 64] |= 1 << (c % 64);
         }
     }
 
@@ -398,24 +400,54 @@ fn find(parent: &mut [u32], mut x: u32) -> u32 {
 
 /// How [`unite`] finds a cell's column neighbours.
 trait Grid {
-    /// The cell range of the column (dx, dy) away from `cell`'s column.
-    fn neighbour(&self, cells: &Cells, cell: usize, dx: i32, dy: i32) -> Option<(u32, u32)>;
+    /// Writes the cell ranges of the non-empty forward columns (of
+    /// [`FORWARD`]) of `cell`'s column into `out`; returns how many.
+    fn forward(&self, cells: &Cells, cell: usize, out: &mut [(u32, u32); 12]) -> usize;
 }
 
-/// The dense column table: each column's end cell (its first cell is the
-/// previous column's end).
+/// The dense column table: each column's end position after the counting
+/// sort, the cell of each sorted position, and a bit per column set where
+/// it has cells.
 struct Dense<'a> {
     table: &'a [u32],
-    h: i64,
+    cell_of_pos: &'a [u32],
+    occupied: &'a [u64],
+    h: usize,
+}
+
+impl Dense<'_> {
+    /// The occupancy bits of columns `first..first + 5`.
+    #[inline(always)]
+    fn five(&self, first: usize) -> u32 {
+        let (w, s) = (first / 64, first % 64);
+        let pair = u128::from(self.occupied[w]) | u128::from(self.occupied[w + 1]) << 64;
+        ((pair >> s) & 0x1f) as u32
+    }
 }
 
 impl Grid for Dense<'_> {
     #[inline]
-    fn neighbour(&self, cells: &Cells, cell: usize, dx: i32, dy: i32) -> Option<(u32, u32)> {
-        // The margins keep the index within 1..columns.
-        let col = (i64::from(cells.col[cell]) + i64::from(dx) * self.h + i64::from(dy)) as usize;
-        let (s, e) = (self.table[col - 1], self.table[col]);
-        (e > s).then_some((s, e))
+    fn forward(&self, cells: &Cells, cell: usize, out: &mut [(u32, u32); 12]) -> usize {
+        // The margins keep every index within 1..columns. Rows dx = 1, 2
+        // hold five columns each (dy = -2..=2), row dx = 0 the two above.
+        let col = cells.col[cell] as usize;
+        let mut n = 0;
+        for (base, mut bits) in [
+            (col + 1, self.five(col + 1) & 0b11),
+            (col + self.h - 2, self.five(col + self.h - 2)),
+            (col + 2 * self.h - 2, self.five(col + 2 * self.h - 2)),
+        ] {
+            while bits != 0 {
+                let c = base + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                // Column c's points end at table[c] and start where
+                // column c - 1's end.
+                let (s, e) = (self.table[c - 1] as usize, self.table[c] as usize);
+                out[n] = (self.cell_of_pos[s], self.cell_of_pos[e - 1] + 1);
+                n += 1;
+            }
+        }
+        n
     }
 }
 
@@ -426,12 +458,16 @@ struct Sparse<'a> {
 }
 
 impl Grid for Sparse<'_> {
-    #[inline]
-    fn neighbour(&self, cells: &Cells, cell: usize, dx: i32, dy: i32) -> Option<(u32, u32)> {
+    fn forward(&self, cells: &Cells, cell: usize, out: &mut [(u32, u32); 12]) -> usize {
         let [x, y] = self.xy[cells.col[cell] as usize];
-        self.columns
-            .get(&[x + i64::from(dx), y + i64::from(dy)])
-            .copied()
+        let mut n = 0;
+        for &(dx, dy) in &FORWARD {
+            if let Some(&r) = self.columns.get(&[x + i64::from(dx), y + i64::from(dy)]) {
+                out[n] = r;
+                n += 1;
+            }
+        }
+        n
     }
 }
 
@@ -460,10 +496,9 @@ fn unite(cells: &Cells, grid: &impl Grid, parent: &mut Vec<u32>, tol2: f32) {
         }
         // Forward columns: both are sorted by height, so one cursor per
         // column pair finds each cell's five-high window.
-        for &(dx, dy) in &FORWARD {
-            let Some((d0, d1)) = grid.neighbour(cells, c0, dx, dy) else {
-                continue;
-            };
+        let mut ranges = [(0, 0); 12];
+        let k = grid.forward(cells, c0, &mut ranges);
+        for &(d0, d1) in &ranges[..k] {
             let (mut first, d1) = (d0 as usize, d1 as usize);
             for a in c0..c1 {
                 let za = cells.z[a];
