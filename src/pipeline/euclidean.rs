@@ -188,7 +188,11 @@ impl Clusterer {
         // Two spare columns on each side keep neighbour indices in range.
         let (w, h, zs) = (extent(0) + 4, extent(1) + 4, extent(2));
         let columns = w.saturating_mul(h);
-        let dense = columns <= DENSE_COLUMNS.max(8 * pts.len() as u64)
+        // Column indices are u32 (so are point indices: `emit` gives u32).
+        let dense = columns
+            <= DENSE_COLUMNS
+                .max(8 * pts.len() as u64)
+                .min(u64::from(u32::MAX))
             && zs <= (1 << 16).max(pts.len() as u64);
         #[cfg(test)]
         let dense = dense && !self.sparse_only;
