@@ -116,6 +116,17 @@ impl Cells {
     }
 }
 
+/// The dense path's grid: cell index `floor((v - lo) · inv)` per axis,
+/// columns `(x + 2) · h + y + 2` of `columns`, heights `0..zs`.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    lo: [f32; 3],
+    inv: f64,
+    h: u32,
+    columns: usize,
+    zs: usize,
+}
+
 /// A point on its way through the dense path's counting sort.
 #[derive(Debug, Default, Clone, Copy)]
 struct Binned {
@@ -197,7 +208,14 @@ impl Clusterer {
         #[cfg(test)]
         let dense = dense && !self.sparse_only;
         if dense {
-            self.bin_dense(pts, lo, inv, h as u32, columns as usize, zs as usize, valid);
+            let layout = Layout {
+                lo,
+                inv,
+                h: h as u32,
+                columns: columns as usize,
+                zs: zs as usize,
+            };
+            self.bin_dense(pts, &layout, valid);
             let grid = Dense {
                 table: &self.hist_col,
                 cell_of_pos: &self.cell_of_pos,
@@ -218,17 +236,14 @@ impl Clusterer {
 
     /// Bins valid points into cells with two counting sorts (height, then
     /// column), in linear time.
-    #[allow(clippy::too_many_arguments)]
-    fn bin_dense(
-        &mut self,
-        pts: &[[f32; 3]],
-        lo: [f32; 3],
-        inv: f64,
-        h: u32,
-        columns: usize,
-        zs: usize,
-        valid: impl Fn(&[f32; 3]) -> bool,
-    ) {
+    fn bin_dense(&mut self, pts: &[[f32; 3]], g: &Layout, valid: impl Fn(&[f32; 3]) -> bool) {
+        let Layout {
+            lo,
+            inv,
+            h,
+            columns,
+            zs,
+        } = *g;
         let q = |v: f32, d: usize| ((f64::from(v) - f64::from(lo[d])) * inv) as u32;
         self.hist_z.clear();
         self.hist_z.resize(zs, 0);
