@@ -16,9 +16,16 @@ use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
 use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 
-/// Builds the PCL harness once; `None` (with a visible message) where PCL
-/// is not installed, unless HAZARDD_REQUIRE_PCL is set.
+/// The PCL harness, built once for all tests of this binary (they run
+/// concurrently: one must not run it while another is still writing it);
+/// `None` (with a visible message) where PCL is not installed, unless
+/// HAZARDD_REQUIRE_PCL is set.
 fn pcl_harness() -> Option<PathBuf> {
+    static HARNESS: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+    HARNESS.get_or_init(build_pcl_harness).clone()
+}
+
+fn build_pcl_harness() -> Option<PathBuf> {
     let pkgs = Command::new("pkg-config").arg("--list-all").output().ok();
     let listed = pkgs
         .map(|o| String::from_utf8_lossy(&o.stdout).to_string())
@@ -65,9 +72,12 @@ fn pcl_harness() -> Option<PathBuf> {
             String::from_utf8_lossy(&flags.stderr)
         );
         let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+        // Built beside and renamed into place, so that another test
+        // process never sees a half-written binary.
+        let tmp = bin.with_extension(format!("tmp{}", std::process::id()));
         let out = Command::new("g++")
             .args(["-O2", "-std=c++17", "-o"])
-            .arg(&bin)
+            .arg(&tmp)
             .arg(&src)
             .args(flags.split_whitespace())
             .output()
@@ -77,6 +87,7 @@ fn pcl_harness() -> Option<PathBuf> {
             "building the PCL harness: {}",
             String::from_utf8_lossy(&out.stderr)
         );
+        std::fs::rename(&tmp, &bin).expect("moving the PCL harness into place");
     }
     Some(bin)
 }
