@@ -9,23 +9,35 @@ use tokio_util::codec::Decoder as _;
 use super::scenario::Scenario;
 use super::sensors::{LidarSim, RadarSim};
 
-/// The first `n` complete rotations of the scenario's simulated LiDAR
-/// (wire packets through the real decoder, in the simulator's geometry,
-/// and the real assembler).
-pub fn rotations(s: &Scenario, seed: u64, n: usize) -> Vec<vlp16::Rotation> {
+/// Plays the scenario's simulated LiDAR packets through the real decoder
+/// (in the simulator's geometry) and assembler, handing `f` every
+/// assembled rotation, the first partial one included, until `f` says
+/// enough.
+fn play_lidar(s: &Scenario, seed: u64, mut f: impl FnMut(&vlp16::Rotation) -> bool) {
     let mut lidar = LidarSim::new(s, seed);
-    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
     let dec = vlp16::Decoder::new(crate::offline::eval::sim_decoder());
-    let mut out = Vec::with_capacity(n);
-    while out.len() < n {
+    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
+    let mut more = true;
+    while more {
         let (_, b) = lidar.next_packet();
+        // The simulator's packets always parse; a failure ends the replay
+        // rather than loop.
         let Ok(p) = vlp16::DataPacket::parse(b) else {
-            break;
+            return;
         };
-        asm.push(&dec, &p, 0, &mut |r| {
-            if r.complete && out.len() < n {
+        asm.push(&dec, &p, 0, &mut |r| more = more && f(r));
+    }
+}
+
+/// The first `n` complete rotations of the scenario's simulated LiDAR.
+pub fn rotations(s: &Scenario, seed: u64, n: usize) -> Vec<vlp16::Rotation> {
+    let mut out = Vec::with_capacity(n);
+    if n > 0 {
+        play_lidar(s, seed, |r| {
+            if r.complete {
                 out.push(r.clone());
             }
+            out.len() < n
         });
     }
     out
@@ -55,24 +67,16 @@ pub fn radar_scans(s: &Scenario, seed: u64, sweeps: usize) -> anyhow::Result<Vec
 /// workload: about 29k points per rotation), each rotation shifted on a
 /// 25 m grid so that many rotations make a larger scene.
 pub fn rotation_cloud(s: &Scenario, seed: u64, n: usize) -> Vec<[f32; 3]> {
-    let mut lidar = LidarSim::new(s, seed);
-    let dec = vlp16::Decoder::new(crate::offline::eval::sim_decoder());
-    let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
     let mut out = Vec::with_capacity(n);
     let mut k = 0.0f32;
-    while out.len() < n {
-        let (_, b) = lidar.next_packet();
-        // The simulator's packets always parse; a failure would end the
-        // cloud early rather than loop.
-        let Ok(p) = vlp16::DataPacket::parse(b) else {
-            break;
-        };
-        asm.push(&dec, &p, 0, &mut |r| {
+    if n > 0 {
+        play_lidar(s, seed, |r| {
             k += 1.0;
             out.extend(
                 r.iter()
                     .map(|c| [c.x + 25.0 * (k % 4.0), c.y + 25.0 * (k / 4.0).floor(), c.z]),
             );
+            out.len() < n
         });
     }
     out.truncate(n);
