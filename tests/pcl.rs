@@ -112,13 +112,15 @@ fn write_pcd(path: &Path, pts: &[[f32; 3]], temperature: f32) {
     std::fs::write(path, bytes).unwrap();
 }
 
-/// PCL's clusters (members ascending, clusters sorted) and its time.
+/// PCL's clusters (members ascending, clusters sorted) and its times:
+/// with the kd-tree build, and over a tree built beforehand with unsorted
+/// radius searches (PCL at its fastest).
 fn pcl_clusters(
     bin: &Path,
     pcd: &Path,
     cfg: &ClusterConfig,
     repeats: usize,
-) -> (Vec<Vec<u32>>, f64) {
+) -> (Vec<Vec<u32>>, [f64; 2]) {
     let out = Command::new(bin)
         .arg(pcd)
         .arg(cfg.tolerance_m.to_string())
@@ -134,12 +136,14 @@ fn pcl_clusters(
     );
     let text = String::from_utf8_lossy(&out.stdout).to_string();
     let mut lines = text.lines();
-    let ms: f64 = lines
-        .next()
-        .and_then(|l| l.strip_prefix("ms "))
-        .unwrap()
-        .parse()
-        .unwrap();
+    let mut time = |label: &str| -> f64 {
+        let line = lines.next().unwrap_or_default();
+        let value = line.strip_prefix(label).and_then(|v| v.strip_prefix(' '));
+        value
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("PCL harness: expected {label}, got {line:?}"))
+    };
+    let ms = [time("ms"), time("search_ms")];
     let mut clusters: Vec<Vec<u32>> = lines
         .map(|l| l.split_whitespace().map(|i| i.parse().unwrap()).collect())
         .collect();
@@ -225,7 +229,7 @@ fn same_clusters_with_the_same_members_as_pcl() {
         assert!(pts.len() > 1000, "{name}: {}", pts.len());
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
-        let (theirs, ms) = pcl_clusters(&bin, &pcd, &cfg, 5);
+        let (theirs, [ms, _]) = pcl_clusters(&bin, &pcd, &cfg, 5);
         eprintln!(
             "{name}: {} points, {} clusters; PCL {ms:.2} ms",
             pts.len(),
@@ -288,8 +292,9 @@ fn same_clusters_with_the_same_members_as_pcl() {
 }
 
 /// The clouds `cargo bench --bench pipeline -- euclidean` times, clustered
-/// as PCL clusters them; prints PCL's time on each (the median of
-/// HAZARDD_PCL_REPEATS runs, default 1) beside ours, the figures the README
+/// as PCL clusters them; prints PCL's times on each (the median of
+/// HAZARDD_PCL_REPEATS runs, default 1: with the kd-tree build, and over a
+/// prebuilt unsorted kd-tree) beside ours, the figures the README
 /// compares (`HAZARDD_PCL_REPEATS=5 cargo test --release --test pcl --
 /// --nocapture benchmark`).
 #[test]
@@ -311,12 +316,13 @@ fn benchmark_clouds_are_clustered_as_pcl_clusters_them() {
     for (name, pts) in samples::clustering_benchmark_clouds(&s) {
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
-        let (theirs, pcl_ms) = pcl_clusters(&bin, &pcd, &cfg, repeats);
+        let (theirs, [pcl_ms, search_ms]) = pcl_clusters(&bin, &pcd, &cfg, repeats);
         let start = std::time::Instant::now();
         let got = ours(&pts, &cfg);
         let ours_ms = start.elapsed().as_secs_f64() * 1e3;
         eprintln!(
-            "{name}: {} points, {} clusters; PCL {pcl_ms:.1} ms, ours {ours_ms:.1} ms (this build)",
+            "{name}: {} points, {} clusters; PCL {pcl_ms:.1} ms ({search_ms:.1} ms over a \
+             prebuilt unsorted kd-tree), ours {ours_ms:.1} ms (this build)",
             pts.len(),
             theirs.len()
         );

@@ -1,8 +1,10 @@
 // PCL's EuclideanClusterExtraction on a PCD file, as a reference for
 // hazardd's clustering (tests/pcl.rs builds and runs it where PCL is
 // installed). Usage: euclidean CLOUD.pcd TOLERANCE MIN MAX [REPEATS]
-// Prints "ms <median extraction time, kd-tree build included>" and then
-// one line per cluster: its member indices, ascending.
+// Prints "ms <median extraction time, kd-tree build included>", then
+// "search_ms <median extraction time over a kd-tree built beforehand,
+// with unsorted radius search>" (PCL at its fastest), then one line per
+// cluster: its member indices, ascending.
 #include <pcl/io/pcd_io.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
@@ -47,6 +49,26 @@ int main(int argc, char** argv) {
   }
   std::sort(times.begin(), times.end());
   std::printf("ms %.3f\n", times[times.size() / 2]);
+  // The same extraction over a tree built outside the clock, without
+  // sorting the radius searches' results.
+  pcl::search::KdTree<pcl::PointXYZ>::Ptr unsorted(new pcl::search::KdTree<pcl::PointXYZ>(false));
+  unsorted->setInputCloud(cloud);
+  std::vector<double> search_times;
+  for (int r = 0; r < repeats; ++r) {
+    std::vector<pcl::PointIndices> again;
+    auto t0 = std::chrono::steady_clock::now();
+    pcl::EuclideanClusterExtraction<pcl::PointXYZ> ec;
+    ec.setClusterTolerance(tol);
+    ec.setMinClusterSize(min_size);
+    ec.setMaxClusterSize(max_size);
+    ec.setSearchMethod(unsorted);
+    ec.setInputCloud(cloud);
+    ec.extract(again);
+    auto t1 = std::chrono::steady_clock::now();
+    search_times.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+  }
+  std::sort(search_times.begin(), search_times.end());
+  std::printf("search_ms %.3f\n", search_times[search_times.size() / 2]);
   for (auto& c : clusters) {
     std::sort(c.indices.begin(), c.indices.end());
     for (size_t i = 0; i < c.indices.size(); ++i) {
