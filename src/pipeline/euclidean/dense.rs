@@ -4,7 +4,7 @@
 //! high) each column's heights are a bit mask, so that a cell's candidate
 //! neighbours are listed with shifts instead of data-dependent loops.
 
-use super::{Cells, Clusterer, Grid, box_gap, exclusive_prefix, join};
+use super::{Cells, Clusterer, Grid, box_gap, join};
 
 /// The dense column table is used up to this many columns (16 MB of
 /// [`Column`]s), or two per point where that is more.
@@ -249,5 +249,15 @@ impl Grid for Dense<'_> {
             n += 1;
         });
         n
+    }
+}
+
+/// In place: counts become the start of each bucket.
+fn exclusive_prefix(v: &mut [u32]) {
+    let mut sum = 0;
+    for x in v {
+        let n = *x;
+        *x = sum;
+        sum += n;
     }
 }

@@ -298,16 +298,6 @@ impl Clusterer {
     }
 }
 
-/// In place: counts become the start of each bucket.
-fn exclusive_prefix(v: &mut [u32]) {
-    let mut sum = 0;
-    for x in v {
-        let n = *x;
-        *x = sum;
-        sum += n;
-    }
-}
-
 /// The union-find root of `x`, halving the path on the way.
 #[inline]
 fn find(parent: &mut [u32], mut x: u32) -> u32 {
@@ -384,6 +374,18 @@ fn box_gap(ba: &[f32; 6], bb: &[f32; 6]) -> f32 {
     gap
 }
 
+/// The squared distance between the farthest corners of two bounding
+/// boxes: every pair of their points is at most this far apart.
+#[inline(always)]
+fn box_span(ba: &[f32; 6], bb: &[f32; 6]) -> f32 {
+    let mut span = 0f32;
+    for d in 0..3 {
+        let w = fmax(bb[d + 3] - ba[d], ba[d + 3] - bb[d]);
+        span += w * w;
+    }
+    span
+}
+
 /// The larger of two finite values: one `maxss`, where `f32::max` also
 /// handles NaN (cells hold finite points only).
 #[inline(always)]
@@ -410,21 +412,14 @@ fn join(cells: &Cells, parent: &mut [u32], tol2: f32, a: usize, b: usize) {
     // Bounding boxes next: too far apart, or so close that every pair is
     // within the tolerance.
     let (ba, bb) = (&cells.bbox[a], &cells.bbox[b]);
-    let (mut gap, mut span) = (0f32, 0f32);
-    for d in 0..3 {
-        let g = fmax(fmax(bb[d] - ba[d + 3], ba[d] - bb[d + 3]), 0.0);
-        let w = fmax(bb[d + 3] - ba[d], ba[d + 3] - bb[d]);
-        gap += g * g;
-        span += w * w;
-    }
-    if gap > tol2 {
+    if box_gap(ba, bb) > tol2 {
         return;
     }
     let (ra, rb) = (find(parent, a as u32), find(parent, b as u32));
     if ra == rb {
         return;
     }
-    let near = span <= tol2 || {
+    let near = box_span(ba, bb) <= tol2 || {
         let pa = &cells.pts[cells.start[a] as usize..cells.start[a + 1] as usize];
         let pb = &cells.pts[cells.start[b] as usize..cells.start[b + 1] as usize];
         pa.iter().any(|p| {
