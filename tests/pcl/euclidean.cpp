@@ -30,45 +30,39 @@ int main(int argc, char** argv) {
   const long min_size = std::atol(argv[3]);
   const long max_size = std::atol(argv[4]);
   const int repeats = argc > 5 ? std::atoi(argv[5]) : 1;
-  std::vector<pcl::PointIndices> clusters;
-  std::vector<double> times;
-  for (int r = 0; r < repeats; ++r) {
-    clusters.clear();
-    auto t0 = std::chrono::steady_clock::now();
-    pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
+  using Tree = pcl::search::KdTree<pcl::PointXYZ>;
+  // The median time of `repeats` extractions over the tree `make_tree`
+  // returns (its build inside the clock); the last run's clusters in `out`.
+  auto median_ms = [&](auto make_tree, std::vector<pcl::PointIndices>& out) {
+    std::vector<double> times;
+    for (int r = 0; r < repeats; ++r) {
+      out.clear();
+      auto t0 = std::chrono::steady_clock::now();
+      Tree::Ptr tree = make_tree();
+      pcl::EuclideanClusterExtraction<pcl::PointXYZ> ec;
+      ec.setClusterTolerance(tol);
+      ec.setMinClusterSize(min_size);
+      ec.setMaxClusterSize(max_size);
+      ec.setSearchMethod(tree);
+      ec.setInputCloud(cloud);
+      ec.extract(out);
+      auto t1 = std::chrono::steady_clock::now();
+      times.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+    }
+    std::sort(times.begin(), times.end());
+    return times[times.size() / 2];
+  };
+  std::vector<pcl::PointIndices> clusters, again;
+  std::printf("ms %.3f\n", median_ms([&] {
+    Tree::Ptr tree(new Tree);
     tree->setInputCloud(cloud);
-    pcl::EuclideanClusterExtraction<pcl::PointXYZ> ec;
-    ec.setClusterTolerance(tol);
-    ec.setMinClusterSize(min_size);
-    ec.setMaxClusterSize(max_size);
-    ec.setSearchMethod(tree);
-    ec.setInputCloud(cloud);
-    ec.extract(clusters);
-    auto t1 = std::chrono::steady_clock::now();
-    times.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
-  }
-  std::sort(times.begin(), times.end());
-  std::printf("ms %.3f\n", times[times.size() / 2]);
+    return tree;
+  }, clusters));
   // The same extraction over a tree built outside the clock, without
   // sorting the radius searches' results.
-  pcl::search::KdTree<pcl::PointXYZ>::Ptr unsorted(new pcl::search::KdTree<pcl::PointXYZ>(false));
+  Tree::Ptr unsorted(new Tree(false));
   unsorted->setInputCloud(cloud);
-  std::vector<double> search_times;
-  for (int r = 0; r < repeats; ++r) {
-    std::vector<pcl::PointIndices> again;
-    auto t0 = std::chrono::steady_clock::now();
-    pcl::EuclideanClusterExtraction<pcl::PointXYZ> ec;
-    ec.setClusterTolerance(tol);
-    ec.setMinClusterSize(min_size);
-    ec.setMaxClusterSize(max_size);
-    ec.setSearchMethod(unsorted);
-    ec.setInputCloud(cloud);
-    ec.extract(again);
-    auto t1 = std::chrono::steady_clock::now();
-    search_times.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
-  }
-  std::sort(search_times.begin(), search_times.end());
-  std::printf("search_ms %.3f\n", search_times[search_times.size() / 2]);
+  std::printf("search_ms %.3f\n", median_ms([&] { return unsorted; }, again));
   for (auto& c : clusters) {
     std::sort(c.indices.begin(), c.indices.end());
     for (size_t i = 0; i < c.indices.size(); ++i) {
