@@ -199,7 +199,7 @@ impl Clusterer {
         // and so are the sort keys.
         let bits = |n: u64| 64 - n.saturating_sub(1).leading_zeros();
         let (zbits, key_bits) = (bits(zs), bits(columns) + bits(zs));
-        let dense = columns <= DENSE_COLUMNS.max(8 * pts.len() as u64)
+        let dense = columns <= DENSE_COLUMNS.max(2 * pts.len() as u64)
             && zs <= (1 << 16).max(pts.len() as u64)
             && key_bits <= 32;
         #[cfg(test)]
