@@ -26,15 +26,17 @@ const DIGIT_BITS: u32 = 11;
 const PASSES: usize = 3;
 
 /// The dense path's grid: cell index `floor((v - lo) · inv)` per axis,
-/// columns `(x + 2) · h + y + 2` of `columns`, heights below `zs`; a cell's
-/// sort key is `column << zbits | height`, `key_bits` (≤ 32) wide.
+/// columns `(x + 2) · h + y + 2` of `columns`; a cell's sort key is
+/// `column << zbits | height`, `key_bits` (≤ 32) wide; `masks` where the
+/// columns' height masks are built and used (at most [`MASK_HEIGHTS`]
+/// heights).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Layout {
     pub lo: [f32; 3],
     pub inv: f64,
     pub h: u32,
     pub columns: usize,
-    pub zs: usize,
+    pub masks: bool,
     pub zbits: u32,
     pub key_bits: u32,
 }
@@ -113,7 +115,7 @@ impl Clusterer {
         while c0 < col.len() {
             let c = col[c0];
             let c1 = c0 + col[c0..].iter().take_while(|&&x| x == c).count();
-            let heights = if g.zs <= MASK_HEIGHTS {
+            let heights = if g.masks {
                 self.cells.z[c0..c1].iter().fold(0, |m, &z| m | 1 << z)
             } else {
                 0

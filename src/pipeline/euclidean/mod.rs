@@ -205,12 +205,15 @@ impl Clusterer {
         #[cfg(test)]
         let dense = dense && self.force != Force::Sparse;
         if dense {
+            let masks = zs as usize <= MASK_HEIGHTS;
+            #[cfg(test)]
+            let masks = masks && self.force != Force::Windows;
             let layout = Layout {
                 lo,
                 inv,
                 h: h as u32,
                 columns: columns as usize,
-                zs: zs as usize,
+                masks,
                 zbits,
                 key_bits,
             };
@@ -220,9 +223,6 @@ impl Clusterer {
                 occupied: &self.occupied,
                 h: h as usize,
             };
-            let masks = zs as usize <= MASK_HEIGHTS;
-            #[cfg(test)]
-            let masks = masks && self.force != Force::Windows;
             if masks {
                 grid.unite_masks(&self.cells, &mut self.parent, &mut self.pairs, tol2);
             } else {

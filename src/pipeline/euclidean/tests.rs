@@ -34,18 +34,20 @@ fn brute(pts: &[[f32; 3]], cfg: &ClusterConfig) -> Vec<Vec<u32>> {
     out
 }
 
+/// `n` points uniformly in a box of `size` metres centred on the origin.
+fn centred(n: usize, size: [f32; 3], seed: u64) -> Vec<[f32; 3]> {
+    let mut pts = crate::sim::samples::uniform(n, size, seed);
+    for p in &mut pts {
+        for d in 0..3 {
+            p[d] -= size[d] / 2.0;
+        }
+    }
+    pts
+}
+
 #[test]
 fn equals_the_brute_force_reference_including_negative_coordinates() {
-    let mut rng = fastrand::Rng::with_seed(5);
-    let pts: Vec<[f32; 3]> = (0..3000)
-        .map(|_| {
-            [
-                rng.f32() * 20.0 - 10.0,
-                rng.f32() * 20.0 - 10.0,
-                rng.f32() * 2.0 - 1.0,
-            ]
-        })
-        .collect();
+    let pts = centred(3000, [20.0, 20.0, 2.0], 5);
     for tol in [0.2, 0.35, 0.8] {
         let cfg = ClusterConfig {
             tolerance_m: tol,
@@ -103,16 +105,7 @@ fn all_paths(pts: &[[f32; 3]], cfg: &ClusterConfig) -> [Vec<Vec<u32>>; 3] {
 
 #[test]
 fn every_path_equals_the_reference() {
-    let mut rng = fastrand::Rng::with_seed(9);
-    let pts: Vec<[f32; 3]> = (0..2000)
-        .map(|_| {
-            [
-                rng.f32() * 12.0 - 6.0,
-                rng.f32() * 12.0 - 6.0,
-                rng.f32() * 3.0 - 1.5,
-            ]
-        })
-        .collect();
+    let pts = centred(2000, [12.0, 12.0, 3.0], 9);
     let cfg = ClusterConfig {
         tolerance_m: 0.5,
         min_points: 1,
@@ -158,12 +151,9 @@ fn towers_at_the_height_masks_limit_and_beyond_stay_exact() {
     // these take both dense paths on their own, at and past the edge.
     let tol = 0.1f32;
     let cell = tol / 3f32.sqrt();
-    let mut rng = fastrand::Rng::with_seed(11);
     for levels in [50, 60, 61, 62, 63, 64, 75] {
         let high = cell * levels as f32 - 0.5 * cell;
-        let pts: Vec<[f32; 3]> = (0..1500)
-            .map(|_| [rng.f32() * 0.8, rng.f32() * 0.8, rng.f32() * high])
-            .collect();
+        let pts = crate::sim::samples::uniform(1500, [0.8, 0.8, high], levels);
         let cfg = ClusterConfig {
             tolerance_m: tol,
             min_points: 1,
