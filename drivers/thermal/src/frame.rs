@@ -233,9 +233,14 @@ pub fn parse_pgm16(b: &[u8]) -> Result<(u32, u32, Vec<u16>), String> {
     if max < 256 {
         return Err(format!("maxval {max}: an 8-bit PGM holds no centi-kelvin"));
     }
-    let n = w as usize * h as usize;
-    let raster = b
-        .get(i..i + 2 * n)
+    // The header's dimensions are the file's word: their product may
+    // overflow, which is as short a raster as any.
+    let end = (w as usize)
+        .checked_mul(h as usize)
+        .and_then(|n| n.checked_mul(2))
+        .and_then(|len| len.checked_add(i));
+    let raster = end
+        .and_then(|e| b.get(i..e))
         .ok_or_else(|| format!("raster shorter than {w}×{h}×2 bytes"))?;
     Ok((
         w,
@@ -272,6 +277,15 @@ mod tests {
             ThermalFrame::read(&dir.path().join("c.pgm")).is_err(),
             "short raster"
         );
+    }
+
+    #[test]
+    fn pgm_dimensions_whose_raster_size_overflows_are_an_error() {
+        let header = format!("P5\n{} {}\n65535\n", u32::MAX, u32::MAX);
+        let mut b = header.into_bytes();
+        b.extend_from_slice(&[0; 8]);
+        let err = parse_pgm16(&b).unwrap_err();
+        assert!(err.contains("raster shorter"), "{err}");
     }
 
     #[test]

@@ -301,7 +301,12 @@ impl Reassembler {
                     self.stats.bad_packets += 1;
                     return None;
                 };
-                let size = l.width as usize * l.height as usize * bytes_per_pixel(l.pixel_format);
+                // Dimensions come off the wire: a product that overflows is
+                // as oversize as one that does not fit the buffer.
+                let size = (l.width as usize)
+                    .checked_mul(l.height as usize)
+                    .and_then(|n| n.checked_mul(bytes_per_pixel(l.pixel_format)))
+                    .unwrap_or(usize::MAX);
                 if self.bufs[self.cur].active {
                     // A new frame while the previous one is open: it lost
                     // its trailer (or packets) and is delivered incomplete.
@@ -478,6 +483,19 @@ mod tests {
         assert_eq!(r.stats.incomplete_frames, 1);
         assert!(r.push(&[1, 2, 3]).is_none());
         assert_eq!(r.stats.bad_packets, 1);
+    }
+
+    #[test]
+    fn leaders_whose_size_overflows_are_counted_as_bad() {
+        let mut r = Reassembler::new(1364, 64 * 64 * 2);
+        let (mut pkts, _) = frame_packets(3, 64, 64);
+        // Width and height at the leader's body offsets 16 and 20, after
+        // the 8-byte header.
+        pkts[0][24..28].copy_from_slice(&u32::MAX.to_be_bytes());
+        pkts[0][28..32].copy_from_slice(&u32::MAX.to_be_bytes());
+        assert!(r.push(&pkts[0]).is_none());
+        assert_eq!(r.stats.bad_packets, 1);
+        assert!(r.current().is_none(), "no frame opened");
     }
 
     #[test]
