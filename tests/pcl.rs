@@ -2,8 +2,10 @@
 //! same clusters with the same members as PCL's EuclideanClusterExtraction
 //! on the same clouds (a simulated VLP-16 rotation, random blobs). The PCL
 //! side is tests/pcl/euclidean.cpp, built here with g++ where libpcl-dev is
-//! installed (.ci/run installs it and sets HAZARDD_REQUIRE_PCL=1, so that a
-//! missing PCL fails CI instead of skipping).
+//! installed, twice: against the installed libraries, and from PCL's
+//! headers alone, its fastest build here (see `Harness`). .ci/run installs
+//! PCL and sets HAZARDD_REQUIRE_PCL=1, so that a missing PCL fails CI
+//! instead of skipping.
 
 #[path = "support/output.rs"]
 mod output;
@@ -16,16 +18,26 @@ use hazardd::pipeline::hotspot::{ClusterConfig, Clusterer};
 use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 
+/// The PCL harness, in two builds.
+struct Harness {
+    /// Linked against the installed PCL libraries (Debian's build, whose
+    /// FLANN opens an OpenMP parallel region in every radius search).
+    shipped: PathBuf,
+    /// With PCL_NO_PRECOMPILE: PCL's and FLANN's templates compiled here
+    /// at -O2 without OpenMP, the fastest PCL this machine can run.
+    headers: PathBuf,
+}
+
 /// The PCL harness, built once for all tests of this binary (they run
 /// concurrently: one must not run it while another is still writing it);
 /// `None` (with a visible message) where PCL is not installed, unless
 /// HAZARDD_REQUIRE_PCL is set.
-fn pcl_harness() -> Option<PathBuf> {
-    static HARNESS: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
-    HARNESS.get_or_init(build_pcl_harness).clone()
+fn pcl_harness() -> Option<&'static Harness> {
+    static HARNESS: std::sync::OnceLock<Option<Harness>> = std::sync::OnceLock::new();
+    HARNESS.get_or_init(build_pcl_harness).as_ref()
 }
 
-fn build_pcl_harness() -> Option<PathBuf> {
+fn build_pcl_harness() -> Option<Harness> {
     let pkgs = Command::new("pkg-config").arg("--list-all").output().ok();
     let listed = pkgs
         .map(|o| String::from_utf8_lossy(&o.stdout).to_string())
@@ -43,40 +55,45 @@ fn build_pcl_harness() -> Option<PathBuf> {
         return None;
     };
     let version = seg.trim_start_matches("pcl_segmentation");
-    let bin = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pcl_euclidean");
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pcl/euclidean.cpp");
-    let fresh = |b: &Path| {
-        let (Ok(b), Ok(s)) = (b.metadata(), src.metadata()) else {
-            return false;
+    let flags = Command::new("pkg-config")
+        .args(["--cflags", "--libs"])
+        .args(
+            [
+                "pcl_segmentation",
+                "pcl_io",
+                "pcl_search",
+                "pcl_kdtree",
+                "pcl_common",
+            ]
+            .map(|p| format!("{p}{version}")),
+        )
+        .output()
+        .expect("pkg-config");
+    assert!(
+        flags.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flags.stderr)
+    );
+    let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+    let build = |name: &str, defines: &[&str]| -> PathBuf {
+        let bin = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pcl/euclidean.cpp");
+        let fresh = |b: &Path| {
+            let (Ok(b), Ok(s)) = (b.metadata(), src.metadata()) else {
+                return false;
+            };
+            matches!((b.modified(), s.modified()), (Ok(b), Ok(s)) if b >= s)
         };
-        matches!((b.modified(), s.modified()), (Ok(b), Ok(s)) if b >= s)
-    };
-    if !fresh(&bin) {
-        let flags = Command::new("pkg-config")
-            .args(["--cflags", "--libs"])
-            .args(
-                [
-                    "pcl_segmentation",
-                    "pcl_io",
-                    "pcl_search",
-                    "pcl_kdtree",
-                    "pcl_common",
-                ]
-                .map(|p| format!("{p}{version}")),
-            )
-            .output()
-            .expect("pkg-config");
-        assert!(
-            flags.status.success(),
-            "{}",
-            String::from_utf8_lossy(&flags.stderr)
-        );
-        let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+        if fresh(&bin) {
+            return bin;
+        }
         // Built beside and renamed into place, so that another test
         // process never sees a half-written binary.
         let tmp = bin.with_extension(format!("tmp{}", std::process::id()));
         let out = Command::new("g++")
-            .args(["-O2", "-std=c++17", "-o"])
+            .args(["-O2", "-std=c++17"])
+            .args(defines)
+            .arg("-o")
             .arg(&tmp)
             .arg(&src)
             .args(flags.split_whitespace())
@@ -84,12 +101,16 @@ fn build_pcl_harness() -> Option<PathBuf> {
             .expect("g++");
         assert!(
             out.status.success(),
-            "building the PCL harness: {}",
+            "building the PCL harness {name}: {}",
             String::from_utf8_lossy(&out.stderr)
         );
         std::fs::rename(&tmp, &bin).expect("moving the PCL harness into place");
-    }
-    Some(bin)
+        bin
+    };
+    Some(Harness {
+        shipped: build("pcl_euclidean", &[]),
+        headers: build("pcl_euclidean_headers", &["-DPCL_NO_PRECOMPILE"]),
+    })
 }
 
 /// Writes x y z (and a constant temperature) as a binary PCD.
@@ -202,7 +223,7 @@ fn blobs() -> Vec<[f32; 3]> {
 
 #[test]
 fn same_clusters_with_the_same_members_as_pcl() {
-    let Some(bin) = pcl_harness() else {
+    let Some(pcl) = pcl_harness() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -229,7 +250,7 @@ fn same_clusters_with_the_same_members_as_pcl() {
         assert!(pts.len() > 1000, "{name}: {}", pts.len());
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
-        let (theirs, [ms, _]) = pcl_clusters(&bin, &pcd, &cfg, 5);
+        let (theirs, [ms, _]) = pcl_clusters(&pcl.shipped, &pcd, &cfg, 5);
         eprintln!(
             "{name}: {} points, {} clusters; PCL {ms:.2} ms",
             pts.len(),
@@ -292,14 +313,14 @@ fn same_clusters_with_the_same_members_as_pcl() {
 }
 
 /// The clouds `cargo bench --bench pipeline -- euclidean` times, clustered
-/// as PCL clusters them; prints PCL's times on each (the median of
-/// HAZARDD_PCL_REPEATS runs, default 1: with the kd-tree build, and over a
-/// prebuilt unsorted kd-tree) beside ours, the figures the README
+/// as both PCL builds cluster them; prints PCL's times on each (the median
+/// of HAZARDD_PCL_REPEATS runs, default 1: with the kd-tree build, and over
+/// a prebuilt unsorted kd-tree) beside ours, the figures the README
 /// compares (`HAZARDD_PCL_REPEATS=5 cargo test --release --test pcl --
 /// --nocapture benchmark`).
 #[test]
 fn benchmark_clouds_are_clustered_as_pcl_clusters_them() {
-    let Some(bin) = pcl_harness() else {
+    let Some(pcl) = pcl_harness() else {
         return;
     };
     let repeats: usize = std::env::var("HAZARDD_PCL_REPEATS")
@@ -316,17 +337,22 @@ fn benchmark_clouds_are_clustered_as_pcl_clusters_them() {
     for (name, pts) in samples::clustering_benchmark_clouds(&s) {
         let pcd = dir.path().join(format!("{name}.pcd"));
         write_pcd(&pcd, &pts, 100.0);
-        let (theirs, [pcl_ms, search_ms]) = pcl_clusters(&bin, &pcd, &cfg, repeats);
         let start = std::time::Instant::now();
         let got = ours(&pts, &cfg);
         let ours_ms = start.elapsed().as_secs_f64() * 1e3;
-        eprintln!(
-            "{name}: {} points, {} clusters; PCL {pcl_ms:.1} ms ({search_ms:.1} ms over a \
-             prebuilt unsorted kd-tree), ours {ours_ms:.1} ms (this build)",
-            pts.len(),
-            theirs.len()
-        );
-        assert_eq!(got.len(), theirs.len(), "{name}: cluster counts");
-        assert!(got == theirs, "{name}: members differ from PCL's");
+        for (build, bin) in [
+            ("installed PCL", &pcl.shipped),
+            ("PCL from its headers", &pcl.headers),
+        ] {
+            let (theirs, [pcl_ms, search_ms]) = pcl_clusters(bin, &pcd, &cfg, repeats);
+            eprintln!(
+                "{name}: {} points, {} clusters; {build} {pcl_ms:.1} ms ({search_ms:.1} ms \
+                 over a prebuilt unsorted kd-tree), ours {ours_ms:.1} ms (this build)",
+                pts.len(),
+                theirs.len()
+            );
+            assert_eq!(got.len(), theirs.len(), "{name}: cluster counts ({build})");
+            assert!(got == theirs, "{name}: members differ from {build}'s");
+        }
     }
 }
