@@ -193,9 +193,16 @@ impl Dense<'_> {
             // so that the window of height z starts at bit z.
             let mut fw = [(0u32, 0u64); 12];
             let mut k = 0;
+            // A forward column none of whose cells is within two heights
+            // of one here gives no candidate: it is skipped as a whole
+            // (a quarter of the rotation's column pairs, most of a sparse
+            // cloud's), instead of writing a window's slots per cell.
+            let h2 = here.heights << 2;
+            let reach = h2 | h2 << 1 | h2 << 2 | h2 >> 1 | h2 >> 2;
             self.each_forward(col, |c| {
-                fw[k] = (c.first, c.heights << 2);
-                k += 1;
+                let m2 = c.heights << 2;
+                fw[k] = (c.first, m2);
+                k += usize::from(m2 & reach != 0);
             });
             // A slot is written for every window position; only those with
             // a cell advance `len`.
