@@ -444,7 +444,7 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
 }
 
 #[tokio::test]
-async fn hazardctl_watch_history_and_health_show_monitor_hazards() {
+async fn hazardctl_watch_history_active_and_health_show_monitor_hazards() {
     let dir = tempfile::tempdir().unwrap();
     let fx = Fixtures::new(dir.path());
     let d = Daemon::start(dir.path(), &fx.config(""));
@@ -485,6 +485,33 @@ async fn hazardctl_watch_history_and_health_show_monitor_hazards() {
     assert!(kinds.contains(&"wifi_dead_spot".to_string()), "{hist}");
     let health = run(&["health"]);
     assert!(health.contains("monitor.wifi"), "{health}");
+    // `active`: the list now, as a table or as the hazards' JSON lines.
+    let list = run(&["active"]);
+    assert!(list.contains("wifi_dead_spot"), "{list}");
+    assert!(list.contains("cpu_overheat"), "{list}");
+    let active_kinds = |text: &str| -> Vec<String> {
+        let mut kinds: Vec<String> = text
+            .lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                assert_ne!(v["hazard"]["state"], "cleared", "{l}");
+                v["hazard"]["kind"].as_str().unwrap().to_string()
+            })
+            .collect();
+        kinds.sort();
+        kinds
+    };
+    assert_eq!(
+        active_kinds(&run(&["--json", "active"])),
+        ["cpu_overheat", "wifi_dead_spot"]
+    );
+    // A cleared hazard leaves the list, though the log still holds it.
+    fx.set_wifi_dbm(-50.0);
+    wait_hazard(&mut c, "wifi_dead_spot", "cleared", T).await;
+    assert_eq!(active_kinds(&run(&["--json", "active"])), ["cpu_overheat"]);
+    let list = run(&["active"]);
+    assert!(!list.contains("wifi_dead_spot"), "{list}");
+    assert!(list.contains("cpu_overheat"), "{list}");
 }
 
 #[tokio::test]

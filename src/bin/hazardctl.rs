@@ -45,6 +45,8 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         since: u64,
     },
+    /// Print the active hazards (the watch table, once), then exit.
+    Active,
     /// Print the current health report, then exit.
     Health,
 }
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
             Command::History { since } => {
                 history(&cli.addr, cli.token.as_deref(), cli.json, since).await
             }
+            Command::Active => active(&cli.addr, cli.token.as_deref(), cli.json).await,
             Command::Health => health(&cli.addr, cli.token.as_deref(), cli.json).await,
         }
     });
@@ -112,6 +115,35 @@ async fn history(addr: &str, token: Option<&str>, json: bool, since: u64) -> any
         }
     }
     anyhow::bail!("server closed the connection before the history ended")
+}
+
+/// A subscription without `since_seq` replays exactly the active hazards,
+/// then says `subscribed`: that is the list, as the watch screen would
+/// show it on connecting.
+async fn active(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
+    let mut c = FeedClient::connect(addr, token).await?;
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Hazards],
+        since_seq: None,
+    })
+    .await?;
+    let mut screen = Screen::default();
+    let mut out = std::io::stdout().lock();
+    while let Some((raw, msg)) = c.next().await? {
+        match &msg {
+            ServerMsg::Hazard { .. } if json => writeln!(out, "{raw}")?,
+            ServerMsg::Subscribed { .. } => {
+                if !json {
+                    write!(out, "{}", screen.hazard_table())?;
+                }
+                return Ok(());
+            }
+            ServerMsg::Error { code, message } => anyhow::bail!("server error {code}: {message}"),
+            _ => {}
+        }
+        screen.apply(&msg);
+    }
+    anyhow::bail!("server closed the connection before the list ended")
 }
 
 async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
@@ -212,16 +244,9 @@ impl Screen {
         }
     }
 
-    fn render(&self) -> String {
-        let mut s = String::from("\x1b[H\x1b[2J");
-        s += &format!(
-            "hazardctl watch — {} — seq {}\n\n",
-            self.connection,
-            self.last_seq
-                .map(|s| s.to_string())
-                .unwrap_or_else(|| "-".into())
-        );
-        s += &format!(
+    /// The active hazards, most severe first.
+    fn hazard_table(&self) -> String {
+        let mut s = format!(
             "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
             "KIND", "LEVEL", "POSITION", "VALUE", "AGE", "ID"
         );
@@ -241,6 +266,19 @@ impl Screen {
         if hs.is_empty() {
             s += "(no active hazards)\n";
         }
+        s
+    }
+
+    fn render(&self) -> String {
+        let mut s = String::from("\x1b[H\x1b[2J");
+        s += &format!(
+            "hazardctl watch — {} — seq {}\n\n",
+            self.connection,
+            self.last_seq
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "-".into())
+        );
+        s += &self.hazard_table();
         if let Some((status, comps)) = &self.health {
             s += &format!("\nhealth: {status}\n{}", health_table(comps));
         }
