@@ -69,12 +69,7 @@ fn build_pcl_harness() -> Option<Harness> {
         )
         .output()
         .expect("pkg-config");
-    assert!(
-        flags.status.success(),
-        "{}",
-        String::from_utf8_lossy(&flags.stderr)
-    );
-    let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+    let flags = output::stdout(&flags).to_string();
     let build = |name: &str, defines: &[&str]| -> PathBuf {
         let bin = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
         let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pcl/euclidean.cpp");
@@ -99,11 +94,7 @@ fn build_pcl_harness() -> Option<Harness> {
             .args(flags.split_whitespace())
             .output()
             .expect("g++");
-        assert!(
-            out.status.success(),
-            "building the PCL harness {name}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        output::stdout(&out);
         std::fs::rename(&tmp, &bin).expect("moving the PCL harness into place");
         bin
     };
@@ -150,13 +141,7 @@ fn pcl_clusters(
         .arg(repeats.to_string())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    let mut lines = text.lines();
+    let mut lines = output::stdout(&out).lines();
     let mut time = |label: &str| -> f64 {
         let line = lines.next().unwrap_or_default();
         let value = line.strip_prefix(label).and_then(|v| v.strip_prefix(' '));

@@ -84,13 +84,24 @@ fn main() -> ExitCode {
     }
 }
 
-async fn history(addr: &str, token: Option<&str>, json: bool, since: u64) -> anyhow::Result<()> {
+/// Connects (authenticating when given a token) and subscribes.
+async fn subscribe(
+    addr: &str,
+    token: Option<&str>,
+    topics: &[Topic],
+    since_seq: Option<u64>,
+) -> anyhow::Result<FeedClient> {
     let mut c = FeedClient::connect(addr, token).await?;
     c.send(&ClientMsg::Subscribe {
-        topics: vec![Topic::Hazards],
-        since_seq: Some(since),
+        topics: topics.to_vec(),
+        since_seq,
     })
     .await?;
+    Ok(c)
+}
+
+async fn history(addr: &str, token: Option<&str>, json: bool, since: u64) -> anyhow::Result<()> {
+    let mut c = subscribe(addr, token, &[Topic::Hazards], Some(since)).await?;
     let mut out = std::io::stdout().lock();
     while let Some((raw, msg)) = c.next().await? {
         match msg {
@@ -121,12 +132,7 @@ async fn history(addr: &str, token: Option<&str>, json: bool, since: u64) -> any
 /// then says `subscribed`: that is the list, as the watch screen would
 /// show it on connecting.
 async fn active(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
-    let mut c = FeedClient::connect(addr, token).await?;
-    c.send(&ClientMsg::Subscribe {
-        topics: vec![Topic::Hazards],
-        since_seq: None,
-    })
-    .await?;
+    let mut c = subscribe(addr, token, &[Topic::Hazards], None).await?;
     let mut screen = Screen::default();
     let mut out = std::io::stdout().lock();
     while let Some((raw, msg)) = c.next().await? {
@@ -147,12 +153,7 @@ async fn active(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
 }
 
 async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
-    let mut c = FeedClient::connect(addr, token).await?;
-    c.send(&ClientMsg::Subscribe {
-        topics: vec![Topic::Health],
-        since_seq: None,
-    })
-    .await?;
+    let mut c = subscribe(addr, token, &[Topic::Health], None).await?;
     while let Some((raw, msg)) = c.next().await? {
         if let ServerMsg::Health {
             status,
@@ -330,13 +331,9 @@ async fn watch_session(
     json: bool,
     screen: &mut Screen,
 ) -> anyhow::Result<()> {
-    let mut c = FeedClient::connect(addr, token).await?;
     // After a reconnect, resume from the last seq seen: nothing is lost.
-    c.send(&ClientMsg::Subscribe {
-        topics: vec![Topic::Hazards, Topic::Health],
-        since_seq: screen.last_seq,
-    })
-    .await?;
+    let topics = [Topic::Hazards, Topic::Health];
+    let mut c = subscribe(addr, token, &topics, screen.last_seq).await?;
     screen.connection = format!("connected to {addr}");
     let mut ping = tokio::time::interval(Duration::from_secs(10));
     let mut redraw = tokio::time::interval(Duration::from_millis(250));
