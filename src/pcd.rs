@@ -98,7 +98,12 @@ impl PointCloud {
             };
             match key.as_str() {
                 "FIELDS" => fields = rest.iter().map(|s| s.to_string()).collect(),
-                "SIZE" => sizes = nums("SIZE")?.into_iter().map(|s| s as u8).collect(),
+                "SIZE" => {
+                    sizes = nums("SIZE")?
+                        .into_iter()
+                        .map(|s| u8::try_from(s).unwrap_or(0))
+                        .collect()
+                }
                 "TYPE" => {
                     types = rest
                         .iter()
@@ -118,7 +123,12 @@ impl PointCloud {
                 _ => {}
             }
         };
-        let n = points.unwrap_or(width * height);
+        let n = match points {
+            Some(n) => n,
+            None => width.checked_mul(height).ok_or_else(|| {
+                PcdError::Header(format!("WIDTH {width} × HEIGHT {height} overflows"))
+            })?,
+        };
         if fields.is_empty() || sizes.len() != fields.len() || types.len() != fields.len() {
             return Err(PcdError::Header(
                 "FIELDS, SIZE and TYPE differ in length".into(),
@@ -140,7 +150,10 @@ impl PointCloud {
                 _ => Err(PcdError::Header(format!("unsupported TYPE {t} SIZE {s}"))),
             })
             .collect::<Result<_, _>>()?;
-        let mut columns: Vec<Vec<f64>> = vec![Vec::with_capacity(n); fields.len()];
+        // A point takes at least a byte of the file: the header's count
+        // alone must not size an allocation (POINTS 10^15 would abort).
+        let room = n.min(bytes.len() - pos);
+        let mut columns: Vec<Vec<f64>> = vec![Vec::with_capacity(room); fields.len()];
         match data_kind.as_str() {
             "ascii" => {
                 let text = std::str::from_utf8(&bytes[pos..])
@@ -175,7 +188,7 @@ impl PointCloud {
             "binary" => {
                 let stride: usize = ftypes.iter().map(|t| t.size()).sum();
                 let data = &bytes[pos..];
-                if data.len() < stride * n {
+                if stride.checked_mul(n).is_none_or(|need| data.len() < need) {
                     return Err(PcdError::Data(format!(
                         "{} bytes for {n} points of {stride} bytes",
                         data.len()
@@ -249,6 +262,7 @@ impl PcdWriter<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn ascii_and_binary_round_trip() {
@@ -272,5 +286,95 @@ mod tests {
         assert_eq!(PointCloud::parse(&out).unwrap(), c);
         assert!(PointCloud::parse(&out[..out.len() - 1]).is_err());
         assert!(PointCloud::parse(b"garbage").is_err());
+    }
+
+    /// Headers whose counts are absurd are errors, not an allocation that
+    /// aborts the process or an overflow that panics.
+    #[test]
+    fn absurd_header_counts_are_errors() {
+        for (header, data) in [
+            ("POINTS 1000000000000000\nDATA ascii", &b"1\n"[..]),
+            ("POINTS 1000000000000000\nDATA binary", b"1234"),
+            ("POINTS 4611686018427387904\nDATA binary", b"1234"),
+            (
+                "WIDTH 100000000000\nHEIGHT 1000000000000\nDATA binary",
+                b"1234",
+            ),
+            ("POINTS 18446744073709551615\nDATA binary", b"1234"),
+        ] {
+            let mut file = format!("FIELDS x\nSIZE 4\nTYPE F\n{header}\n").into_bytes();
+            file.extend_from_slice(data);
+            assert!(PointCloud::parse(&file).is_err(), "{header}");
+        }
+        // SIZE 260 is not SIZE 4 (it once wrapped to it).
+        let file = b"FIELDS x\nSIZE 260\nTYPE F\nPOINTS 1\nDATA binary\n1234";
+        assert!(PointCloud::parse(file).is_err());
+    }
+
+    /// A count as a header might give it: small, at a boundary, or huge.
+    fn count() -> impl Strategy<Value = String> {
+        prop_oneof![
+            6 => (0u64..8).prop_map(|v| v.to_string()),
+            2 => prop::sample::select(vec![
+                "4294967296",
+                "4611686018427387904",
+                "18446744073709551615",
+                "-1",
+                "x",
+            ])
+            .prop_map(str::to_string),
+            2 => any::<u64>().prop_map(|v| v.to_string()),
+        ]
+    }
+
+    proptest! {
+        /// Headers with PCD's keys, fields of any type and size, any
+        /// counts (or none), then data as text or as bytes: an error or a
+        /// cloud with a value per point in every field, never a panic or
+        /// an abort.
+        #[test]
+        fn arbitrary_headers_and_data_never_panic(
+            fields in prop::collection::vec(
+                prop_oneof![
+                    9 => (prop::sample::select(vec!["F", "I", "U"]),
+                          prop::sample::select(vec!["1", "2", "4", "8"])),
+                    1 => (prop::sample::select(vec!["F", "X"]),
+                          prop::sample::select(vec!["3", "260", "0"])),
+                ],
+                1..4,
+            ),
+            drop_type in prop::bool::weighted(0.1),
+            counts in prop::collection::vec(prop::option::of(count()), 3),
+            kind in prop::sample::select(vec!["ascii", "binary", "binary_compressed", ""]),
+            text in "([0-9.eE+-]{1,6}[ \n]){0,40}",
+            bytes in prop::collection::vec(any::<u8>(), 0..300),
+        ) {
+            let names: Vec<String> = (0..fields.len()).map(|i| format!("f{i}")).collect();
+            let mut file = format!("# .PCD v0.7\nVERSION 0.7\nFIELDS {}\n", names.join(" "));
+            let sizes: Vec<&str> = fields.iter().map(|f| f.1).collect();
+            file += &format!("SIZE {}\n", sizes.join(" "));
+            if !drop_type {
+                let types: Vec<&str> = fields.iter().map(|f| f.0).collect();
+                file += &format!("TYPE {}\n", types.join(" "));
+            }
+            for (key, value) in ["WIDTH", "HEIGHT", "POINTS"].iter().zip(&counts) {
+                if let Some(v) = value {
+                    file += &format!("{key} {v}\n");
+                }
+            }
+            file += &format!("DATA {kind}\n");
+            let mut data = file.into_bytes();
+            if kind == "ascii" {
+                data.extend_from_slice(text.as_bytes());
+            } else {
+                data.extend_from_slice(&bytes);
+            }
+            if let Ok(cloud) = PointCloud::parse(&data) {
+                let n = cloud.len();
+                for f in &cloud.fields {
+                    prop_assert_eq!(cloud.field(f).map(<[f64]>::len), Some(n));
+                }
+            }
+        }
     }
 }
