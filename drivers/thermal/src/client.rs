@@ -41,7 +41,16 @@ pub enum GigeError {
     /// The XML URL is not a `Local:` one.
     #[error("unsupported GenICam XML location `{0}`")]
     XmlUrl(String),
+    /// A memory read longer than any camera's XML or register: the length
+    /// came from the camera (its XML URL or description) and is not
+    /// trusted to size an allocation.
+    #[error("camera memory read of {0} bytes at once (at most {MAX_READ_MEM})")]
+    TooLong(usize),
 }
+
+/// The longest READMEM sequence [`GvcpClient::read_mem`] makes: far above
+/// any GenICam XML (a FLIR A655sc's zipped XML is tens of kilobytes).
+pub const MAX_READ_MEM: usize = 16 << 20;
 
 /// GVCP over one UDP socket: one request in flight at a time.
 pub struct GvcpClient {
@@ -159,8 +168,12 @@ impl GvcpClient {
         self.transact(id).await.map(|_| ())
     }
 
-    /// READMEM of any length, in ≤ 512-byte aligned chunks.
+    /// READMEM of up to [`MAX_READ_MEM`] bytes, in ≤ 512-byte aligned
+    /// chunks.
     pub async fn read_mem(&mut self, addr: u32, len: usize) -> Result<Vec<u8>, GigeError> {
+        if len > MAX_READ_MEM {
+            return Err(GigeError::TooLong(len));
+        }
         let mut out = Vec::with_capacity(len);
         let mut a = addr;
         while out.len() < len {
@@ -593,5 +606,22 @@ mod tests {
             matches!(r, Err(GigeError::Timeout(_))),
             "nobody answers any more: {r:?}"
         );
+    }
+
+    /// A length the camera gave (its XML URL says 4 GB) is refused before
+    /// anything is allocated or asked for; the camera sees no request.
+    #[tokio::test]
+    async fn a_camera_given_length_over_the_limit_is_refused() {
+        let dev = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let mut c = GvcpClient::connect(dev.local_addr().unwrap())
+            .await
+            .unwrap();
+        let r = c.read_mem(0x1_0000, u32::MAX as usize).await;
+        assert!(
+            matches!(r, Err(GigeError::TooLong(n)) if n == u32::MAX as usize),
+            "{r:?}"
+        );
+        let mut b = [0u8; 16];
+        assert!(dev.try_recv_from(&mut b).is_err(), "a request was sent");
     }
 }

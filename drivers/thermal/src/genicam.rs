@@ -54,6 +54,9 @@ pub enum GenApiError {
     },
 }
 
+/// The longest register [`GenApi`] accepts from a camera's XML.
+pub const MAX_REGISTER_LEN: u32 = 64 << 10;
+
 /// How to reach a value in device memory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RegAccess {
@@ -289,7 +292,15 @@ impl GenApi {
             .get("Endianess")
             .is_none_or(|e| e != "LittleEndian");
         let signed = n.fields.get("Sign").is_some_and(|s| s == "Signed");
-        let len = int("Length")? as u32;
+        // A length from the camera's XML sizes reads and writes: numbers
+        // (at most 8 bytes) and strings (a few hundred) are far below 64 KB.
+        let len = u32::try_from(int("Length")?)
+            .ok()
+            .filter(|l| (1..=MAX_REGISTER_LEN).contains(l))
+            .ok_or_else(|| GenApiError::Malformed {
+                name: name.into(),
+                what: format!("<Length> is not within 1..={MAX_REGISTER_LEN}"),
+            })?;
         let mut r = RegAccess {
             addr: int("Address")? as u64,
             len,
@@ -440,18 +451,30 @@ impl GenApi {
     }
 }
 
-/// Extracts the first `.xml` of a zip archive (FLIR cameras zip theirs).
+/// The largest unzipped GenICam XML accepted: real ones are a few MB at
+/// most, and a camera's archive must not unpack into all of memory.
+pub const MAX_XML_LEN: u64 = 64 << 20;
+
+/// Extracts the first `.xml` of a zip archive (FLIR cameras zip theirs),
+/// up to [`MAX_XML_LEN`] bytes.
 pub fn unzip_xml(bytes: &[u8]) -> Result<String, GenApiError> {
-    let mut z = zip::ZipArchive::new(std::io::Cursor::new(bytes))
-        .map_err(|e| GenApiError::Xml(format!("zip: {e}")))?;
+    unzip_xml_within(bytes, MAX_XML_LEN)
+}
+
+fn unzip_xml_within(bytes: &[u8], limit: u64) -> Result<String, GenApiError> {
+    let zip_err = |e: &dyn std::fmt::Display| GenApiError::Xml(format!("zip: {e}"));
+    let mut z = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| zip_err(&e))?;
     for i in 0..z.len() {
-        let mut f = z
-            .by_index(i)
-            .map_err(|e| GenApiError::Xml(format!("zip: {e}")))?;
+        let f = z.by_index(i).map_err(|e| zip_err(&e))?;
         if f.name().to_ascii_lowercase().ends_with(".xml") {
             let mut s = String::new();
-            std::io::Read::read_to_string(&mut f, &mut s)
-                .map_err(|e| GenApiError::Xml(format!("zip: {e}")))?;
+            std::io::Read::read_to_string(&mut std::io::Read::take(f, limit + 1), &mut s)
+                .map_err(|e| zip_err(&e))?;
+            if s.len() as u64 > limit {
+                return Err(GenApiError::Xml(format!(
+                    "zip: the XML unpacks to more than {limit} bytes"
+                )));
+            }
             return Ok(s);
         }
     }
@@ -534,5 +557,34 @@ mod tests {
         let xml = unzip_xml(buf.get_ref()).unwrap();
         assert!(GenApi::parse(&xml).unwrap().has("IRFormat"));
         assert!(unzip_xml(b"not a zip").is_err());
+        // An archive that unpacks past the limit is refused, not read whole.
+        let limit = XML.len() as u64;
+        assert!(unzip_xml_within(buf.get_ref(), limit).is_ok());
+        assert!(matches!(
+            unzip_xml_within(buf.get_ref(), limit - 1),
+            Err(GenApiError::Xml(m)) if m.contains("more than")
+        ));
+    }
+
+    /// A register length from the XML sizes reads and writes: zero,
+    /// negative, or past [`MAX_REGISTER_LEN`] is a malformed description.
+    #[test]
+    fn register_lengths_out_of_range_are_malformed() {
+        for len in ["0", "-4", "0x10001", "0x100000000", "4294967300"] {
+            let xml = XML.replace(
+                "<Address>0x100</Address><Length>4</Length>",
+                &format!("<Address>0x100</Address><Length>{len}</Length>"),
+            );
+            let r = GenApi::parse(&xml).and_then(|g| g.feature("Width"));
+            assert!(
+                matches!(&r, Err(GenApiError::Malformed { what, .. }) if what.contains("Length")),
+                "{len}: {r:?}"
+            );
+        }
+        let xml = XML.replace(
+            "<Length>4</Length><Endianess>BigEndian</Endianess><pPort>",
+            "<Length>65536</Length><Endianess>BigEndian</Endianess><pPort>",
+        );
+        assert!(GenApi::parse(&xml).unwrap().feature("Width").is_ok());
     }
 }
