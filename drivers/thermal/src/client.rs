@@ -20,9 +20,9 @@ use crate::gvsp::{Completed, Reassembler, StreamStats};
 /// Errors of the GigE Vision client.
 #[derive(Debug, thiserror::Error)]
 pub enum GigeError {
-    /// Socket error.
+    /// Socket error (in the message, not a source: printed once).
     #[error("GVCP socket: {0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
     /// No answer after all retries.
     #[error("camera {0} did not answer")]
     Timeout(SocketAddr),
@@ -46,6 +46,12 @@ pub enum GigeError {
     /// trusted to size an allocation.
     #[error("camera memory read of {0} bytes at once (at most {MAX_READ_MEM})")]
     TooLong(usize),
+}
+
+impl From<std::io::Error> for GigeError {
+    fn from(e: std::io::Error) -> GigeError {
+        GigeError::Io(e)
+    }
 }
 
 /// The longest READMEM sequence [`GvcpClient::read_mem`] makes: far above

@@ -53,12 +53,12 @@ pub struct ThermalFrame {
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
     /// I/O.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// File.
         path: String,
-        /// Error.
-        source: std::io::Error,
+        /// Error (in the message, not a source: printed once).
+        error: std::io::Error,
     },
     /// Not a 16-bit PGM / PNG.
     #[error("{path}: {what}")]
@@ -133,14 +133,24 @@ impl ThermalFrame {
     /// grey PNG holding centi-kelvin.
     pub fn read(path: &Path) -> Result<ThermalFrame, FrameError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| FrameError::Io {
+        let bytes = std::fs::read(path).map_err(|error| FrameError::Io {
             path: p.clone(),
-            source,
+            error,
         })?;
         if bytes.starts_with(b"P5") {
             let (w, h, ck) =
                 parse_pgm16(&bytes).map_err(|what| FrameError::Format { path: p, what })?;
             return Ok(ThermalFrame::from_centikelvin(w, h, &ck));
+        }
+        if !bytes.starts_with(b"\x89PNG") {
+            let what = match bytes.get(..2) {
+                Some([b'P', d]) if d.is_ascii_digit() => format!(
+                    "netpbm P{} is not read: 16-bit binary PGM (P5) or 16-bit grey PNG only",
+                    *d as char
+                ),
+                _ => "neither a 16-bit PGM (P5) nor a 16-bit grey PNG".to_string(),
+            };
+            return Err(FrameError::Format { path: p, what });
         }
         let img =
             image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| {
@@ -171,9 +181,9 @@ impl ThermalFrame {
         for v in self.centikelvin() {
             out.extend_from_slice(&v.to_be_bytes());
         }
-        std::fs::write(path, out).map_err(|source| FrameError::Io {
+        std::fs::write(path, out).map_err(|error| FrameError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })
     }
 
@@ -277,6 +287,26 @@ mod tests {
             ThermalFrame::read(&dir.path().join("c.pgm")).is_err(),
             "short raster"
         );
+        // Other files say what they are not, rather than PNG's complaint.
+        for (name, bytes, says) in [
+            (
+                "d.pgm",
+                &b"P2\n4 3\n65535\n1 2 3"[..],
+                "netpbm P2 is not read",
+            ),
+            (
+                "e.jpg",
+                b"\xff\xd8\xff\xe0",
+                "neither a 16-bit PGM (P5) nor",
+            ),
+            ("f", b"", "neither"),
+        ] {
+            std::fs::write(dir.path().join(name), bytes).unwrap();
+            let err = ThermalFrame::read(&dir.path().join(name))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(says), "{name}: {err}");
+        }
     }
 
     #[test]

@@ -22,21 +22,34 @@ use pcap_file::{DataLink, TsResolution};
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
     /// Opening or reading the file.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The pcap structure is broken.
-    #[error("{path}: {source}")]
+    #[error("{path}: {}", with_causes(error))]
     Pcap {
         /// The file.
         path: PathBuf,
         /// pcap-file's error.
-        source: pcap_file::PcapError,
+        error: pcap_file::PcapError,
     },
+}
+
+/// pcap-file's message and its causes ("Error reading bytes" alone does not
+/// say which): the chain is printed here, not exposed as a source, so that
+/// a caller printing the chain does not print it twice.
+fn with_causes(e: &pcap_file::PcapError) -> String {
+    let mut s = e.to_string();
+    let mut cause = std::error::Error::source(e);
+    while let Some(c) = cause {
+        s += &format!(": {c}");
+        cause = c.source();
+    }
+    s
 }
 
 /// One UDP datagram from a capture; the payload is in the caller's buffer.
@@ -104,13 +117,13 @@ pub fn udp_payload(link: DataLink, frame: &[u8]) -> Option<(SocketAddr, u16, &[u
 impl CaptureReader {
     /// Opens a pcap or pcapng file (told apart by the magic number).
     pub fn open(path: &Path) -> Result<CaptureReader, CaptureError> {
-        let io = |source| CaptureError::Io {
+        let io = |error| CaptureError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         };
-        let pcap_err = |source| CaptureError::Pcap {
+        let pcap_err = |error| CaptureError::Pcap {
             path: path.to_path_buf(),
-            source,
+            error,
         };
         let mut magic = [0u8; 4];
         File::open(path)
@@ -144,7 +157,7 @@ impl CaptureReader {
                         Ok(b) => b,
                         Err(e) => {
                             let path = self.path.clone();
-                            return Some(Err(CaptureError::Pcap { path, source: e }));
+                            return Some(Err(CaptureError::Pcap { path, error: e }));
                         }
                     };
                     match block {
@@ -182,10 +195,10 @@ impl CaptureReader {
         }
     }
 
-    fn err(&self, source: pcap_file::PcapError) -> CaptureError {
+    fn err(&self, error: pcap_file::PcapError) -> CaptureError {
         CaptureError::Pcap {
             path: self.path.clone(),
-            source,
+            error,
         }
     }
 }

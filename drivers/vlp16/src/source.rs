@@ -202,9 +202,9 @@ pub async fn replay(
     position_to: SocketAddr,
     rate: f64,
 ) -> Result<ReplayStats, crate::pcap::CaptureError> {
-    let io_err = |source| crate::pcap::CaptureError::Io {
+    let io_err = |error| crate::pcap::CaptureError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let bind: SocketAddr = if data_to.is_ipv4() {
         (Ipv4Addr::UNSPECIFIED, 0).into()
