@@ -3,16 +3,38 @@
 //! what is wrong, each cause once (an error that prints its cause must not
 //! also hand it on as its source, or the chain repeats it).
 
-use std::process::Command;
+use std::io::Read;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
-/// Runs `hazardd ARGS`, expects failure, returns its stderr.
+/// Runs `hazardd ARGS`, expects it to fail within seconds (none of these
+/// may wait for anything), returns its stderr.
 fn fails(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_hazardd"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hazardd"))
         .args(args)
-        .output()
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("{args:?} still running after 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert_eq!(status.code(), Some(1), "{args:?}: {err}");
     err
 }
 
@@ -30,6 +52,9 @@ fn missing_files_are_named_with_the_os_error_once() {
         vec!["decode", m, "--out", m],
         vec!["doors", m],
         vec!["hotspots", m, "--threshold", "50", "--tolerance-m", "0.1"],
+        // Neither a file nor a device: not waited for.
+        vec!["radar-dump", m],
+        vec!["replay-udp", m, "--to", "127.0.0.1:9"],
     ] {
         let err = fails(&args);
         once(&err, m);

@@ -463,13 +463,13 @@ fn main() -> ExitCode {
         })()),
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();
-            let is_file = std::fs::metadata(&a.path)
-                .map(|m| m.is_file())
-                .unwrap_or(false);
-            let r = if is_file {
-                hazardd::offline::radar_dump::dump_file(&a.path, &mut out)
-            } else {
-                match runtime(1) {
+            // A path that does not exist is a typo or an unplugged radar:
+            // said at once, rather than waiting for a device to appear (a
+            // device that goes away later is waited for, as in the daemon).
+            let r = match std::fs::metadata(&a.path) {
+                Err(e) => Err(anyhow::anyhow!("{}: {e}", a.path.display())),
+                Ok(m) if m.is_file() => hazardd::offline::radar_dump::dump_file(&a.path, &mut out),
+                Ok(_) => match runtime(1) {
                     Ok(rt) => rt.block_on(hazardd::offline::radar_dump::dump_device(
                         &a.path,
                         a.baud,
@@ -478,7 +478,7 @@ fn main() -> ExitCode {
                         &mut out,
                     )),
                     Err(e) => Err(e.into()),
-                }
+                },
             };
             match r {
                 Ok(_) => ExitCode::SUCCESS,
