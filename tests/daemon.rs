@@ -23,11 +23,13 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
             protocol_version,
             robot,
             auth_required,
+            heartbeat_period_ms,
             ..
         } => {
             assert_eq!(*protocol_version, 1);
             assert_eq!(robot, "test-robot");
             assert!(!auth_required);
+            assert_eq!(*heartbeat_period_ms, Some(200), "the config's period");
         }
         other => panic!("{other:?}"),
     }
@@ -512,6 +514,61 @@ async fn hazardctl_watch_history_active_and_health_show_monitor_hazards() {
     let list = run(&["active"]);
     assert!(!list.contains("wifi_dead_spot"), "{list}");
     assert!(list.contains("cpu_overheat"), "{list}");
+}
+
+/// A stopped daemon keeps its connections open and says nothing: `watch`
+/// notices the missing heartbeats, says so and reconnects (the list
+/// resumes once the daemon does), and a one-shot command gives up at its
+/// timeout instead of hanging.
+#[test]
+fn hazardctl_notices_a_stalled_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let fx = Fixtures::new(dir.path());
+    let d = Daemon::start(dir.path(), &fx.config(""));
+    let hazardctl = |args: &[&str]| {
+        std::process::Command::new(common::bin("hazardctl"))
+            .args(["--addr", &d.addr, "--timeout-s", "1"])
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let watch = hazardctl(&["--json", "watch", "--duration-s", "6"]);
+    std::thread::sleep(Duration::from_millis(1000));
+    d.signal("STOP");
+    let started = Instant::now();
+    let health = hazardctl(&["health"]).wait_with_output().unwrap();
+    let waited = started.elapsed();
+    std::thread::sleep(Duration::from_millis(2000).saturating_sub(waited));
+    d.signal("CONT");
+    assert!(!health.status.success(), "health answered while stopped");
+    let err = String::from_utf8_lossy(&health.stderr);
+    assert!(err.contains("no answer from"), "{err}");
+    assert!(
+        waited < Duration::from_secs(3),
+        "health gave up after {waited:?}"
+    );
+
+    let out = watch.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("feed silent for"), "{err}");
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let subscribed = lines.iter().filter(|m| m["type"] == "subscribed").count();
+    assert!(subscribed >= 2, "did not resubscribe: {lines:?}");
+    // Live again after the resume: heartbeats follow the second subscribe.
+    let second = lines
+        .iter()
+        .rposition(|m| m["type"] == "subscribed")
+        .unwrap();
+    assert!(
+        lines[second..].iter().any(|m| m["type"] == "heartbeat"),
+        "{lines:?}"
+    );
 }
 
 #[tokio::test]

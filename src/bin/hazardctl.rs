@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::{Duration, SystemTime};
 
 use clap::{Parser, Subcommand};
+use futures_util::FutureExt;
 use hazardd::feed::client::FeedClient;
 use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
 use hazardd::hazard::{Hazard, HazardState};
@@ -27,6 +28,12 @@ struct Cli {
     /// Print the raw JSON messages, one per line (for scripts).
     #[arg(long, global = true)]
     json: bool,
+    /// Give up after this many seconds without the answer: the whole of
+    /// `active`, `health` and `history`; each connection's `hello` for
+    /// `watch`. A stalled daemon or a half-open connection must not hang
+    /// a script or the operator's screen.
+    #[arg(long, global = true, default_value_t = 10.0)]
+    timeout_s: f64,
     #[command(subcommand)]
     command: Command,
 }
@@ -63,17 +70,20 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let limit = Duration::try_from_secs_f64(cli.timeout_s).unwrap_or(Duration::from_secs(10));
+    let (addr, token, json) = (cli.addr.as_str(), cli.token.as_deref(), cli.json);
     let r = rt.block_on(async {
-        match cli.command {
+        let once = match cli.command {
             Command::Watch { duration_s } => {
-                watch(&cli.addr, cli.token.as_deref(), cli.json, duration_s).await
+                return watch(addr, token, json, duration_s, limit).await;
             }
-            Command::History { since } => {
-                history(&cli.addr, cli.token.as_deref(), cli.json, since).await
-            }
-            Command::Active => active(&cli.addr, cli.token.as_deref(), cli.json).await,
-            Command::Health => health(&cli.addr, cli.token.as_deref(), cli.json).await,
-        }
+            Command::History { since } => history(addr, token, json, since).boxed_local(),
+            Command::Active => active(addr, token, json).boxed_local(),
+            Command::Health => health(addr, token, json).boxed_local(),
+        };
+        tokio::time::timeout(limit, once)
+            .await
+            .unwrap_or_else(|_| anyhow::bail!("no answer from {addr} within {limit:?}"))
     });
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -292,12 +302,13 @@ async fn watch(
     token: Option<&str>,
     json: bool,
     duration_s: Option<f64>,
+    hello_limit: Duration,
 ) -> anyhow::Result<()> {
     let deadline = duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
     let mut screen = Screen::default();
     let mut backoff = Duration::from_millis(200);
     loop {
-        let session = watch_session(addr, token, json, &mut screen);
+        let session = watch_session(addr, token, json, hello_limit, &mut screen);
         let r = match deadline {
             Some(d) => match tokio::time::timeout_at(d, session).await {
                 Ok(r) => r,
@@ -325,15 +336,38 @@ async fn watch(
     }
 }
 
+/// How long `watch` waits when the daemon did not say how often it beats.
+const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(1);
+
+/// Heartbeat periods of silence after which the feed counts as stalled.
+const SILENT_PERIODS: u32 = 3;
+
 async fn watch_session(
     addr: &str,
     token: Option<&str>,
     json: bool,
+    hello_limit: Duration,
     screen: &mut Screen,
 ) -> anyhow::Result<()> {
     // After a reconnect, resume from the last seq seen: nothing is lost.
     let topics = [Topic::Hazards, Topic::Health];
-    let mut c = subscribe(addr, token, &topics, screen.last_seq).await?;
+    let mut c = tokio::time::timeout(
+        hello_limit,
+        subscribe(addr, token, &topics, screen.last_seq),
+    )
+    .await
+    .map_err(|_| anyhow::anyhow!("no hello from {addr} within {hello_limit:?}"))??;
+    // A stopped daemon or a cut link can leave the connection open and
+    // quiet: the heartbeat is what proves the list is live.
+    let period = match &c.hello {
+        ServerMsg::Hello {
+            heartbeat_period_ms: Some(ms),
+            ..
+        } => Duration::from_millis(*ms),
+        _ => DEFAULT_HEARTBEAT,
+    };
+    let silent_limit = (period * SILENT_PERIODS).max(Duration::from_secs(1));
+    let mut heard = tokio::time::Instant::now();
     screen.connection = format!("connected to {addr}");
     let mut ping = tokio::time::interval(Duration::from_secs(10));
     let mut redraw = tokio::time::interval(Duration::from_millis(250));
@@ -342,6 +376,14 @@ async fn watch_session(
         tokio::select! {
             _ = ping.tick() => c.send(&ClientMsg::Ping { id: None }).await?,
             _ = redraw.tick() => {
+                let silent = heard.elapsed();
+                if silent > silent_limit {
+                    anyhow::bail!(
+                        "feed silent for {:.1} s (heartbeats every {:.1} s)",
+                        silent.as_secs_f64(),
+                        period.as_secs_f64()
+                    );
+                }
                 if dirty && !json {
                     print!("{}", screen.render());
                     std::io::stdout().flush()?;
@@ -350,6 +392,7 @@ async fn watch_session(
             }
             m = c.next() => {
                 let Some((raw, msg)) = m? else { return Ok(()) };
+                heard = tokio::time::Instant::now();
                 if json {
                     println!("{raw}");
                 }

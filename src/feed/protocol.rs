@@ -103,6 +103,12 @@ pub enum ServerMsg {
         seq: u64,
         /// Whether `auth` must come first.
         auth_required: bool,
+        /// How often this connection gets a `heartbeat`: a client that
+        /// hears nothing for a few periods knows the feed is stalled, even
+        /// while its TCP connection looks open. Absent from servers before
+        /// it was added.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        heartbeat_period_ms: Option<u64>,
     },
     /// A hazard event.
     Hazard {

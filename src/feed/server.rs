@@ -187,6 +187,7 @@ impl Client {
             robot: c.robot.name.clone(),
             seq: self.hub.seq(),
             auth_required: !self.authed,
+            heartbeat_period_ms: Some(c.feed.heartbeat_period_ms),
         })
         .await?;
         let mut heartbeat =
