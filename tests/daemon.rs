@@ -535,6 +535,7 @@ fn hazardctl_notices_a_stalled_daemon() {
             .unwrap()
     };
     let watch = hazardctl(&["--json", "watch", "--duration-s", "6"]);
+    let screen = hazardctl(&["watch", "--duration-s", "6"]);
     std::thread::sleep(Duration::from_millis(1000));
     d.signal("STOP");
     let started = Instant::now();
@@ -568,6 +569,20 @@ fn hazardctl_notices_a_stalled_daemon() {
     assert!(
         lines[second..].iter().any(|m| m["type"] == "heartbeat"),
         "{lines:?}"
+    );
+    // The screen says the list is not live while it is not, then is live
+    // again: its last frame is a connected one.
+    let out = screen.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let frames: Vec<&str> = text.split("\x1b[H\x1b[2J").collect();
+    let stale = frames
+        .iter()
+        .position(|f| f.contains("*** NOT LIVE: the list below is as of 20"));
+    assert!(stale.is_some(), "never marked stale: {text}");
+    let last = frames.last().unwrap();
+    assert!(
+        last.contains("connected to") && !last.contains("NOT LIVE"),
+        "{last}"
     );
 }
 

@@ -234,6 +234,9 @@ struct Screen {
     health: Option<(String, Vec<ComponentReport>)>,
     last_seq: Option<u64>,
     connection: String,
+    /// Whether the list is live; when not, when it last was (UTC).
+    live: bool,
+    last_heard: Option<String>,
 }
 
 impl Screen {
@@ -289,6 +292,12 @@ impl Screen {
                 .map(|s| s.to_string())
                 .unwrap_or_else(|| "-".into())
         );
+        if !self.live {
+            s += &format!(
+                "*** NOT LIVE: the list below is as of {} ***\n\n",
+                self.last_heard.as_deref().unwrap_or("never")
+            );
+        }
         s += &self.hazard_table();
         if let Some((status, comps)) = &self.health {
             s += &format!("\nhealth: {status}\n{}", health_table(comps));
@@ -321,6 +330,7 @@ async fn watch(
             Err(e) => format!("{e:#}"),
         };
         screen.connection = format!("disconnected ({why}); reconnecting");
+        screen.live = false;
         if json {
             eprintln!("hazardctl: {why}; reconnecting");
         } else {
@@ -369,6 +379,7 @@ async fn watch_session(
     let silent_limit = (period * SILENT_PERIODS).max(Duration::from_secs(1));
     let mut heard = tokio::time::Instant::now();
     screen.connection = format!("connected to {addr}");
+    screen.live = true;
     let mut ping = tokio::time::interval(Duration::from_secs(10));
     let mut redraw = tokio::time::interval(Duration::from_millis(250));
     let mut dirty = true;
@@ -393,6 +404,7 @@ async fn watch_session(
             m = c.next() => {
                 let Some((raw, msg)) = m? else { return Ok(()) };
                 heard = tokio::time::Instant::now();
+                screen.last_heard = Some(hazardd::hazard::utc_string(SystemTime::now()));
                 if json {
                     println!("{raw}");
                 }
