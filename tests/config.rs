@@ -127,6 +127,71 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
         &["unknown field `unknown_table`"],
         None,
     ),
+    // Sensor and pipeline values of the right type that would mean no
+    // data at all, or an empty band.
+    (
+        "[lidar]\nmin_range_m = 0.3\nmax_range_m = -100.0\n",
+        &["lidar.max_range_m", "must be above lidar.min_range_m"],
+        Some(3),
+    ),
+    (
+        "[lidar]\nrpm = 0.0\n",
+        &["lidar.rpm", "0 is not within the VLP-16's 300..=1200"],
+        Some(2),
+    ),
+    (
+        "[radar]\nbaud = 0\n",
+        &["radar.baud", "0 is out of range 1200..=12000000"],
+        Some(2),
+    ),
+    (
+        "[thermal]\nwidth = 0\n",
+        &["thermal.width", "0 is out of range 1..=8192"],
+        Some(2),
+    ),
+    (
+        "[perception.virtual_scan]\nz_min_m = 0.5\nz_max_m = 0.5\nbins = 0\n",
+        &[
+            "perception.virtual_scan.z_max_m",
+            "must be above perception.virtual_scan.z_min_m",
+            "perception.virtual_scan.bins",
+            "0 is out of range 1..=36000",
+        ],
+        Some(3),
+    ),
+    (
+        "[perception.cluster]\ntolerance_m = 0.0\nmin_points = 5\nmax_points = 2\n",
+        &[
+            "perception.cluster.tolerance_m",
+            "must be a positive number",
+            "perception.cluster.max_points",
+            "must be at least perception.cluster.min_points",
+        ],
+        Some(2),
+    ),
+    (
+        "[perception.camera]\nfx = -772.55\n",
+        &["perception.camera.fx", "must be a positive number"],
+        Some(2),
+    ),
+    (
+        "[perception.flashover]\nflashover_c = 80.0\npartial_c = 100.0\n",
+        &[
+            "perception.flashover.flashover_c",
+            "must be at least perception.flashover.partial_c",
+        ],
+        Some(2),
+    ),
+    (
+        "[perception]\nlow_visibility_level = 0.0\n",
+        &["perception.low_visibility_level", "within (0, 1]"],
+        Some(2),
+    ),
+    (
+        "[perception.doors]\nsamples = 1\n",
+        &["perception.doors.samples", "1 is out of range 2..=4096"],
+        Some(2),
+    ),
 ];
 
 #[test]
