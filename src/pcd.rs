@@ -67,7 +67,7 @@ impl PointCloud {
     pub fn parse(bytes: &[u8]) -> Result<PointCloud, PcdError> {
         let mut pos = 0;
         let mut fields: Vec<String> = Vec::new();
-        let mut sizes: Vec<u8> = Vec::new();
+        let mut sizes: Vec<usize> = Vec::new();
         let mut types: Vec<char> = Vec::new();
         let mut counts: Vec<usize> = Vec::new();
         let mut points: Option<usize> = None;
@@ -98,12 +98,7 @@ impl PointCloud {
             };
             match key.as_str() {
                 "FIELDS" => fields = rest.iter().map(|s| s.to_string()).collect(),
-                "SIZE" => {
-                    sizes = nums("SIZE")?
-                        .into_iter()
-                        .map(|s| u8::try_from(s).unwrap_or(0))
-                        .collect()
-                }
+                "SIZE" => sizes = nums("SIZE")?,
                 "TYPE" => {
                     types = rest
                         .iter()
@@ -144,9 +139,10 @@ impl PointCloud {
             .iter()
             .zip(&sizes)
             .map(|(t, &s)| match (t, s) {
-                ('I', 1 | 2 | 4 | 8) => Ok(FieldType::I(s)),
-                ('U', 1 | 2 | 4 | 8) => Ok(FieldType::U(s)),
-                ('F', 4 | 8) => Ok(FieldType::F(s)),
+                // The sizes matched fit a u8.
+                ('I', 1 | 2 | 4 | 8) => Ok(FieldType::I(s as u8)),
+                ('U', 1 | 2 | 4 | 8) => Ok(FieldType::U(s as u8)),
+                ('F', 4 | 8) => Ok(FieldType::F(s as u8)),
                 _ => Err(PcdError::Header(format!("unsupported TYPE {t} SIZE {s}"))),
             })
             .collect::<Result<_, _>>()?;
@@ -306,9 +302,11 @@ mod tests {
             file.extend_from_slice(data);
             assert!(PointCloud::parse(&file).is_err(), "{header}");
         }
-        // SIZE 260 is not SIZE 4 (it once wrapped to it).
+        // SIZE 260 is not SIZE 4 (it once wrapped to it), and the error
+        // says 260.
         let file = b"FIELDS x\nSIZE 260\nTYPE F\nPOINTS 1\nDATA binary\n1234";
-        assert!(PointCloud::parse(file).is_err());
+        let err = PointCloud::parse(file).unwrap_err().to_string();
+        assert!(err.contains("unsupported TYPE F SIZE 260"), "{err}");
     }
 
     /// A count as a header might give it: small, at a boundary, or huge.
