@@ -5,14 +5,17 @@
 //! re-reads the file (see [`reload`]).
 
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
 pub use crate::config_reload::{RESTART_ONLY, ReloadOutcome, is_restart_only, reload};
 pub use validate::locate_key;
 
+mod load;
 mod validate;
+
+pub use load::MAX_CONFIG_BYTES;
 
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -170,7 +173,7 @@ pub enum SimPose {
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
-            scenario: PathBuf::from("config/scenarios/foggy-workshop.toml"),
+            scenario: PathBuf::from("scenarios/foggy-workshop.toml"),
             seed: None,
             rate: 1.0,
             pose: SimPose::Truth,
@@ -393,6 +396,10 @@ pub struct FeedConfig {
     pub auth_token: Option<String>,
     /// Kernel send buffer per client socket (0 keeps the kernel default).
     pub send_buffer_bytes: usize,
+    /// Failed authentications one peer address may make per minute; past
+    /// it, its connections are refused (`auth_rate_limited`) until the
+    /// minute is over. 0 = no limit.
+    pub max_auth_failures_per_minute: u32,
 }
 
 impl Default for FeedConfig {
@@ -407,6 +414,7 @@ impl Default for FeedConfig {
             heartbeat_period_ms: 1000,
             auth_token: None,
             send_buffer_bytes: 0,
+            max_auth_failures_per_minute: 5,
         }
     }
 }
@@ -685,6 +693,23 @@ pub enum ConfigError {
         /// The rendered parse error.
         message: String,
     },
+    /// Over [`MAX_CONFIG_BYTES`]: refused before parsing.
+    #[error("{path}: {bytes} bytes is over the {max} byte limit for a config file", max = MAX_CONFIG_BYTES)]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size.
+        bytes: u64,
+    },
+    /// Empty, or only white space and comments: almost certainly a file
+    /// truncated or not written yet, not a wish for every default.
+    #[error(
+        "{path}: holds no settings (empty or only comments); `hazardd default-config` prints a complete file"
+    )]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
     /// The file parsed but values are out of range or inconsistent.
     #[error("{path}: {} problem(s):\n{}", problems.len(), render(problems))]
     Invalid {
@@ -701,36 +726,6 @@ fn render(problems: &[Problem]) -> String {
         .map(|p| format!("  - {p}"))
         .collect::<Vec<_>>()
         .join("\n")
-}
-
-impl Config {
-    /// Parses and validates `src`; `path` is only used in messages.
-    pub fn from_str_at(src: &str, path: &Path) -> Result<Config, ConfigError> {
-        let cfg: Config = toml::from_str(src).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        let mut problems = cfg.validate();
-        if problems.is_empty() {
-            return Ok(cfg);
-        }
-        for p in &mut problems {
-            p.line = locate_key(src, &p.key);
-        }
-        Err(ConfigError::Invalid {
-            path: path.to_path_buf(),
-            problems,
-        })
-    }
-
-    /// Reads, parses and validates the file at `path`.
-    pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let src = std::fs::read_to_string(path).map_err(|error| ConfigError::Io {
-            path: path.to_path_buf(),
-            error,
-        })?;
-        Config::from_str_at(&src, path)
-    }
 }
 
 /// The documented default configuration, printed by `hazardd default-config`.

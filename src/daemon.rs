@@ -15,7 +15,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{self, Config};
 use crate::feed::protocol::{ServerMsg, Topic};
 use crate::hazard::utc_string;
-use crate::hazlog::HazardLog;
+use crate::hazlog::{HazardLog, StateLock};
 use crate::health::{ComponentKind, Registry, State};
 use crate::hub::{Hub, HubCore, HubInput, TICK};
 use crate::supervisor::{Supervisor, TaskCtx};
@@ -35,6 +35,24 @@ pub struct RunOptions {
     pub feed_addr: Option<String>,
 }
 
+/// Bounds glibc's malloc to two arenas; call before the runtime starts.
+///
+/// glibc gives each thread that allocates an arena of its own (up to
+/// eight per core), and tokio's blocking pool starts and ends threads on
+/// demand (thermal rendering, log writes), so RSS climbs in steps of
+/// several MB that look like a leak on a long-running robot: measured on
+/// the demo (debug build, 2 cores) 48 → 88 MB within two minutes, flat at
+/// 32–46 MB with two arenas. Two arenas are plenty for a daemon whose hot
+/// paths allocate nothing per packet or point.
+pub fn bound_malloc_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter; it is called before
+    // any other thread of ours exists and takes no pointers.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+    }
+}
+
 fn notify(states: &[NotifyState]) {
     // Not under systemd (no NOTIFY_SOCKET) is fine.
     let _ = sd_notify::notify(states);
@@ -52,6 +70,13 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
         cfg.feed.bind = a.clone();
     }
     let health = Arc::new(Registry::default());
+    // Before the log: a second daemon on this state_dir stops here.
+    let state_lock = StateLock::acquire(&cfg.daemon.state_dir).with_context(|| {
+        format!(
+            "locking the state directory {}",
+            cfg.daemon.state_dir.display()
+        )
+    })?;
     let (log, recovery) = HazardLog::open(&cfg.daemon.state_dir, cfg.hazard_log.clone())
         .with_context(|| {
             format!(
@@ -121,25 +146,17 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
         }
     });
     sup.spawn("health", ComponentKind::Task, health_task);
-    sup.spawn("lidar", ComponentKind::Sensor, crate::lidar::run);
-    sup.spawn("radar", ComponentKind::Sensor, crate::radar::run);
-    sup.spawn("thermal", ComponentKind::Sensor, crate::thermal_task::run);
+    sup.spawn("lidar", ComponentKind::Sensor, crate::tasks::lidar::run);
+    sup.spawn("radar", ComponentKind::Sensor, crate::tasks::radar::run);
+    sup.spawn("thermal", ComponentKind::Sensor, crate::tasks::thermal::run);
     let scans_rx = Arc::new(Mutex::new(receivers.scans));
     sup.spawn("perception", ComponentKind::Task, move |ctx| {
         let rx = scans_rx.clone();
         async move {
-            if !ctx.config().perception.enabled {
-                ctx.health.set(State::Disabled, "disabled in config");
-                while ctx.sleep(Duration::from_secs(1)).await {
-                    if ctx.config().perception.enabled {
-                        break;
-                    }
-                }
-                if ctx.shutdown.is_cancelled() {
-                    return Ok(());
-                }
+            if !ctx.wait_enabled(|c| c.perception.enabled).await {
+                return Ok(());
             }
-            crate::perception::run(ctx, rx).await
+            crate::tasks::perception::run(ctx, rx).await
         }
     });
     sup.spawn(
@@ -182,6 +199,8 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
         tracing::warn!("some tasks did not stop within {SHUTDOWN_GRACE:?}");
     }
     tracing::info!("hazardd stopped");
+    // Held until every task has stopped writing the log.
+    drop(state_lock);
     Ok(())
 }
 
@@ -245,19 +264,24 @@ async fn hub_task(ctx: TaskCtx, state: HubState) -> anyhow::Result<()> {
     let (core, rx) = &mut *guard;
     let mut tick = tokio::time::interval(TICK);
     let mut reported = rx.dropped();
+    let mut log_failing = false;
     ctx.health.set(State::Ok, "");
     loop {
         tokio::select! {
             _ = ctx.shutdown.cancelled() => {
                 while let Some(input) = rx.try_recv() {
-                    core.handle(&ctx.hub, input)?;
+                    core.handle(&ctx.hub, input);
                 }
-                core.log.flush()?;
+                if let Err(e) = core.log.flush() {
+                    let st = core.log.status();
+                    tracing::error!(error = %e, pending = st.pending, "stopping with hazard events not written to the log");
+                }
                 return Ok(());
             }
             _ = tick.tick() => {
                 core.tracker.set_config(ctx.config().tracker.clone());
-                core.tick(&ctx.hub)?;
+                let st = core.tick(&ctx.hub);
+                log_health(&ctx, &st, &mut log_failing);
                 let d = rx.dropped();
                 ctx.health.dropped(d - reported);
                 reported = d;
@@ -265,11 +289,33 @@ async fn hub_task(ctx: TaskCtx, state: HubState) -> anyhow::Result<()> {
             }
             input = rx.recv() => {
                 let Some(input) = input else { return Ok(()) };
-                core.handle(&ctx.hub, input)?;
+                core.handle(&ctx.hub, input);
                 ctx.health.data(1);
             }
         }
     }
+}
+
+/// The hub's health says whether every event is durable; the change is
+/// logged once each way.
+fn log_health(ctx: &TaskCtx, st: &crate::hazlog::LogStatus, failing: &mut bool) {
+    let now_failing = st.pending > 0 || st.error.is_some();
+    if now_failing {
+        let msg = format!(
+            "hazard log: {} event(s) not durable yet, {} dropped ({})",
+            st.pending,
+            st.lost,
+            st.error.as_deref().unwrap_or("waiting")
+        );
+        if !*failing {
+            tracing::error!("{msg}; live events go on, the log is retried every {TICK:?}");
+        }
+        ctx.health.set(State::Degraded, msg);
+    } else if *failing {
+        tracing::info!(lost = st.lost, "hazard log: every waiting event written");
+        ctx.health.set(State::Ok, "");
+    }
+    *failing = now_failing;
 }
 
 async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {

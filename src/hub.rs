@@ -15,8 +15,8 @@ use tokio::sync::{broadcast, watch};
 
 use crate::channel;
 use crate::feed::protocol::{Pose, Reading, Topic};
-use crate::hazard::{Detection, Hazard, HazardKind, HazardState};
-use crate::hazlog::HazardLog;
+use crate::hazard::{Detection, Hazard, HazardKind, HazardState, Level};
+use crate::hazlog::{HazardLog, LogStatus};
 use crate::health::{Registry, SystemReport};
 use crate::tracker::{Now, Tracker, keyed};
 
@@ -275,32 +275,52 @@ impl HubCore {
     }
 
     /// Processes one input; events are logged then broadcast.
-    pub fn handle(&mut self, hub: &Hub, input: HubInput) -> std::io::Result<()> {
+    pub fn handle(&mut self, hub: &Hub, input: HubInput) {
         let now = self.now();
         let event = match input {
             HubInput::Detect(d) => self.tracker.observe(keyed(d), now),
             HubInput::Clear { kind, key } => self.tracker.clear_key(kind, &key),
         };
         if let Some(h) = event {
-            self.emit(hub, &h)?;
+            self.emit(hub, &h);
         }
-        Ok(())
     }
 
-    /// Ages tracks and emits clears.
-    pub fn tick(&mut self, hub: &Hub) -> std::io::Result<()> {
+    /// Ages tracks and emits clears; retries the log's waiting events and
+    /// raises (or clears) `disk_full` for the log. Returns the log's status.
+    pub fn tick(&mut self, hub: &Hub) -> LogStatus {
+        let failing = blocking(|| self.log.retry()).is_err();
         let now = self.now();
-        for h in self.tracker.tick(now) {
-            self.emit(hub, &h)?;
+        let det = failing.then(|| {
+            let st = self.log.status();
+            Detection::new(HazardKind::DiskFull, LOG_KEY, Level::Critical)
+                .with_source("hazard_log")
+                .with_detail("pending_events", st.pending as u64)
+                .with_detail("lost_events", st.lost)
+                .with_detail("error", st.error.unwrap_or_default())
+        });
+        let event = match det {
+            Some(d) => self.tracker.observe(keyed(d), now),
+            None => self.tracker.clear_key(HazardKind::DiskFull, LOG_KEY),
+        };
+        if let Some(h) = event {
+            self.emit(hub, &h);
         }
-        Ok(())
+        for h in self.tracker.tick(now) {
+            self.emit(hub, &h);
+        }
+        self.log.status()
     }
 
-    /// Logs and broadcasts one event.
-    pub fn emit(&mut self, hub: &Hub, h: &Hazard) -> std::io::Result<()> {
-        let (seq, line) = blocking(|| self.log.append(h))?;
-        hub.record(seq, h, line);
-        Ok(())
+    /// Logs and broadcasts one event. Broadcast whether or not the disk
+    /// took it: the operator's live list never waits for a disk (the log
+    /// writes it later, in order; docs/protocol.md, durability).
+    pub fn emit(&mut self, hub: &Hub, h: &Hazard) {
+        let a = blocking(|| self.log.append(h));
+        if !a.durable {
+            tracing::debug!(seq = a.seq, "hazard event not yet durable");
+        }
+        hub.record(a.seq, h, a.line);
     }
 
     /// Puts hazards that were active at the last stop back in place.
@@ -321,6 +341,9 @@ impl HubCore {
         }
     }
 }
+
+/// The key of the hazard log's own `disk_full`.
+const LOG_KEY: &str = "hazard_log";
 
 /// How often the hub ages its tracks.
 pub const TICK: Duration = Duration::from_millis(100);

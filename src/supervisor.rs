@@ -39,6 +39,19 @@ impl TaskCtx {
         self.cfg.borrow().clone()
     }
 
+    /// Waits while `enabled(config)` is false, with the health saying
+    /// so; false when shutting down. Every task with an `enabled` key
+    /// starts with this.
+    pub async fn wait_enabled(&self, enabled: impl Fn(&Config) -> bool) -> bool {
+        while !enabled(&self.config()) {
+            self.health.set(State::Disabled, "disabled in config");
+            if !self.sleep(Duration::from_secs(1)).await {
+                return false;
+            }
+        }
+        true
+    }
+
     /// Sleeps `d`, beating at least every second; false when shutting down.
     pub async fn sleep(&self, d: Duration) -> bool {
         let end = tokio::time::Instant::now() + d;

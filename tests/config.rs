@@ -7,7 +7,7 @@ mod output;
 
 use std::path::Path;
 
-use hazardd::config::{Config, ConfigError, DEFAULT_TOML, DEMO_TOML, locate_key};
+use hazardd::config::{Config, ConfigError, DEFAULT_TOML, DEMO_TOML, MAX_CONFIG_BYTES, locate_key};
 
 #[test]
 fn documented_default_is_exactly_the_built_in_default() {
@@ -77,16 +77,20 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
     (
         "[feed]\nmax_clints = 3\n",
         &[
-            "line 2, column 1",
+            "line 2: feed.max_clints",
             "unknown field `max_clints`",
             "max_clients",
         ],
-        None,
+        Some(2),
     ),
     (
         "[daemon]\nstall_timeout_ms = \"soon\"\n",
-        &["line 2", "invalid type: string \"soon\"", "expected u64"],
-        None,
+        &[
+            "line 2: daemon.stall_timeout_ms",
+            "invalid type: string \"soon\"",
+            "expected u64",
+        ],
+        Some(2),
     ),
     ("[robot\nname = 1\n", &["TOML parse error at line 1"], None),
     (
@@ -124,8 +128,37 @@ const INVALID: &[(&str, &[&str], Option<usize>)] = &[
     ),
     (
         "[unknown_table]\nx = 1\n",
-        &["unknown field `unknown_table`"],
-        None,
+        &["line 1: unknown_table", "unknown field `unknown_table`"],
+        Some(1),
+    ),
+    // Keys that are each valid but together mean no data or no hazard.
+    (
+        "[tracker]\nclear_after_ms = 500\n[monitors.wifi]\nperiod_ms = 1000\n",
+        &[
+            "tracker.clear_after_ms",
+            "not longer than monitors.wifi.period_ms (1000)",
+        ],
+        Some(2),
+    ),
+    (
+        "[thermal]\naddress = \"127.0.0.1\"\n",
+        &["thermal.address", "`127.0.0.1` is not an IP:port address"],
+        Some(2),
+    ),
+    (
+        "[daemon]\nstall_timeout_ms = 800\n",
+        &["daemon.stall_timeout_ms", "heartbeat of idle tasks"],
+        Some(2),
+    ),
+    (
+        "[perception]\nenabled = true\n",
+        &["perception.enabled", "needs lidar.enabled"],
+        Some(2),
+    ),
+    (
+        "[lidar]\nenabled = true\n[tracker]\nclear_after_ms = 200\n[monitors.internal]\nperiod_ms = 100\n[monitors.wifi]\nperiod_ms = 100\n",
+        &["tracker.clear_after_ms", "sensor_lost would flap"],
+        Some(4),
     ),
     // Sensor and pipeline values of the right type that would mean no
     // data at all, or an empty band.
@@ -221,8 +254,92 @@ fn valid_partial_configs_fill_in_defaults() {
         c.tracker.clear_after_ms,
         Config::default().tracker.clear_after_ms
     );
-    let c = Config::from_str_at("", Path::new("x")).unwrap();
-    assert_eq!(c, Config::default());
+}
+
+#[test]
+fn a_file_with_no_settings_is_an_error_not_every_default() {
+    for src in ["", "  \n\t\n", "# only a comment\n\n# another\n"] {
+        let e = Config::from_str_at(src, Path::new("x.toml")).unwrap_err();
+        assert!(matches!(e, ConfigError::Empty { .. }), "{src:?}: {e}");
+        assert!(e.to_string().contains("holds no settings"), "{e}");
+    }
+}
+
+#[test]
+fn every_problem_is_reported_in_line_order() {
+    let src = "[feed]\nmax_clints = 3\n[tracker]\nraise_after = 0\n[lidar]\nrmp = 600.0\n[bogus]\nx = 1\n";
+    let Err(ConfigError::Invalid { problems, .. }) = Config::from_str_at(src, Path::new("x"))
+    else {
+        panic!("invalid")
+    };
+    let got: Vec<(Option<usize>, &str)> =
+        problems.iter().map(|p| (p.line, p.key.as_str())).collect();
+    assert_eq!(
+        got,
+        vec![
+            (Some(2), "feed.max_clints"),
+            (Some(4), "tracker.raise_after"),
+            (Some(6), "lidar.rmp"),
+            (Some(7), "bogus"),
+        ]
+    );
+}
+
+#[test]
+fn files_over_the_size_limit_are_refused_before_parsing() {
+    let big = "# padding\n".repeat(MAX_CONFIG_BYTES as usize / 10 + 1);
+    let e = Config::from_str_at(&big, Path::new("big.toml")).unwrap_err();
+    assert!(matches!(e, ConfigError::TooLarge { .. }), "{e}");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("big.toml");
+    // 10 MB of garbage: refused from its size, without reading it.
+    let f = std::fs::File::create(&path).unwrap();
+    f.set_len(10 << 20).unwrap();
+    let e = Config::load(&path).unwrap_err();
+    assert!(e.to_string().contains("over the 1048576 byte limit"), "{e}");
+}
+
+#[test]
+fn relative_paths_are_from_the_config_files_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let etc = dir.path().join("etc");
+    std::fs::create_dir_all(&etc).unwrap();
+    let cfg = etc.join("hazardd.toml");
+    std::fs::write(
+        &cfg,
+        "[lidar]\nenabled = true\nsource = \"sim\"\n[sim]\nscenario = \"scen.toml\"\n",
+    )
+    .unwrap();
+    // The scenario is missing: named with its key and line, resolved.
+    let e = Config::load(&cfg).unwrap_err().to_string();
+    assert!(e.contains("line 5: sim.scenario"), "{e}");
+    assert!(
+        e.contains(&etc.join("scen.toml").display().to_string()),
+        "{e}"
+    );
+    // Beside the config it is found, whatever the working directory.
+    std::fs::copy(
+        "config/scenarios/foggy-workshop.toml",
+        etc.join("scen.toml"),
+    )
+    .unwrap();
+    let c = Config::load(&cfg).unwrap();
+    assert_eq!(c.sim.scenario, etc.join("scen.toml"));
+    assert!(c.daemon.state_dir.is_absolute());
+    // The shipped demo, copied elsewhere with its scenarios, still works.
+    let copy = dir.path().join("copy");
+    std::fs::create_dir_all(copy.join("scenarios")).unwrap();
+    std::fs::copy("config/demo.toml", copy.join("demo.toml")).unwrap();
+    std::fs::copy(
+        "config/scenarios/fire-demo.toml",
+        copy.join("scenarios/fire-demo.toml"),
+    )
+    .unwrap();
+    Config::load(&copy.join("demo.toml")).unwrap();
+    // A pcap source needs its file.
+    std::fs::write(&cfg, "[lidar]\nenabled = true\nsource = \"pcap\"\n").unwrap();
+    let e = Config::load(&cfg).unwrap_err().to_string();
+    assert!(e.contains("lidar.pcap_path: must be set"), "{e}");
 }
 
 #[test]

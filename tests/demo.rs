@@ -4,7 +4,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Daemon, wait_for};
+use common::{Daemon, demo_config, wait_for};
 use hazardd::feed::protocol::ServerMsg;
 use hazardd::health::State;
 
@@ -12,25 +12,6 @@ use hazardd::health::State;
 /// build on two cores, five at once starve each other of the CPU their
 /// deadlines assume. One at a time.
 static ONE_DAEMON: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-/// config/demo.toml with its state in `dir` and its scenario at `scenario`.
-fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
-    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
-    let cfg = demo
-        .replace(
-            "state_dir = \"/tmp/hazardd-demo\"",
-            &format!("state_dir = \"{}\"", dir.join("state").display()),
-        )
-        .replace(
-            "scenario = \"config/scenarios/fire-demo.toml\"",
-            &format!("scenario = \"{}\"", scenario.display()),
-        );
-    assert!(
-        cfg.contains(&scenario.display().to_string()),
-        "the demo's [sim] scenario line changed"
-    );
-    cfg
-}
 
 #[tokio::test]
 async fn the_demo_config_streams_simulated_lidar_and_radar() {

@@ -138,3 +138,86 @@ async fn pcap_source_replays_in_process() {
         h.rate_hz
     );
 }
+
+/// Noise on both LiDAR ports is not a LiDAR: random short datagrams,
+/// truncated packets and well-sized random packets on the data port, and
+/// well-sized random packets on the position port, for several timeouts'
+/// worth of time. `sensor_lost` stays raised (never cleared), says that
+/// only invalid data arrives, and nothing else is raised — in particular no
+/// `high_ambient_temperature` from board bytes of a forged position packet.
+#[tokio::test]
+async fn garbage_on_both_ports_keeps_the_lidar_lost_and_raises_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let fx = Fixtures::new(dir.path());
+    let (dp, pp) = (free_udp_port(), free_udp_port());
+    let extra = format!(
+        "[lidar]\nenabled = true\nbind = \"127.0.0.1\"\ndata_port = {dp}\nposition_port = {pp}\ntimeout_ms = 300\n\
+         [monitors.ambient]\nwarning_c = 60.0\ncritical_c = 80.0\n"
+    );
+    let d = Daemon::start(dir.path(), &fx.config(&extra));
+    let mut c = d.subscriber(None).await;
+    let storm = Duration::from_secs(5);
+    let sender = std::thread::spawn(move || {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut rng = fastrand::Rng::with_seed(7);
+        let valid = vlp16::PacketEncoder::new(vlp16::ReturnMode::Strongest, 0x22);
+        let end = std::time::Instant::now() + storm;
+        let mut sent = 0u64;
+        while std::time::Instant::now() < end {
+            let mut short = [0u8; 100];
+            rng.fill(&mut short);
+            let mut sized = [0u8; 1206];
+            rng.fill(&mut sized);
+            let mut pos = [0u8; 512];
+            rng.fill(&mut pos);
+            // Board temperature bytes of 206–246 °C, as seen from noise.
+            pos[187] = rng.u8(206..=246);
+            let truncated = &valid.bytes()[..rng.usize(1..1206)];
+            for (bytes, port) in [
+                (&short[..], dp),
+                (&sized[..], dp),
+                (truncated, dp),
+                (&pos[..], pp),
+            ] {
+                s.send_to(bytes, ("127.0.0.1", port)).unwrap();
+                sent += 1;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        sent
+    });
+    // Raised while only noise arrives, and saying so.
+    let (_, lost) = wait_hazard(&mut c, "sensor_lost", "raised", T).await;
+    assert_eq!(lost.details["key"], "lidar");
+    assert_eq!(lost.details["cause"], "only_invalid_data", "{lost:?}");
+    let end = tokio::time::Instant::now() + storm;
+    while let Ok(m) = tokio::time::timeout_at(end, c.next()).await {
+        match m.unwrap().unwrap().1 {
+            hazardd::feed::protocol::ServerMsg::Hazard { hazard, .. } => {
+                assert_eq!(
+                    (hazard.kind.as_str(), hazard.details["key"].as_str()),
+                    ("sensor_lost", Some("lidar")),
+                    "only the lost LiDAR: {hazard:?}"
+                );
+                assert_ne!(
+                    serde_json::to_value(hazard.state).unwrap(),
+                    "cleared",
+                    "noise cleared sensor_lost"
+                );
+            }
+            hazardd::feed::protocol::ServerMsg::Health { components, .. } => {
+                let l = components.iter().find(|x| x.name == "lidar").unwrap();
+                if l.parse_errors > 0 {
+                    assert_eq!(l.state, State::Lost, "{}", l.message);
+                    assert!(l.message.contains("invalid items"), "{}", l.message);
+                }
+            }
+            _ => {}
+        }
+    }
+    let sent = sender.join().unwrap();
+    assert!(sent > 1000, "{sent} datagrams");
+    let h = common::component_health(&mut c, "lidar").await;
+    assert_eq!(h.items, 0, "no garbage counted as data");
+    assert!(h.parse_errors > 500, "{h:?}");
+}

@@ -520,6 +520,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Run { config, feed_addr } => {
+            hazardd::daemon::bound_malloc_arenas();
             init_logging(cli.log_format);
             let cfg = match Config::load(&config) {
                 Ok(c) => c,

@@ -168,6 +168,7 @@ impl Config {
         }
         sensors(self, &mut v);
         perception(&self.perception, &mut v);
+        cross_keys(self, &mut v);
         v.problems
     }
 }
@@ -181,6 +182,15 @@ const SENSOR_TIMEOUT_MS: (u64, u64) = (10, 600_000);
 /// every rotation late): each is named here rather than left to show up as
 /// a silent or "lost" sensor.
 fn sensors(c: &Config, v: &mut Validator) {
+    let t = &c.thermal;
+    v.check(
+        t.source != super::ThermalSource::Gige || t.address.parse::<std::net::SocketAddr>().is_ok(),
+        "thermal.address",
+        &format!(
+            "`{}` is not an IP:port address (GigE Vision control is port 3956)",
+            t.address
+        ),
+    );
     let l = &c.lidar;
     v.check(
         l.data_port != 0,
@@ -413,6 +423,61 @@ impl Validator {
             &format!("{value} must be zero or positive"),
         );
     }
+}
+
+/// How often the sensor tasks re-detect `sensor_lost` while a sensor is
+/// silent (their report cadence), ms.
+const SENSOR_REPORT_MS: u64 = 250;
+/// Tasks that sleep beat once a second (`TaskCtx::sleep`).
+const SLEEP_BEAT_MS: u64 = 1000;
+
+/// Pairs of keys each valid alone that together mean no data, or no
+/// hazard: reported on the key an integrator would change.
+fn cross_keys(c: &Config, v: &mut Validator) {
+    let clear = c.tracker.clear_after_ms;
+    let m = &c.monitors;
+    for (on, key, period) in [
+        (
+            m.internal.enabled,
+            "monitors.internal.period_ms",
+            m.internal.period_ms,
+        ),
+        (m.wifi.enabled, "monitors.wifi.period_ms", m.wifi.period_ms),
+        (
+            m.ambient.enabled,
+            "monitors.ambient.period_ms",
+            m.ambient.period_ms,
+        ),
+    ] {
+        v.check(
+            !on || clear > period,
+            "tracker.clear_after_ms",
+            &format!(
+                "{clear} is not longer than {key} ({period}): its hazards would clear between two samples (and with raise_after > 1 never be raised)"
+            ),
+        );
+    }
+    let sensors = c.lidar.enabled || c.radar.enabled || c.thermal.enabled;
+    v.check(
+        !sensors || clear > SENSOR_REPORT_MS,
+        "tracker.clear_after_ms",
+        &format!(
+            "{clear} is not longer than the sensor tasks' {SENSOR_REPORT_MS} ms report cadence: sensor_lost would flap"
+        ),
+    );
+    v.check(
+        c.daemon.stall_timeout_ms > SLEEP_BEAT_MS,
+        "daemon.stall_timeout_ms",
+        &format!(
+            "{} is not longer than the {SLEEP_BEAT_MS} ms heartbeat of idle tasks: every idle task would count as stalled and the watchdog would restart the daemon",
+            c.daemon.stall_timeout_ms
+        ),
+    );
+    v.check(
+        !c.perception.enabled || c.lidar.enabled,
+        "perception.enabled",
+        "needs lidar.enabled: perception runs on LiDAR rotations",
+    );
 }
 
 /// Finds the 1-based line where a dotted key is set, tracking `[table]`

@@ -4,8 +4,15 @@
 //! `feed.client_queue`); a client that falls behind it, or whose socket
 //! will not take a write within `feed.write_timeout_ms`, gets
 //! `slow_consumer` and is closed. The pipeline never waits for a client.
+//! A write that blocks mid-line is finished, with the `slow_consumer` line
+//! after it, by a short farewell task that owns only the socket, so the
+//! client reads the error (once it reads at all) rather than a torn line
+//! and EOF. Before authentication anything but `auth` gets `auth_required`
+//! and a close; failed authentications are limited per peer
+//! ([`AuthLimiter`]).
 
-use std::sync::Arc;
+use std::net::IpAddr;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use futures_util::StreamExt;
@@ -18,6 +25,7 @@ use tokio_util::codec::{FramedRead, LinesCodec, LinesCodecError};
 use tokio_util::sync::CancellationToken;
 
 use crate::config::Config;
+use crate::feed::auth_limit::AuthLimiter;
 use crate::feed::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg, Topic};
 use crate::hazard::utc_string;
 use crate::health::{Component, State};
@@ -38,14 +46,24 @@ pub async fn serve(
     let permits = Arc::new(Semaphore::new(max_clients));
     let clients = tokio_util::task::TaskTracker::new();
     let mut beat = tokio::time::interval(Duration::from_millis(500));
-    health.set(
-        State::Ok,
-        format!("listening on {}", listener.local_addr()?),
-    );
+    let listening = format!("listening on {}", listener.local_addr()?);
+    health.set(State::Ok, listening.clone());
+    let limiter = Arc::new(Mutex::new(AuthLimiter::default()));
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            _ = beat.tick() => health.beat(),
+            _ = beat.tick() => {
+                health.beat();
+                let max = cfg.borrow().feed.max_auth_failures_per_minute;
+                let l = limiter.lock().unwrap_or_else(|p| p.into_inner());
+                let limited = l.limited_peers(std::time::Instant::now(), max);
+                let msg = match l.failures {
+                    0 => listening.clone(),
+                    n => format!("{listening}; {n} failed authentication(s), {} connection(s) refused, {limited} peer(s) rate-limited now", l.refused),
+                };
+                drop(l);
+                health.set(State::Ok, msg);
+            },
             accepted = listener.accept() => {
                 let (stream, peer) = match accepted {
                     Ok(x) => x,
@@ -62,21 +80,37 @@ pub async fn serve(
                 if c.feed.send_buffer_bytes > 0 {
                     let _ = socket2::SockRef::from(&stream).set_send_buffer_size(c.feed.send_buffer_bytes);
                 }
+                let allowed = limiter
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .allow(peer.ip(), std::time::Instant::now(), c.feed.max_auth_failures_per_minute);
+                if !allowed {
+                    tokio::spawn(refuse(stream, ServerMsg::error(
+                        "auth_rate_limited",
+                        format!("more than {} failed authentications from {} within a minute; try again later", c.feed.max_auth_failures_per_minute, peer.ip()),
+                    )));
+                    continue;
+                }
                 match permits.clone().try_acquire_owned() {
                     Ok(permit) => {
                         let hub = hub.clone();
                         let cfg = cfg.clone();
                         let shutdown = shutdown.clone();
+                        let limiter = limiter.clone();
                         clients.spawn(async move {
                             tracing::debug!(%peer, "feed client connected");
-                            match Client::new(permit, stream, hub, cfg, shutdown).run().await {
+                            let client = Client::new(permit, stream, hub, cfg, shutdown, (peer.ip(), limiter));
+                            match client.run().await {
                                 Ok(reason) => tracing::info!(%peer, %reason, "feed client closed"),
                                 Err(e) => tracing::info!(%peer, error = %e, "feed client dropped"),
                             }
                         });
                     }
                     Err(_) => {
-                        tokio::spawn(refuse(stream, max_clients));
+                        tokio::spawn(refuse(stream, ServerMsg::error(
+                            "too_many_clients",
+                            format!("the feed serves at most {max_clients} clients"),
+                        )));
                     }
                 }
             }
@@ -89,11 +123,7 @@ pub async fn serve(
     Ok(())
 }
 
-async fn refuse(mut stream: TcpStream, max: usize) {
-    let msg = ServerMsg::error(
-        "too_many_clients",
-        format!("the feed serves at most {max} clients"),
-    );
+async fn refuse(mut stream: TcpStream, msg: ServerMsg) {
     let _ = timeout(
         Duration::from_secs(1),
         stream.write_all(msg.to_line().as_bytes()),
@@ -126,6 +156,25 @@ struct Client {
     topics: Vec<Topic>,
     live: Option<broadcast::Receiver<Outbound>>,
     last_seq: u64,
+    /// The peer's address and the shared failed-authentication limiter.
+    peer: (IpAddr, Arc<Mutex<AuthLimiter>>),
+    /// The rest of a line whose write blocked past the write timeout.
+    stalled: Option<Vec<u8>>,
+    /// `slow_consumer` was (being) sent.
+    told_slow: bool,
+}
+
+/// How long a dropped slow consumer's socket is given to take the rest of
+/// its last line and the `slow_consumer` error.
+const FAREWELL: Duration = Duration::from_secs(5);
+
+/// Finishes a blocked client's torn line, adds the error, and closes.
+async fn farewell(mut wr: OwnedWriteHalf, tail: Vec<u8>) {
+    let _ = timeout(FAREWELL, async {
+        wr.write_all(&tail).await?;
+        wr.shutdown().await
+    })
+    .await;
 }
 
 use crate::hub::Outbound;
@@ -145,6 +194,7 @@ impl Client {
         hub: Arc<Hub>,
         cfg: watch::Receiver<Arc<Config>>,
         shutdown: CancellationToken,
+        peer: (IpAddr, Arc<Mutex<AuthLimiter>>),
     ) -> Client {
         let max_line = cfg.borrow().feed.max_line_bytes;
         let (rd, wr) = stream.into_split();
@@ -160,6 +210,9 @@ impl Client {
             topics: Vec::new(),
             live: None,
             last_seq: 0,
+            peer,
+            stalled: None,
+            told_slow: false,
         }
     }
 
@@ -167,19 +220,57 @@ impl Client {
         self.cfg.borrow().feed.clone()
     }
 
+    /// Writes one line within the write timeout; on a timeout, keeps what
+    /// is left of it for the farewell.
     async fn send(&mut self, line: &str) -> anyhow::Result<()> {
         let t = Duration::from_millis(self.feed_cfg().write_timeout_ms);
-        match timeout(t, self.wr.write_all(line.as_bytes())).await {
-            Ok(r) => Ok(r?),
-            Err(_) => anyhow::bail!("slow consumer: write blocked for {t:?}"),
+        let deadline = Instant::now() + t;
+        let bytes = line.as_bytes();
+        let mut written = 0;
+        while written < bytes.len() {
+            match tokio::time::timeout_at(deadline, self.wr.write(&bytes[written..])).await {
+                Ok(Ok(0)) => anyhow::bail!("the client closed its end"),
+                Ok(Ok(n)) => written += n,
+                Ok(Err(e)) => return Err(e.into()),
+                Err(_) => {
+                    self.stalled = Some(bytes[written..].to_vec());
+                    anyhow::bail!("slow consumer: write blocked for {t:?}");
+                }
+            }
         }
+        Ok(())
     }
 
     async fn send_msg(&mut self, msg: &ServerMsg) -> anyhow::Result<()> {
         self.send(&msg.to_line()).await
     }
 
+    /// The session; a client dropped for a blocked write gets its
+    /// farewell (module doc).
     async fn run(mut self) -> anyhow::Result<Reason> {
+        let r = self.session().await;
+        let Some(mut tail) = self.stalled.take() else {
+            return r;
+        };
+        if !self.told_slow {
+            let t = self.feed_cfg().write_timeout_ms;
+            let msg = ServerMsg::error(
+                "slow_consumer",
+                format!(
+                    "a write blocked for {t} ms; reconnect with since_seq {}",
+                    self.last_seq
+                ),
+            );
+            tail.extend_from_slice(msg.to_line().as_bytes());
+        }
+        let Client { _permit, wr, .. } = self;
+        // The slot is free at once; the farewell holds only the socket.
+        drop(_permit);
+        tokio::spawn(farewell(wr, tail));
+        Ok("slow consumer")
+    }
+
+    async fn session(&mut self) -> anyhow::Result<Reason> {
         let c = self.cfg.borrow().clone();
         self.send_msg(&ServerMsg::Hello {
             protocol_version: PROTOCOL_VERSION,
@@ -220,6 +311,7 @@ impl Client {
                             self.send(&o.line).await?;
                         }
                         Err(broadcast::error::RecvError::Lagged(n)) => {
+                            self.told_slow = true;
                             self.send_msg(&ServerMsg::error("slow_consumer", format!("fell {n} messages behind; reconnect with since_seq {}", self.last_seq))).await?;
                             return Ok("slow consumer");
                         }
@@ -234,6 +326,12 @@ impl Client {
                             let max = self.feed_cfg().max_line_bytes;
                             self.send_msg(&ServerMsg::error("line_too_long", format!("lines are limited to {max} bytes"))).await?;
                             return Ok("line too long");
+                        }
+                        Some(Err(LinesCodecError::Io(e))) if e.kind() == std::io::ErrorKind::InvalidData => {
+                            // The line codec cannot resynchronise after bytes
+                            // that are not UTF-8: say so, then close.
+                            self.send_msg(&ServerMsg::error("bad_request", "a line is not valid UTF-8 (the protocol is JSON lines); closing")).await?;
+                            return Ok("invalid UTF-8");
                         }
                         Some(Err(LinesCodecError::Io(e))) => return Err(e.into()),
                         Some(Ok(l)) => {
@@ -251,8 +349,9 @@ impl Client {
         if line.trim().is_empty() {
             return Ok(Flow::Continue);
         }
-        let msg: ClientMsg = match serde_json::from_str(line) {
-            Ok(m) => m,
+        let msg: Option<ClientMsg> = match serde_json::from_str(line) {
+            Ok(m) => Some(m),
+            Err(_) if !self.authed => None,
             Err(e) => {
                 self.send_msg(&ServerMsg::error("bad_request", e.to_string()))
                     .await?;
@@ -260,7 +359,7 @@ impl Client {
             }
         };
         if !self.authed {
-            let ClientMsg::Auth { token } = msg else {
+            let Some(ClientMsg::Auth { token }) = msg else {
                 self.send_msg(&ServerMsg::error(
                     "auth_required",
                     "send {\"type\":\"auth\",\"token\":...} first",
@@ -274,10 +373,18 @@ impl Client {
                 self.send_msg(&ServerMsg::Authenticated).await?;
                 return Ok(Flow::Continue);
             }
+            self.peer
+                .1
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .failed(self.peer.0, std::time::Instant::now());
             self.send_msg(&ServerMsg::error("auth_failed", "wrong token"))
                 .await?;
             return Ok(Flow::Close("auth failed"));
         }
+        let Some(msg) = msg else {
+            return Ok(Flow::Continue);
+        };
         match msg {
             ClientMsg::Auth { .. } => self.send_msg(&ServerMsg::Authenticated).await?,
             ClientMsg::Ping { id } => self.send_msg(&ServerMsg::Pong { id }).await?,

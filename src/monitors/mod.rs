@@ -7,6 +7,9 @@
 //! fixture files.
 
 pub mod parse;
+mod plausible;
+
+pub use plausible::Plausible;
 
 use std::path::Path;
 use std::time::Duration;
@@ -30,12 +33,6 @@ async fn read_or_shutdown(ctx: &TaskCtx, path: &Path) -> Option<std::io::Result<
     }
 }
 
-/// Sleeps for a disabled monitor and keeps its state visible.
-async fn idle_disabled(ctx: &TaskCtx) -> bool {
-    ctx.health.set(State::Disabled, "disabled in config");
-    ctx.sleep(Duration::from_secs(1)).await
-}
-
 /// Internal hazards: CPU temperature, memory, free disk; load in health.
 pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
     let mut cpu = LevelBands::default();
@@ -45,7 +42,7 @@ pub async fn internal(ctx: TaskCtx) -> anyhow::Result<()> {
         let cfg = ctx.config();
         let m = cfg.monitors.internal.clone();
         if !m.enabled {
-            if !idle_disabled(&ctx).await {
+            if !ctx.wait_enabled(|c| c.monitors.internal.enabled).await {
                 return Ok(());
             }
             continue;
@@ -176,7 +173,7 @@ pub async fn wifi(ctx: TaskCtx) -> anyhow::Result<()> {
     loop {
         let w = ctx.config().monitors.wifi.clone();
         if !w.enabled {
-            if !idle_disabled(&ctx).await {
+            if !ctx.wait_enabled(|c| c.monitors.wifi.enabled).await {
                 return Ok(());
             }
             continue;
@@ -247,7 +244,7 @@ pub async fn ambient(ctx: TaskCtx) -> anyhow::Result<()> {
     loop {
         let a = ctx.config().monitors.ambient.clone();
         if !a.enabled {
-            if !idle_disabled(&ctx).await {
+            if !ctx.wait_enabled(|c| c.monitors.ambient.enabled).await {
                 return Ok(());
             }
             continue;

@@ -162,8 +162,12 @@ pub struct LidarSim<'a> {
     elev: [(f64, f64); LASERS],
     /// Packets emitted so far.
     pub packets: usize,
-    /// Ground truth, one entry per rotation.
+    /// Ground truth, one entry per rotation (the newest `truth_window`).
     pub rotations: Vec<RotationTruth>,
+    /// How many rotations of ground truth to keep: unbounded for `eval`
+    /// and `hazardd sim`, which score or write all of it; the daemon's sim
+    /// source never reads it and keeps one (the rotation being filled).
+    truth_window: usize,
     last_block_az: Option<u16>,
     fog: Vec<(f64, f64, f64)>,
     /// The scene's objects the current packet's rays may hit.
@@ -185,10 +189,18 @@ impl<'a> LidarSim<'a> {
             elev: std::array::from_fn(|i| (el[i].to_radians().cos(), el[i].to_radians().sin())),
             packets: 0,
             rotations: Vec::new(),
+            truth_window: usize::MAX,
             last_block_az: None,
             fog: Vec::new(),
             kept: Vec::new(),
         }
+    }
+
+    /// Keeps only the newest `n` rotations of ground truth (at least the
+    /// one being filled): a stream that runs for days must not grow.
+    pub fn keep_truth(mut self, n: usize) -> Self {
+        self.truth_window = n.max(1);
+        self
     }
 
     /// Builds packet number `self.packets` (at t = n × 1327.104 µs).
@@ -233,6 +245,10 @@ impl<'a> LidarSim<'a> {
         );
         for b in 0..BLOCKS {
             if self.last_block_az.is_none_or(|prev| az_raw[b] < prev) {
+                if self.rotations.len() >= self.truth_window {
+                    let excess = self.rotations.len() + 1 - self.truth_window;
+                    self.rotations.drain(..excess);
+                }
                 self.rotations.push(RotationTruth {
                     first_packet: k,
                     t_s: t0,

@@ -94,6 +94,25 @@ period_ms = 100
     }
 }
 
+/// config/demo.toml with its state in `dir` and its scenario at `scenario`.
+pub fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
+    let demo = std::fs::read_to_string("config/demo.toml").unwrap();
+    let cfg = demo
+        .replace(
+            "state_dir = \"/tmp/hazardd-demo\"",
+            &format!("state_dir = \"{}\"", dir.join("state").display()),
+        )
+        .replace(
+            "scenario = \"scenarios/fire-demo.toml\"",
+            &format!("scenario = \"{}\"", scenario.display()),
+        );
+    assert!(
+        cfg.contains(&scenario.display().to_string()),
+        "the demo's [sim] scenario line changed"
+    );
+    cfg
+}
+
 /// Replace a file in one step so the monitor never reads half of it.
 pub fn write_atomic(path: &Path, text: &str) {
     let tmp = path.with_extension("tmp");

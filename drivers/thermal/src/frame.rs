@@ -137,9 +137,15 @@ impl ThermalFrame {
             path: p.clone(),
             error,
         })?;
+        ThermalFrame::parse(&bytes, &p)
+    }
+
+    /// [`ThermalFrame::read`] on bytes in memory; `name` is for messages.
+    pub fn parse(bytes: &[u8], name: &str) -> Result<ThermalFrame, FrameError> {
+        let p = name.to_string();
         if bytes.starts_with(b"P5") {
             let (w, h, ck) =
-                parse_pgm16(&bytes).map_err(|what| FrameError::Format { path: p, what })?;
+                parse_pgm16(bytes).map_err(|what| FrameError::Format { path: p, what })?;
             return Ok(ThermalFrame::from_centikelvin(w, h, &ck));
         }
         if !bytes.starts_with(b"\x89PNG") {
@@ -153,7 +159,7 @@ impl ThermalFrame {
             return Err(FrameError::Format { path: p, what });
         }
         let img =
-            image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| {
+            image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| {
                 FrameError::Format {
                     path: p.clone(),
                     what: e.to_string(),

@@ -6,7 +6,17 @@
 //! | 187 / 188 | 1 each | top / bottom board temperature, °C (zero on Rev D firmware) |
 //! | 198 | 4 | timestamp, µs past the hour |
 //! | 202 | 1 | PPS: 0 absent, 1 synchronizing, 2 locked, 3 error |
-//! | 206 | ≤ 306 | NMEA `$GPRMC` / `$GPGGA`, CR/LF terminated, NUL padded |
+//! | 206 | ≤ 128 | NMEA `$GPRMC` / `$GPGGA`, CR/LF terminated, NUL padded |
+//!
+//! [`PositionPacket::parse`] validates the whole packet before any value
+//! leaves the driver: the reserved bytes are zero (0–186 and 334–511, as on
+//! every capture in `../shared/data/real` and in the manual), PPS is a
+//! documented state, the timestamp lies within the hour, and the NMEA field
+//! is either empty or one printable sentence with a correct checksum,
+//! CR/LF-terminated and NUL-padded. A random 512-byte datagram passes with
+//! probability below 2^-1400, so noise on port 8308 cannot pose as a GPS fix
+//! or a board temperature. Board temperatures outside what the electronics
+//! survive are not reported (see [`MAX_BOARD_C`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -15,6 +25,15 @@ pub const POSITION_PACKET_LEN: usize = 512;
 /// Default UDP port of position packets.
 pub const POSITION_PORT: u16 = 8308;
 const NMEA_OFFSET: usize = 206;
+/// The NMEA field's end: 128 bytes from 206; the rest is reserved.
+const NMEA_END: usize = 334;
+/// Bytes before the telemetry (187) are reserved on every firmware.
+const TELEMETRY_OFFSET: usize = 187;
+/// µs in an hour: the timestamp counts µs past the hour.
+const US_PER_HOUR: u32 = 3_600_000_000;
+/// Board temperatures above this are not physical readings (the VLP-16's
+/// electronics are rated far below it; 206–246 °C were seen from noise).
+pub const MAX_BOARD_C: f64 = 125.0;
 
 /// PPS synchronisation state (byte 202).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,6 +69,43 @@ pub enum PositionError {
     /// Not 512 bytes.
     #[error("position packet is {0} bytes, expected 512")]
     BadLength(usize),
+    /// A reserved byte is not zero.
+    #[error("reserved byte {offset} is {value:#04x}, expected 0")]
+    Reserved {
+        /// Offset in the payload.
+        offset: u16,
+        /// Its value.
+        value: u8,
+    },
+    /// PPS byte beyond the documented states 0–3.
+    #[error("PPS state {0} is undocumented")]
+    BadPps(u8),
+    /// Timestamp at or beyond one hour.
+    #[error("timestamp {0} µs is beyond the hour")]
+    BadTimestamp(u32),
+    /// The NMEA field is neither empty nor one well-formed sentence.
+    #[error("NMEA field: {0}")]
+    BadNmea(NmeaFieldError),
+}
+
+/// What is wrong with the NMEA field of a position packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum NmeaFieldError {
+    /// Text that does not start with `$`.
+    #[error("no leading $")]
+    NoDollar,
+    /// A byte that is not printable ASCII inside the sentence.
+    #[error("non-printable byte {0:#04x}")]
+    NotPrintable(u8),
+    /// The sentence runs to the end of the field without CR/LF.
+    #[error("no CR/LF terminator")]
+    Unterminated,
+    /// Something other than NUL after the terminator.
+    #[error("bytes after the sentence")]
+    TrailingBytes,
+    /// No `*hh` checksum, or one that does not match.
+    #[error("missing or wrong checksum")]
+    Checksum,
 }
 
 /// A position packet borrowed from a receive buffer.
@@ -59,12 +115,27 @@ pub struct PositionPacket<'a> {
 }
 
 impl<'a> PositionPacket<'a> {
-    /// Checks the length.
+    /// Checks the length and validates every field (module doc).
     pub fn parse(bytes: &'a [u8]) -> Result<PositionPacket<'a>, PositionError> {
-        let bytes = bytes
+        let bytes: &[u8; POSITION_PACKET_LEN] = bytes
             .try_into()
             .map_err(|_| PositionError::BadLength(bytes.len()))?;
-        Ok(PositionPacket { bytes })
+        let reserved = (0..TELEMETRY_OFFSET).chain(NMEA_END..POSITION_PACKET_LEN);
+        if let Some(offset) = reserved.into_iter().find(|&i| bytes[i] != 0) {
+            return Err(PositionError::Reserved {
+                offset: offset as u16,
+                value: bytes[offset],
+            });
+        }
+        let p = PositionPacket { bytes };
+        if let PpsStatus::Unknown(b) = p.pps() {
+            return Err(PositionError::BadPps(b));
+        }
+        if p.timestamp_us() >= US_PER_HOUR {
+            return Err(PositionError::BadTimestamp(p.timestamp_us()));
+        }
+        check_nmea_field(&bytes[NMEA_OFFSET..NMEA_END]).map_err(PositionError::BadNmea)?;
+        Ok(p)
     }
 
     /// µs past the hour.
@@ -78,9 +149,10 @@ impl<'a> PositionPacket<'a> {
         PpsStatus::from_byte(self.bytes[202])
     }
 
-    /// The NMEA sentence without its line ending, if any (ASCII only).
+    /// The NMEA sentence without its line ending, if any (validated by
+    /// [`PositionPacket::parse`]: printable ASCII with a correct checksum).
     pub fn nmea(&self) -> Option<&'a str> {
-        let rest = &self.bytes[NMEA_OFFSET..];
+        let rest = &self.bytes[NMEA_OFFSET..NMEA_END];
         let end = rest
             .iter()
             .position(|&b| b == 0 || b == b'\r' || b == b'\n')
@@ -90,11 +162,54 @@ impl<'a> PositionPacket<'a> {
     }
 
     /// Top and bottom board temperatures in °C, where the firmware sends
-    /// them (both bytes zero on older firmware).
+    /// them (both bytes zero on older firmware) and both are physical
+    /// (at most [`MAX_BOARD_C`]).
     pub fn board_temperatures_c(&self) -> Option<(f64, f64)> {
-        let (top, bottom) = (self.bytes[187], self.bytes[188]);
-        (top != 0 || bottom != 0).then_some((top as f64, bottom as f64))
+        let (top, bottom) = (self.bytes[187] as f64, self.bytes[188] as f64);
+        let sent = top != 0.0 || bottom != 0.0;
+        (sent && top <= MAX_BOARD_C && bottom <= MAX_BOARD_C).then_some((top, bottom))
     }
+}
+
+/// The NMEA field is all NUL (no GPS) or `$`, printable ASCII, `*hh` with
+/// the right checksum, CR/LF, then NUL to the end.
+fn check_nmea_field(field: &[u8]) -> Result<(), NmeaFieldError> {
+    if field.first().is_none_or(|&b| b == 0) {
+        return match field.iter().all(|&b| b == 0) {
+            true => Ok(()),
+            false => Err(NmeaFieldError::NoDollar),
+        };
+    }
+    if field[0] != b'$' {
+        return Err(NmeaFieldError::NoDollar);
+    }
+    let end = field
+        .iter()
+        .position(|&b| b == b'\r')
+        .ok_or(NmeaFieldError::Unterminated)?;
+    if let Some(&b) = field[..end].iter().find(|b| !(0x20..0x7f).contains(*b)) {
+        return Err(NmeaFieldError::NotPrintable(b));
+    }
+    if field.get(end + 1) != Some(&b'\n') {
+        return Err(NmeaFieldError::Unterminated);
+    }
+    if field[end + 2..].iter().any(|&b| b != 0) {
+        return Err(NmeaFieldError::TrailingBytes);
+    }
+    let body = &field[1..end];
+    let star = body
+        .iter()
+        .rposition(|&b| b == b'*')
+        .ok_or(NmeaFieldError::Checksum)?;
+    let found = std::str::from_utf8(&body[star + 1..])
+        .ok()
+        .filter(|h| h.len() == 2)
+        .and_then(|h| u8::from_str_radix(h, 16).ok())
+        .ok_or(NmeaFieldError::Checksum)?;
+    let computed = body[..star].iter().fold(0u8, |a, b| a ^ b);
+    (found == computed)
+        .then_some(())
+        .ok_or(NmeaFieldError::Checksum)
 }
 
 /// Why an NMEA sentence was rejected.
@@ -225,13 +340,94 @@ mod tests {
         b[202] = 2;
         b[187] = 41;
         b[188] = 38;
-        let n = b"$GPGGA,081802.00,,,,,1,,,,,,,,*5C\r\n";
+        let n = b"$GPGGA,081802.00,,,,,1,,,,,,,,*4A\r\n";
         b[206..206 + n.len()].copy_from_slice(n);
         let p = PositionPacket::parse(&b).unwrap();
         assert_eq!(p.timestamp_us(), 1_082_342_001);
         assert_eq!(p.pps(), PpsStatus::Locked);
-        assert_eq!(p.nmea(), Some("$GPGGA,081802.00,,,,,1,,,,,,,,*5C"));
+        assert_eq!(p.nmea(), Some("$GPGGA,081802.00,,,,,1,,,,,,,,*4A"));
         assert_eq!(p.board_temperatures_c(), Some((41.0, 38.0)));
         assert!(PositionPacket::parse(&b[..511]).is_err());
+    }
+
+    /// A valid packet: locked, GPRMC with its checksum, board telemetry.
+    fn valid() -> [u8; 512] {
+        let mut b = [0u8; 512];
+        b[198..202].copy_from_slice(&1_082_342_001u32.to_le_bytes());
+        b[202] = 2;
+        b[187] = 41;
+        b[188] = 38;
+        let body = "GPRMC,081802.00,A,3649.7478558,N,00224.4542928,W,0.0,0.0,210116,,,A";
+        let sum = body.bytes().fold(0u8, |a, b| a ^ b);
+        let n = format!("${body}*{sum:02X}\r\n");
+        b[206..206 + n.len()].copy_from_slice(n.as_bytes());
+        b
+    }
+
+    #[test]
+    fn every_field_is_validated() {
+        assert!(PositionPacket::parse(&valid()).is_ok());
+        let no_gps = {
+            let mut b = valid();
+            b[206..334].fill(0);
+            b
+        };
+        assert!(PositionPacket::parse(&no_gps).is_ok());
+        let with = |f: &dyn Fn(&mut [u8; 512])| {
+            let mut b = valid();
+            f(&mut b);
+            PositionPacket::parse(&b).map(|_| ())
+        };
+        assert_eq!(
+            with(&|b| b[0] = 1),
+            Err(PositionError::Reserved {
+                offset: 0,
+                value: 1
+            })
+        );
+        assert!(matches!(
+            with(&|b| b[400] = 7),
+            Err(PositionError::Reserved { offset: 400, .. })
+        ));
+        assert_eq!(with(&|b| b[202] = 4), Err(PositionError::BadPps(4)));
+        assert!(matches!(
+            with(&|b| b[198..202].copy_from_slice(&3_600_000_000u32.to_le_bytes())),
+            Err(PositionError::BadTimestamp(_))
+        ));
+        let nmea = |e| Err(PositionError::BadNmea(e));
+        assert_eq!(with(&|b| b[206] = b'#'), nmea(NmeaFieldError::NoDollar));
+        assert_eq!(with(&|b| b[210] ^= 1), nmea(NmeaFieldError::Checksum));
+        assert_eq!(
+            with(&|b| b[210] = 0x07),
+            nmea(NmeaFieldError::NotPrintable(0x07))
+        );
+        let end = 206 + valid()[206..].iter().position(|&c| c == b'\r').unwrap();
+        assert_eq!(
+            with(&|b| b[end + 3] = b'x'),
+            nmea(NmeaFieldError::TrailingBytes)
+        );
+        assert_eq!(
+            with(&|b| b[end..end + 2].copy_from_slice(b"AA")),
+            nmea(NmeaFieldError::Unterminated)
+        );
+        assert_eq!(
+            with(&|b| b[300] = b'$'),
+            nmea(NmeaFieldError::TrailingBytes)
+        );
+    }
+
+    #[test]
+    fn board_temperatures_beyond_the_electronics_are_not_reported() {
+        let mut b = valid();
+        b[187] = 206;
+        assert_eq!(
+            PositionPacket::parse(&b).unwrap().board_temperatures_c(),
+            None
+        );
+        b[187] = 125;
+        assert_eq!(
+            PositionPacket::parse(&b).unwrap().board_temperatures_c(),
+            Some((125.0, 38.0))
+        );
     }
 }

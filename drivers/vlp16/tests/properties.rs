@@ -54,6 +54,25 @@ proptest! {
         let _ = parse_nmea(&String::from_utf8_lossy(&bytes));
     }
 
+    /// Noise on the position port cannot pose as a position packet (and so
+    /// as a GPS fix or a board temperature).
+    #[test]
+    fn no_random_512_byte_buffer_is_a_position_packet(bytes in proptest::collection::vec(any::<u8>(), 512)) {
+        prop_assert!(PositionPacket::parse(&bytes).is_err());
+    }
+
+    /// Nor can noise confined to the fields a real packet uses (the
+    /// reserved bytes zero): the NMEA field's shape and checksum reject it.
+    #[test]
+    fn noise_in_the_used_fields_is_not_a_position_packet(
+        used in proptest::collection::vec(any::<u8>(), 334 - 187),
+    ) {
+        let mut b = [0u8; 512];
+        b[187..187 + used.len()].copy_from_slice(&used);
+        prop_assume!(b[206] != 0);
+        prop_assert!(PositionPacket::parse(&b).is_err());
+    }
+
     #[test]
     fn valid_flags_with_random_contents_decode_and_assemble(
         body in proptest::collection::vec(any::<u8>(), 1206),

@@ -2,10 +2,13 @@
 //! rotation assembly, recording, health and the sensor-lost hazard.
 //!
 //! The driver crate knows nothing of the pipeline; this task is the glue.
-//! Silence beyond `lidar.timeout_ms` is a health state (`lost`) and a
-//! `sensor_lost` hazard; the first packet after it clears both. Board
-//! temperatures from position packets (newer firmware) feed the
-//! high-ambient-temperature thresholds of `[monitors.ambient]`.
+//! No *valid* data packet for `lidar.timeout_ms` is a health state (`lost`)
+//! and a `sensor_lost` hazard ([`SilenceWatch`]); the first valid packet
+//! after it clears both. Malformed datagrams and position packets never
+//! count as the sensor being alive. Board temperatures from validated
+//! position packets (newer firmware) feed the high-ambient-temperature
+//! thresholds of `[monitors.ambient]` once a second reading confirms them
+//! ([`crate::monitors::Plausible`]).
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
@@ -18,9 +21,10 @@ use vlp16::source::{Received, UdpConfig, UdpSource, now_ns};
 use vlp16::{DataPacket, Decoder, DecoderConfig};
 
 use crate::config::{LidarConfig, LidarSource};
-use crate::hazard::{Detection, HazardKind, Level, LevelBands};
+use crate::hazard::{Detection, HazardKind, LevelBands};
 use crate::health::State;
 use crate::supervisor::TaskCtx;
+use crate::tasks::SilenceWatch;
 
 /// Per-packet state shared by the live and replay paths.
 struct Driver {
@@ -28,14 +32,14 @@ struct Driver {
     decoder: Decoder,
     assembler: Assembler,
     recorder: Option<CaptureWriter>,
-    last_packet: Instant,
-    lost: bool,
+    silence: SilenceWatch,
     rotations: u64,
     incomplete: u64,
     reported_loss: u64,
     pps: Option<PpsStatus>,
     nmea_time_s: Option<f64>,
     board: LevelBands,
+    board_plausible: crate::monitors::Plausible,
     granted_rcvbuf: Option<usize>,
     expected_packets_hz: f64,
     /// (time, lost packets) at the previous report, for the per-second rate.
@@ -74,14 +78,14 @@ impl Driver {
             }),
             cfg,
             recorder,
-            last_packet: Instant::now(),
-            lost: false,
+            silence: SilenceWatch::new("lidar", "vlp16", Instant::now()),
             rotations: 0,
             incomplete: 0,
             reported_loss: 0,
             pps: None,
             nmea_time_s: None,
             board: LevelBands::default(),
+            board_plausible: crate::monitors::Plausible::board(),
             granted_rcvbuf: None,
             expected_packets_hz: 754.0,
             loss_mark: (Instant::now(), 0),
@@ -114,20 +118,11 @@ impl Driver {
         }
     }
 
-    fn alive(&mut self, ctx: &TaskCtx) {
-        self.last_packet = Instant::now();
-        if self.lost {
-            self.lost = false;
-            tracing::info!("lidar data is back");
-            ctx.hub.clear(HazardKind::SensorLost, "lidar");
-        }
-    }
-
     fn data(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.data_port, payload, host_ns);
-        self.alive(ctx);
         match DataPacket::parse(payload) {
             Ok(p) => {
+                self.silence.valid(ctx);
                 ctx.health.data(1);
                 self.expected_packets_hz = if p.return_mode().is_dual() {
                     1508.0
@@ -163,6 +158,7 @@ impl Driver {
                 }
             }
             Err(e) => {
+                self.silence.invalid();
                 ctx.health.parse_error();
                 tracing::debug!(error = %e, "malformed lidar packet dropped");
             }
@@ -171,10 +167,13 @@ impl Driver {
 
     fn position(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.position_port, payload, host_ns);
-        self.alive(ctx);
-        let Ok(p) = PositionPacket::parse(payload) else {
-            ctx.health.parse_error();
-            return;
+        let p = match PositionPacket::parse(payload) {
+            Ok(p) => p,
+            Err(e) => {
+                ctx.health.parse_error();
+                tracing::debug!(error = %e, "malformed position packet dropped");
+                return;
+            }
         };
         self.pps = Some(p.pps());
         match p.nmea().map(parse_nmea) {
@@ -191,9 +190,13 @@ impl Driver {
             Some(Err(_)) => ctx.health.parse_error(),
             None => {}
         }
-        if let Some((top, bottom)) = p.board_temperatures_c() {
+        let board = p
+            .board_temperatures_c()
+            .map(|(top, bottom)| (top, bottom, top.max(bottom)));
+        if let Some((top, bottom, t)) = board
+            && self.board_plausible.accept(host_ns, t)
+        {
             let a = ctx.config().monitors.ambient.clone();
-            let t = top.max(bottom);
             if let Some(level) = self.board.high(t, a.warning_c, a.critical_c, a.margin_c) {
                 ctx.hub.detect(
                     Detection::new(HazardKind::HighAmbientTemperature, "lidar_board", level)
@@ -207,27 +210,10 @@ impl Driver {
         }
     }
 
-    /// Called when nothing arrived for a while; returns whether the sensor
-    /// counts as lost.
+    /// Raises `sensor_lost` while no valid data packet arrives.
     fn silence(&mut self, ctx: &TaskCtx) -> bool {
-        let quiet = self.last_packet.elapsed();
-        if quiet < Duration::from_millis(self.cfg.timeout_ms) {
-            return false;
-        }
-        if !self.lost {
-            tracing::warn!(
-                quiet_ms = quiet.as_millis() as u64,
-                "lidar silent: sensor lost"
-            );
-            self.lost = true;
-        }
-        ctx.hub.detect(
-            Detection::new(HazardKind::SensorLost, "lidar", Level::Critical)
-                .with_source("vlp16")
-                .with_detail("silent_ms", quiet.as_millis() as u64)
-                .at(ctx.hub.position()),
-        );
-        true
+        self.silence
+            .check(ctx, Duration::from_millis(self.cfg.timeout_ms), |d| d)
     }
 
     fn report(&mut self, ctx: &TaskCtx, source: &str) {
@@ -249,10 +235,11 @@ impl Driver {
             "{source}: {} rotations ({} incomplete), {lost} lost packets ({lost_per_s:.1}/s), {pps}{rcvbuf}",
             self.rotations, self.incomplete,
         );
-        if self.lost {
+        if self.silence.is_lost() {
+            let timeout = Duration::from_millis(self.cfg.timeout_ms);
             ctx.health.set(
                 State::Lost,
-                format!("no data for > {} ms; {msg}", self.cfg.timeout_ms),
+                format!("{}; {msg}", self.silence.lost_message(timeout)),
             );
         } else if self.recorder.is_none() && self.cfg.record_dir.is_some() {
             ctx.health
@@ -265,21 +252,15 @@ impl Driver {
 
 /// The supervised LiDAR task.
 pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
-    loop {
-        let cfg = ctx.config().lidar.clone();
-        if !cfg.enabled {
-            ctx.health.set(State::Disabled, "disabled in config");
-            if !ctx.sleep(Duration::from_secs(1)).await {
-                return Ok(());
-            }
-            continue;
-        }
-        ctx.health.set_expected_hz(754.0);
-        return match cfg.source {
-            LidarSource::Udp => run_udp(&ctx, cfg).await,
-            LidarSource::Pcap => run_pcap(&ctx, cfg).await,
-            LidarSource::Sim => run_sim(&ctx, cfg).await,
-        };
+    if !ctx.wait_enabled(|c| c.lidar.enabled).await {
+        return Ok(());
+    }
+    let cfg = ctx.config().lidar.clone();
+    ctx.health.set_expected_hz(754.0);
+    match cfg.source {
+        LidarSource::Udp => run_udp(&ctx, cfg).await,
+        LidarSource::Pcap => run_pcap(&ctx, cfg).await,
+        LidarSource::Sim => run_sim(&ctx, cfg).await,
     }
 }
 
@@ -402,7 +383,7 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
     let sim_cfg = ctx.config().sim.clone();
     let scenario = crate::sim::scenario::Scenario::load(&sim_cfg.scenario)?;
     let seed = sim_cfg.seed.unwrap_or(scenario.seed);
-    let mut sim = crate::sim::sensors::LidarSim::new(&scenario, seed);
+    let mut sim = crate::sim::sensors::LidarSim::new(&scenario, seed).keep_truth(1);
     let mut odometry = crate::sim::sensors::Odometry::new(&scenario, seed);
     let mut gas = crate::sim::gas::GasField::new(&scenario);
     let mut next_gas = 0.0;

@@ -1,5 +1,7 @@
 //! The radar task: the MPR driver on its serial line, sweeps → polar scans,
-//! health, and the sensor-lost hazard. Device STATUS temperatures feed the
+//! health, and the sensor-lost hazard. Only a sweep that passed the CRC and
+//! parsed counts as the radar being alive ([`SilenceWatch`]). Device STATUS
+//! temperatures, once plausible ([`Plausible`]), feed the
 //! high-ambient-temperature thresholds; device error flags degrade health.
 
 use std::time::{Duration, Instant};
@@ -10,41 +12,48 @@ use mpr::scan::{RadarScan, ScanConfig};
 use mpr::source::{Event, SerialConfig, SerialSource};
 
 use crate::config::RadarSource;
-use crate::hazard::{Detection, HazardKind, Level, LevelBands};
+use crate::hazard::{Detection, HazardKind, LevelBands};
 use crate::health::State;
+use crate::monitors::Plausible;
+use crate::sim::scenario::Scenario;
 use crate::supervisor::TaskCtx;
+use crate::tasks::SilenceWatch;
 
 /// The supervised radar task.
 pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
-    loop {
-        let cfg = ctx.config().radar.clone();
-        if cfg.enabled {
-            break;
-        }
-        ctx.health.set(State::Disabled, "disabled in config");
-        if !ctx.sleep(Duration::from_secs(1)).await {
-            return Ok(());
-        }
+    if !ctx.wait_enabled(|c| c.radar.enabled).await {
+        return Ok(());
     }
     let cfg = ctx.config().radar.clone();
-    let mut src = match cfg.source {
-        RadarSource::Serial => Source::Serial(Box::new(SerialSource::new(SerialConfig {
+    // The simulated radar borrows its scenario: it lives in this task's
+    // frame, dropped with it on a restart (no leak per restart).
+    let scenario = match cfg.source {
+        RadarSource::Sim => Some(Scenario::load(&ctx.config().sim.scenario)?),
+        RadarSource::Serial => None,
+    };
+    let mut src = match &scenario {
+        Some(scenario) => Source::Sim(Box::new(SimSource::new(&ctx, scenario))),
+        None => Source::Serial(Box::new(SerialSource::new(SerialConfig {
             path: cfg.device.clone(),
             baud: cfg.baud,
             max_payload: cfg.max_frame_bytes,
             reopen_min: Duration::from_millis(100),
             reopen_max: Duration::from_secs(5),
         }))),
-        RadarSource::Sim => Source::Sim(Box::new(SimSource::new(&ctx)?)),
+    };
+    let what = match &scenario {
+        Some(_) => format!("simulated radar ({})", ctx.config().sim.scenario.display()),
+        None => format!("radar on {}", cfg.device.display()),
     };
     let mut scan = RadarScan::default();
-    let mut last_sweep = Instant::now();
-    let mut lost = false;
+    let mut silence = SilenceWatch::new("radar", "mpr", Instant::now());
+    let mut plausible = Plausible::board();
     let mut link = String::from("opening");
     let mut device_problem: Option<String> = None;
     let mut board = LevelBands::default();
     let mut reported_errors = 0;
     let mut malformed = 0u64;
+    let mut reported_invalid = 0u64;
     loop {
         ctx.health.beat();
         let cfg = ctx.config().radar.clone();
@@ -55,7 +64,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         };
         match event {
             Event::Connected => {
-                tracing::info!(device = %cfg.device.display(), "radar connected");
+                tracing::info!("{what} connected");
                 link = "connected".into();
             }
             Event::Disconnected(why) => {
@@ -78,14 +87,10 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
                             .radar_scan
                             .send_replace(Some(std::sync::Arc::new(scan.clone())));
                         ctx.health.data(1);
-                        last_sweep = Instant::now();
-                        if lost {
-                            lost = false;
-                            tracing::info!("radar sweeps are back");
-                            ctx.hub.clear(HazardKind::SensorLost, "radar");
-                        }
+                        silence.valid(&ctx);
                     }
                     Err(e) => {
+                        silence.invalid();
                         malformed += 1;
                         ctx.health.parse_error();
                         tracing::debug!(error = %e, "malformed sweep dropped");
@@ -106,7 +111,11 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
                         });
                         let a = ctx.config().monitors.ambient.clone();
                         let t = rf_temp_c.max(board_temp_c) as f64;
-                        if let Some(level) = board.high(t, a.warning_c, a.critical_c, a.margin_c) {
+                        let believed = plausible.accept(vlp16::source::now_ns(), t);
+                        if let Some(level) = believed
+                            .then(|| board.high(t, a.warning_c, a.critical_c, a.margin_c))
+                            .flatten()
+                        {
                             ctx.hub.detect(
                                 Detection::new(
                                     HazardKind::HighAmbientTemperature,
@@ -138,23 +147,14 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
             ctx.health.dropped(errors - reported_errors);
             reported_errors = errors;
         }
-        let quiet = last_sweep.elapsed();
-        if quiet >= Duration::from_millis(cfg.timeout_ms) {
-            if !lost {
-                tracing::warn!(
-                    quiet_ms = quiet.as_millis() as u64,
-                    "radar silent: sensor lost"
-                );
-                lost = true;
-            }
-            ctx.hub.detect(
-                Detection::new(HazardKind::SensorLost, "radar", Level::Critical)
-                    .with_source("mpr")
-                    .with_detail("silent_ms", quiet.as_millis() as u64)
-                    .with_detail("link", link.clone())
-                    .at(ctx.hub.position()),
-            );
+        // Frames the codec threw away (CRC, oversize, garbage) are
+        // invalid data too.
+        for _ in reported_invalid..stats.crc_errors + stats.oversize {
+            silence.invalid();
         }
+        reported_invalid = stats.crc_errors + stats.oversize;
+        let timeout = Duration::from_millis(cfg.timeout_ms);
+        let lost = silence.check(&ctx, timeout, |d| d.with_detail("link", link.clone()));
         let summary = format!(
             "{link}; {} frames, {} crc errors, {} oversize, {} garbage bytes, {} lost frames, {malformed} malformed; last scan {} beams",
             stats.frames,
@@ -167,7 +167,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         if lost {
             ctx.health.set(
                 State::Lost,
-                format!("no sweep for > {} ms; {summary}", cfg.timeout_ms),
+                format!("{}; {summary}", silence.lost_message(timeout)),
             );
         } else if let Some(p) = &device_problem {
             ctx.health.set(State::Degraded, format!("{p}; {summary}"));
@@ -179,12 +179,12 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
 
 /// Where frames come from: the serial line, or the simulator's bytes run
 /// through the same codec.
-enum Source {
+enum Source<'s> {
     Serial(Box<SerialSource>),
-    Sim(Box<SimSource>),
+    Sim(Box<SimSource<'s>>),
 }
 
-impl Source {
+impl Source<'_> {
     async fn next(&mut self, timeout: Duration) -> Event {
         match self {
             Source::Serial(s) => s.next(timeout).await,
@@ -201,9 +201,9 @@ impl Source {
 }
 
 /// The simulator's MPR byte stream, paced at `sim.rate` × real time.
-struct SimSource {
-    scenario: &'static crate::sim::scenario::Scenario,
-    sim: crate::sim::sensors::RadarSim<'static>,
+struct SimSource<'s> {
+    scenario: &'s Scenario,
+    sim: crate::sim::sensors::RadarSim<'s>,
     codec: mpr::MprCodec,
     buf: bytes::BytesMut,
     next_sweep: usize,
@@ -212,14 +212,11 @@ struct SimSource {
     connected: bool,
 }
 
-impl SimSource {
-    fn new(ctx: &TaskCtx) -> anyhow::Result<SimSource> {
+impl<'s> SimSource<'s> {
+    fn new(ctx: &TaskCtx, scenario: &'s Scenario) -> SimSource<'s> {
         let c = ctx.config().sim.clone();
-        // The scenario lives for the process (one per radar task start).
-        let scenario: &'static crate::sim::scenario::Scenario =
-            Box::leak(Box::new(crate::sim::scenario::Scenario::load(&c.scenario)?));
         let seed = c.seed.unwrap_or(scenario.seed);
-        Ok(SimSource {
+        SimSource {
             scenario,
             sim: crate::sim::sensors::RadarSim::new(scenario, seed),
             codec: mpr::MprCodec::default(),
@@ -228,7 +225,7 @@ impl SimSource {
             start: tokio::time::Instant::now(),
             rate: c.rate,
             connected: false,
-        })
+        }
     }
 
     async fn next(&mut self, timeout: Duration) -> Event {

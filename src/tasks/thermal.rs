@@ -1,37 +1,21 @@
 //! The thermal camera task: frames from a GigE Vision camera or from the
 //! simulator into the hub's latest-frame slot, with health and the
-//! sensor-lost hazard.
+//! sensor-lost hazard. Only a complete frame counts as the camera being
+//! alive ([`SilenceWatch`]); the first one after a silence clears the
+//! hazard.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::config::ThermalSource;
-use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
 use crate::supervisor::TaskCtx;
-
-fn lost(ctx: &TaskCtx, quiet: Duration) {
-    ctx.health.set(
-        State::Lost,
-        format!("no frame for {} ms", quiet.as_millis()),
-    );
-    ctx.hub.detect(
-        Detection::new(HazardKind::SensorLost, "thermal", Level::Critical)
-            .with_source("thermal")
-            .with_detail("silent_ms", quiet.as_millis() as u64),
-    );
-}
+use crate::tasks::SilenceWatch;
 
 /// The supervised thermal task.
 pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
-    loop {
-        if ctx.config().thermal.enabled {
-            break;
-        }
-        ctx.health.set(State::Disabled, "disabled in config");
-        if !ctx.sleep(Duration::from_secs(1)).await {
-            return Ok(());
-        }
+    if !ctx.wait_enabled(|c| c.thermal.enabled).await {
+        return Ok(());
     }
     let cfg = ctx.config().thermal.clone();
     match cfg.source {
@@ -88,7 +72,7 @@ async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
         .open_stream(1400, 8 << 20, (cfg.width * 483 * 2) as usize)
         .await?;
     cam.execute("AcquisitionStart").await?;
-    let mut last = Instant::now();
+    let mut silence = SilenceWatch::new("thermal", "thermal", Instant::now());
     loop {
         ctx.health.beat();
         let next = tokio::select! {
@@ -97,22 +81,27 @@ async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
         };
         match next {
             Some(f) if f.complete => {
+                // FLIR A6xx append 3 rows of telemetry below the image.
                 let h = if f.leader.height == 483 {
                     480
                 } else {
                     f.leader.height
                 };
-                let mut frame = thermal::ThermalFrame::from_le_u16(
-                    f.leader.width,
-                    h,
-                    &f.data[..(f.leader.width * h * 2) as usize],
-                    unit,
-                );
+                let Some(pixels) = (f.leader.width as usize)
+                    .checked_mul(h as usize * 2)
+                    .and_then(|n| f.data.get(..n))
+                else {
+                    silence.invalid();
+                    ctx.health.parse_error();
+                    continue;
+                };
+                let mut frame = thermal::ThermalFrame::from_le_u16(f.leader.width, h, pixels, unit);
                 frame.host_ns = vlp16::source::now_ns();
                 frame.frame_id = f.block_id;
                 frame.camera_id = cam.info.serial.clone();
                 ctx.hub.thermal_frame.send_replace(Some(Arc::new(frame)));
                 ctx.health.data(1);
+                silence.valid(ctx);
                 let s = stream.stats();
                 ctx.health.set(
                     State::Ok,
@@ -121,13 +110,16 @@ async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
                         cam.info.model, s.frames, s.incomplete_frames
                     ),
                 );
-                last = Instant::now();
             }
-            Some(_) => ctx.health.dropped(1),
+            Some(_) => {
+                silence.invalid();
+                ctx.health.dropped(1);
+            }
             None => {}
         }
-        if last.elapsed() > Duration::from_millis(cfg.timeout_ms) {
-            lost(ctx, last.elapsed());
+        let timeout = Duration::from_millis(ctx.config().thermal.timeout_ms);
+        if silence.check(ctx, timeout, |d| d) {
+            ctx.health.set(State::Lost, silence.lost_message(timeout));
         }
         if cam.control_lost() {
             anyhow::bail!("lost the camera's control channel");
