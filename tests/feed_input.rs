@@ -140,7 +140,14 @@ async fn before_authentication_anything_but_auth_is_auth_required_and_a_close() 
             .unwrap();
         assert!(e.to_string().contains("auth_failed"), "{e}");
     }
+    // As a real client does, it sends its auth line before reading: the
+    // refusal must still arrive (closing on unread input sends a reset,
+    // which discards what the client has not read yet).
     let mut s = tokio::net::TcpStream::connect(&d.addr).await.unwrap();
+    s.write_all(b"{\"type\":\"auth\",\"token\":\"s3cret-token\"}\n")
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
     let mut text = String::new();
     tokio::time::timeout(T, s.read_to_string(&mut text))
         .await

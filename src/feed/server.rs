@@ -123,11 +123,32 @@ pub async fn serve(
     Ok(())
 }
 
-async fn refuse(mut stream: TcpStream, msg: ServerMsg) {
+async fn refuse(stream: TcpStream, msg: ServerMsg) {
+    let (mut rd, mut wr) = stream.into_split();
     let _ = timeout(
         Duration::from_secs(1),
-        stream.write_all(msg.to_line().as_bytes()),
+        wr.write_all(msg.to_line().as_bytes()),
     )
+    .await;
+    linger_close(&mut rd, wr).await;
+}
+
+/// How long a closing connection drains what the client still sends.
+const LINGER: Duration = Duration::from_millis(500);
+
+/// Closes after a last message so that the client can read it: our side
+/// is shut down first (the client sees EOF after the message), and what
+/// the client has sent meanwhile is read and dropped for a moment. Closing
+/// with unread input makes the kernel send a reset instead of a FIN, and
+/// a reset discards whatever the client had not read yet — the error line
+/// it most needs.
+async fn linger_close(rd: &mut tokio::net::tcp::OwnedReadHalf, mut wr: OwnedWriteHalf) {
+    use tokio::io::AsyncReadExt;
+    let _ = timeout(Duration::from_millis(200), wr.shutdown()).await;
+    let mut sink = [0u8; 4096];
+    let _ = timeout(LINGER, async {
+        while matches!(rd.read(&mut sink).await, Ok(n) if n > 0) {}
+    })
     .await;
 }
 
@@ -250,6 +271,15 @@ impl Client {
     async fn run(mut self) -> anyhow::Result<Reason> {
         let r = self.session().await;
         let Some(mut tail) = self.stalled.take() else {
+            if r.is_ok() {
+                // A close we chose (an error line, goodbye): let it arrive.
+                let Client {
+                    _permit, lines, wr, ..
+                } = self;
+                drop(_permit);
+                let mut rd = lines.into_inner();
+                linger_close(&mut rd, wr).await;
+            }
             return r;
         };
         if !self.told_slow {
