@@ -101,6 +101,32 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(hazardd::pipeline::sqme::sqme(&rot, black_box(&rot), &b3)))
     });
     g.finish();
+    // Own group: its throughput (pixels) must not carry over.
+    let mut d = c.benchmark_group("doors_cluttered");
+    // The cluttered frames (door, blobs, lamp; blur and noise) at
+    // every resolution; the threshold sits 10.85 K above the 21 °C wall.
+    let cluttered_cfg = hazardd::pipeline::doors::DoorConfig {
+        threshold_c: 31.85,
+        ..dcfg
+    };
+    for (w, h) in [(320, 240), (640, 480), (1280, 960), (2560, 1920)] {
+        let f = hazardd::sim::door_scene::DoorScene::cluttered(w, h).render();
+        assert_eq!(
+            hazardd::pipeline::doors::detect(&f, &cluttered_cfg).len(),
+            1,
+            "the door, not the distractors"
+        );
+        d.throughput(criterion::Throughput::Elements(u64::from(w * h)));
+        d.bench_function(format!("{w}x{h}"), |b| {
+            b.iter(|| {
+                black_box(hazardd::pipeline::doors::detect(
+                    black_box(&f),
+                    &cluttered_cfg,
+                ))
+            })
+        });
+    }
+    d.finish();
 }
 
 criterion_group!(benches, bench);

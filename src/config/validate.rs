@@ -361,6 +361,8 @@ fn perception(p: &crate::config::PerceptionConfig, v: &mut Validator) {
         "must be at least perception.doors.min_aspect",
     );
     // A gradient needs two samples at least (deliverable 3.3.2).
+    v.non_negative("perception.doors.max_bow_px", d.max_bow_px);
+    v.non_negative("perception.doors.max_bow_frac", d.max_bow_frac);
     v.range("perception.doors.samples", d.samples as u64, 2, 4096);
     v.non_negative(
         "perception.doors.noise_tolerance_c",

@@ -10,10 +10,18 @@
 //! when every T′[i] ≤ 0. We go beyond it in two stated ways: T′[i] may be
 //! up to `noise_tolerance_c` above 0 (sensor noise), and the whole profile
 //! must drop by at least `min_drop_c` (a uniformly warm plate has every
-//! T′ = 0 and is no gradient).
+//! T′ = 0 and is no gradient). The polygon approximation is anchored on a
+//! far-apart pair of contour points and its corners are refined by line
+//! fits (`super::polygon`), so a door is found wherever the contour's
+//! tracing starts and its corners sit where its edges meet. Then, beyond
+//! Fig. 4, each side is moved to where the temperature crosses half-way
+//! between the wall and the door ([`half_contrast_edges`]): a threshold
+//! contour lies where the blurred edge crosses the *threshold*, which on a
+//! hot door is far out on its skirt (2–3 px at σ = 2 px).
 
-use imageproc::geometry::approximate_polygon_dp;
 use imageproc::point::Point;
+
+use super::polygon::{approximate_closed, refine_quad};
 use thermal::ThermalFrame;
 
 use super::contours::BorderFollower;
@@ -32,6 +40,14 @@ pub struct DoorConfig {
     pub min_aspect: f64,
     /// See `min_aspect`.
     pub max_aspect: f64,
+    /// A side may bow (sag between its middle and its ends) at most this
+    /// many pixels plus `max_bow_frac` of its length. Beyond Fig. 4: a
+    /// door is planar, so a camera images its sides as straight lines; the
+    /// side of a cylinder or a blob is an arc, which a 2 %-of-perimeter
+    /// polygon approximation alone lets through.
+    pub max_bow_px: f64,
+    /// See `max_bow_px`.
+    pub max_bow_frac: f64,
     /// Samples along the centre line.
     pub samples: usize,
     /// T′[i] may exceed 0 by this much.
@@ -48,6 +64,8 @@ impl Default for DoorConfig {
             angle_tolerance_deg: 15.0,
             min_aspect: 1.2,
             max_aspect: 4.0,
+            max_bow_px: 1.2,
+            max_bow_frac: 0.003,
             samples: 8,
             noise_tolerance_c: 0.5,
             min_drop_c: 2.0,
@@ -122,6 +140,103 @@ pub fn has_gradient(p: &[f32], cfg: &DoorConfig) -> bool {
     p.len() >= 2
         && p.windows(2).all(|w| w[1] - w[0] <= cfg.noise_tolerance_c)
         && p[0] - p[p.len() - 1] >= cfg.min_drop_c
+}
+
+/// Bilinear temperature at (x, y) in kelvin; None off the frame.
+fn kelvin_at(frame: &ThermalFrame, x: f64, y: f64) -> Option<f32> {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
+        return None;
+    }
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    let k = |xx: usize, yy: usize| frame.kelvin[yy * w + xx];
+    let top = k(x0, y0) + (k(x1, y0) - k(x0, y0)) * fx;
+    let bottom = k(x0, y1) + (k(x1, y1) - k(x0, y1)) * fx;
+    Some(top + (bottom - top) * fy)
+}
+
+/// How far each side's normal is sampled on either side of it, pixels.
+const EDGE_REACH_PX: f64 = 6.0;
+/// Sample step along the normal, pixels.
+const EDGE_STEP_PX: f64 = 0.25;
+/// Positions sampled along each side.
+const EDGE_SAMPLES: usize = 9;
+
+/// Moves each side of the quadrilateral `q` (in contour order) to where
+/// the temperature along its normal crosses half-way between the inside
+/// (the door) and the outside (the wall), the median over positions along
+/// the middle of the side, and re-intersects the sides. A side whose
+/// profile shows no clear edge (off the frame, too little contrast) stays.
+pub fn half_contrast_edges(frame: &ThermalFrame, q: [[f64; 2]; 4]) -> [[f64; 2]; 4] {
+    let c = [
+        q.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+        q.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+    ];
+    let shift: [f64; 4] = std::array::from_fn(|i| {
+        let (a, b) = (q[i], q[(i + 1) % 4]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
+        let u = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        let mut n = [u[1], -u[0]];
+        let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+        if (mid[0] - c[0]) * n[0] + (mid[1] - c[1]) * n[1] < 0.0 {
+            n = [-n[0], -n[1]];
+        }
+        // Not further inside than a quarter of the door's other extent.
+        let other = (q[(i + 2) % 4][0] - a[0]) * n[0] + (q[(i + 2) % 4][1] - a[1]) * n[1];
+        let reach = EDGE_REACH_PX.min(other.abs() / 4.0);
+        let mut found: Vec<f64> = (0..EDGE_SAMPLES)
+            .filter_map(|k| {
+                let f = 0.15 + 0.7 * k as f64 / (EDGE_SAMPLES - 1) as f64;
+                let p = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f];
+                let at = |d: f64| kelvin_at(frame, p[0] + n[0] * d, p[1] + n[1] * d);
+                let (inside, outside) = (at(-reach)?, at(reach)?);
+                if (inside - outside).abs() < 2.0 {
+                    return None;
+                }
+                let half = (inside + outside) / 2.0;
+                let steps = (2.0 * reach / EDGE_STEP_PX) as usize;
+                let mut prev = (-reach, inside);
+                for s in 1..=steps {
+                    let d = -reach + s as f64 * EDGE_STEP_PX;
+                    let t = at(d)?;
+                    if (prev.1 - half) * (t - half) <= 0.0 && prev.1 != t {
+                        let frac = ((half - prev.1) / (t - prev.1)) as f64;
+                        return Some(prev.0 + frac * EDGE_STEP_PX);
+                    }
+                    prev = (d, t);
+                }
+                None
+            })
+            .collect();
+        if found.len() < EDGE_SAMPLES / 2 {
+            return 0.0;
+        }
+        found.sort_by(f64::total_cmp);
+        found[found.len() / 2]
+    });
+    // Side i, shifted along its normal, meets side i − 1 at corner i.
+    let line = |i: usize| {
+        let (a, b) = (q[i], q[(i + 1) % 4]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
+        let u = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        let mut n = [u[1], -u[0]];
+        let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+        if (mid[0] - c[0]) * n[0] + (mid[1] - c[1]) * n[1] < 0.0 {
+            n = [-n[0], -n[1]];
+        }
+        ([a[0] + n[0] * shift[i], a[1] + n[1] * shift[i]], u)
+    };
+    std::array::from_fn(|i| {
+        let ((p, u), (r, w)) = (line((i + 3) % 4), line(i));
+        let det = u[0] * w[1] - u[1] * w[0];
+        if det.abs() < 0.3 {
+            return q[i];
+        }
+        let t = ((r[0] - p[0]) * w[1] - (r[1] - p[1]) * w[0]) / det;
+        [p[0] + t * u[0], p[1] + t * u[1]]
+    })
 }
 
 /// Pixel rectangle `[x0, y0, x1, y1)` of the frame.
@@ -213,27 +328,39 @@ pub fn detect(frame: &ThermalFrame, cfg: &DoorConfig) -> Vec<DoorRect> {
     rectangles(frame, cfg, &contours)
 }
 
-/// The door-like rectangles among traced contours (frame coordinates).
-fn rectangles(
+/// The door-like rectangles among traced contours (frame coordinates),
+/// for callers that trace the contours themselves.
+pub fn rectangles(
     frame: &ThermalFrame,
     cfg: &DoorConfig,
     contours: &[Vec<Point<i32>>],
 ) -> Vec<DoorRect> {
     let mut out = Vec::new();
+    let (mut stack, mut vertices) = (Vec::new(), Vec::new());
     for points in contours {
         if points.len() < 8 {
             continue;
         }
+        // Closed: the last point joins the first.
         let perimeter: f64 = points
-            .windows(2)
-            .map(|w| ((w[1].x - w[0].x) as f64).hypot((w[1].y - w[0].y) as f64))
+            .iter()
+            .zip(points.iter().cycle().skip(1))
+            .map(|(a, b)| ((b.x - a.x) as f64).hypot((b.y - a.y) as f64))
             .sum();
-        let poly: Vec<Point<i32>> = approximate_polygon_dp(points, 0.02 * perimeter, true);
-        if poly.len() != 4 {
+        approximate_closed(points, 0.02 * perimeter, &mut stack, &mut vertices);
+        let [a, b, c, d] = vertices[..] else {
+            continue;
+        };
+        let quad = refine_quad(points, [a, b, c, d]);
+        let straight = (0..4).all(|i| {
+            let (p, r) = (quad.corners[i], quad.corners[(i + 1) % 4]);
+            let len = (r[0] - p[0]).hypot(r[1] - p[1]);
+            quad.bow_px[i] <= cfg.max_bow_px + cfg.max_bow_frac * len
+        });
+        if !straight {
             continue;
         }
-        let p: [[f64; 2]; 4] = std::array::from_fn(|i| [poly[i].x as f64, poly[i].y as f64]);
-        let q = order(p);
+        let q = order(half_contrast_edges(frame, quad.corners));
         let right = (0..4).all(|i| {
             (angle(q[(i + 3) % 4], q[i], q[(i + 1) % 4]) - 90.0).abs() <= cfg.angle_tolerance_deg
         });

@@ -9,6 +9,7 @@ pub mod flashover;
 pub mod fusion;
 pub mod hotspot;
 pub mod lrr;
+pub mod polygon;
 pub mod sqme;
 pub mod temperature_mapping;
 pub mod virtual_scan;

@@ -4,6 +4,7 @@
 //! deterministic for a seed. Models: docs/simulator.md.
 
 pub mod camera;
+pub mod door_scene;
 pub mod gas;
 pub mod samples;
 pub mod scenario;
