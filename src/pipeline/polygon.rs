@@ -115,6 +115,9 @@ pub fn approximate_closed(
     }
 }
 
+/// A side's fitted line: a point on it, its unit direction, its bow (px).
+type SideFit = ([f64; 2], [f64; 2], f64);
+
 /// A quadrilateral refined from a contour.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quad {
@@ -135,7 +138,7 @@ pub struct Quad {
 /// neighbours that are near parallel, keeps the DP vertex.
 pub fn refine_quad(points: &[Point<i32>], v: [usize; 4]) -> Quad {
     let n = points.len();
-    let line = |from: usize, to: usize| -> Option<([f64; 2], [f64; 2], f64)> {
+    let line = |from: usize, to: usize| -> Option<SideFit> {
         let len = (to + n - from) % n;
         let trim = len * 15 / 100;
         let (s, e) = (from + trim.max(1), from + len - trim.max(1));
@@ -179,8 +182,7 @@ pub fn refine_quad(points: &[Point<i32>], v: [usize; 4]) -> Quad {
         let bow = if den > 0.0 { (num / den).abs() } else { 0.0 };
         Some((c, u, bow))
     };
-    let sides: [Option<([f64; 2], [f64; 2], f64)>; 4] =
-        std::array::from_fn(|i| line(v[i], v[(i + 1) % 4]));
+    let sides: [Option<SideFit>; 4] = std::array::from_fn(|i| line(v[i], v[(i + 1) % 4]));
     let bow_px = sides.map(|s| s.map_or(0.0, |s| s.2));
     let corners = std::array::from_fn(|i| {
         let vertex = [points[v[i]].x as f64, points[v[i]].y as f64];
