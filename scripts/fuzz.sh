@@ -5,6 +5,10 @@
 #
 #   scripts/fuzz.sh [RUNS=10000000] [SECONDS=1800] [TARGET...]
 #
+# Inputs are capped at MAX_LEN bytes (default 8192: a few datagrams, a
+# frame, a config); without a cap libFuzzer sizes them from the largest
+# seed (96 KB of packets) and runs 60x fewer inputs.
+#
 # A crash leaves its input in fuzz/artifacts/TARGET/; copy it into
 # fuzz/corpus/TARGET/ as crash-NAME so tests/fuzz_corpus.rs replays it.
 set -uo pipefail
@@ -16,7 +20,7 @@ targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=(vlp16_position gvcp feed_line vlp16_data gvsp mpr_stream pcd thermal_frame genicam_xml config)
 for t in "${targets[@]}"; do
   log=$(mktemp)
-  cargo +nightly fuzz run "$t" -- -runs="$runs" -max_total_time="$secs" \
+  cargo +nightly fuzz run "$t" -- -runs="$runs" -max_total_time="$secs" -max_len="${MAX_LEN:-8192}" \
     -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 > "$log" 2>&1
   rc=$?
   done_line=$(grep -E '^Done [0-9]+ runs' "$log" | tail -1)

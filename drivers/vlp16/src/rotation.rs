@@ -133,9 +133,13 @@ impl Rotation {
         }
     }
 
+    /// Starts over. Cells are not cleared here: a column is cleared when
+    /// the next rotation grows into it ([`Rotation::grow`]), in cache just
+    /// before its cells are written, instead of a separate pass over the
+    /// whole 1.2 MB grid (it was 19 % of the instructions decoding a long
+    /// capture; a one-rotation benchmark never saw it, the grid stayed in
+    /// cache).
     fn reset(&mut self) {
-        let used = self.columns.min(self.max_columns) * LASERS * SLOTS;
-        self.cells[..used].fill(Cell::default());
         self.columns = 0;
         self.points = 0;
         self.packets = 0;
@@ -143,6 +147,17 @@ impl Rotation {
         self.overflow_points = 0;
         self.complete = false;
         self.started_at_cut = false;
+    }
+
+    /// Makes columns up to `col` (inclusive) part of the rotation, each
+    /// cleared of the previous rotation's cells.
+    fn grow(&mut self, col: usize) {
+        let from = self.columns * LASERS * SLOTS;
+        let to = (col + 1) * LASERS * SLOTS;
+        if let Some(cells) = self.cells.get_mut(from..to) {
+            cells.fill(Cell::default());
+        }
+        self.columns = col + 1;
     }
 
     /// Columns used.
@@ -338,7 +353,7 @@ impl Assembler {
             return;
         }
         if pt.laser == 0 && col >= r.columns {
-            r.columns = col + 1;
+            r.grow(col);
             r.column_azimuth[col] = pt.azimuth;
         }
         if !pt.valid {
