@@ -48,9 +48,56 @@ pub struct SimSummary {
     pub files: Vec<PathBuf>,
 }
 
-/// Simulates `duration_s` of every sensor into `out`.
+/// Simulates `duration_s` of every sensor into `out`. The thermal frames
+/// are rendered and written on a second thread while the LiDAR and the
+/// radar run (each is about 40 % of the work; the simulator stays
+/// deterministic: every sensor has its own RNG stream).
 pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Result<SimSummary> {
     std::fs::create_dir_all(out.join("thermal"))?;
+    std::thread::scope(|scope| {
+        let thermal = scope.spawn(|| thermal_frames(s, duration_s, out));
+        run_lidar_radar_truth(s, seed, duration_s, out, || {
+            thermal
+                .join()
+                .map_err(|_| anyhow::anyhow!("the thermal renderer panicked"))?
+        })
+    })
+}
+
+/// The thermal frames as PGM files, with their ground truth entries.
+fn thermal_frames(
+    s: &Scenario,
+    duration_s: f64,
+    out: &Path,
+) -> anyhow::Result<(Vec<serde_json::Value>, Vec<PathBuf>)> {
+    let th = &s.sensors.thermal;
+    let n_frames = (duration_s * th.rate_hz).floor() as usize;
+    let (mut frames, mut files) = (Vec::new(), Vec::new());
+    for k in 0..n_frames {
+        let t = k as f64 / th.rate_hz;
+        let r = render_thermal(s, t);
+        let f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
+        let p = out.join("thermal").join(format!("frame_{k:05}.pgm"));
+        f.write_pgm(&p)?;
+        frames.push(json!({
+            "file": p.file_name().map(|n| n.to_string_lossy().to_string()),
+            "t_s": t,
+            "doors": r.doors.iter().map(|(n, c)| json!({"name": n, "corners": c})).collect::<Vec<_>>(),
+        }));
+        files.push(p);
+    }
+    Ok((frames, files))
+}
+
+/// Everything but the thermal frames, which `thermal` hands over for the
+/// ground truth when they are done.
+fn run_lidar_radar_truth(
+    s: &Scenario,
+    seed: u64,
+    duration_s: f64,
+    out: &Path,
+    thermal: impl FnOnce() -> anyhow::Result<(Vec<serde_json::Value>, Vec<PathBuf>)>,
+) -> anyhow::Result<SimSummary> {
     let mut files = Vec::new();
     // VLP-16: data packets every 1327.104 µs, position packets every 100 ms.
     let pcap_path = out.join("lidar.pcap");
@@ -89,23 +136,10 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
     let radar_path = out.join("radar.bin");
     std::fs::write(&radar_path, &wire)?;
     files.push(radar_path);
-    // Thermal frames and their door rectangles.
-    let th = &s.sensors.thermal;
-    let n_frames = (duration_s * th.rate_hz).floor() as usize;
-    let mut frames = Vec::new();
-    for k in 0..n_frames {
-        let t = k as f64 / th.rate_hz;
-        let r = render_thermal(s, t);
-        let f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
-        let p = out.join("thermal").join(format!("frame_{k:05}.pgm"));
-        f.write_pgm(&p)?;
-        frames.push(json!({
-            "file": p.file_name().map(|n| n.to_string_lossy().to_string()),
-            "t_s": t,
-            "doors": r.doors.iter().map(|(n, c)| json!({"name": n, "corners": c})).collect::<Vec<_>>(),
-        }));
-        files.push(p);
-    }
+    // Thermal frames and their door rectangles, from the other thread.
+    let (frames, frame_files) = thermal()?;
+    let n_frames = frames.len();
+    files.extend(frame_files);
     // Poses (10 Hz) with the odometry estimate, the Wi-Fi level and the gas
     // concentrations along the path.
     let mut odom = Odometry::new(s, seed);
@@ -132,7 +166,17 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
     std::fs::write(&poses_path, serde_json::to_string_pretty(&poses)?)?;
     files.push(poses_path);
     let rotations: &[RotationTruth] = &lidar.rotations;
-    let truth = json!({
+    // Serialized from the structs, not through a `Value` tree: the Type I
+    // returns alone are tens of thousands of triples per simulated second
+    // (the tree was a fifth of the command's time).
+    #[derive(serde::Serialize)]
+    struct Truth<'a> {
+        #[serde(flatten)]
+        scene: serde_json::Value,
+        rotations: &'a [RotationTruth],
+        thermal_frames: Vec<serde_json::Value>,
+    }
+    let scene = json!({
         "scenario": s.name,
         "seed": seed,
         "hot_targets": s.heat_sources.iter().map(|h| json!({
@@ -147,12 +191,14 @@ pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Resu
             "ppm": gas.species.iter().zip(&gas.c).map(|(sp, c)| (sp.clone(), json!(c)))
                 .collect::<serde_json::Map<String, serde_json::Value>>(),
         },
-        "rotations": rotations,
-        "thermal_frames": frames,
     });
+    let truth = Truth {
+        scene,
+        rotations,
+        thermal_frames: frames,
+    };
     let truth_path = out.join("ground_truth.json");
-    // Compact: the Type I returns alone are tens of thousands of triples per
-    // simulated second.
+    // Compact, for the same reason.
     let mut w = std::io::BufWriter::new(std::fs::File::create(&truth_path)?);
     serde_json::to_writer(&mut w, &truth)?;
     std::io::Write::flush(&mut w)?;
