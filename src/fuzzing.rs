@@ -104,9 +104,11 @@ pub fn gvcp(data: &[u8]) {
     let _ = gvcp::parse_local_url(&String::from_utf8_lossy(data));
 }
 
-/// GVSP datagrams through the frame reassembler.
+/// GVSP datagrams through the frame reassembler. Frames up to 64 KB (a
+/// 1 MB buffer pair per input made the fuzzer run 20× fewer inputs; the
+/// bounds are the same code at any size).
 pub fn gvsp(data: &[u8]) {
-    let mut r = thermal::gvsp::Reassembler::new(1400, 1 << 20);
+    let mut r = thermal::gvsp::Reassembler::new(1400, 64 << 10);
     for d in datagrams(data) {
         if let Some(f) = r.push(d) {
             std::hint::black_box(f);

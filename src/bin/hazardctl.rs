@@ -87,6 +87,8 @@ fn main() -> ExitCode {
     });
     match r {
         Ok(()) => ExitCode::SUCCESS,
+        // `hazardctl history | head`: the reader has what it wanted.
+        Err(e) if hazardd::offline::is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("hazardctl: {e:#}");
             ExitCode::FAILURE
@@ -174,11 +176,18 @@ async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
         } = msg
         {
             if json {
-                println!("{raw}");
+                writeln!(std::io::stdout(), "{raw}")?;
             } else {
-                println!("status: {status}, {active_hazards} active hazard(s)");
-                println!("system: {}", serde_json::to_string(&system)?);
-                print!("{}", health_table(&components));
+                writeln!(
+                    std::io::stdout(),
+                    "status: {status}, {active_hazards} active hazard(s)"
+                )?;
+                writeln!(
+                    std::io::stdout(),
+                    "system: {}",
+                    serde_json::to_string(&system)?
+                )?;
+                write!(std::io::stdout(), "{}", health_table(&components))?;
             }
             return Ok(());
         }
@@ -334,7 +343,7 @@ async fn watch(
         if json {
             eprintln!("hazardctl: {why}; reconnecting");
         } else {
-            print!("{}", screen.render());
+            write!(std::io::stdout(), "{}", screen.render())?;
             let _ = std::io::stdout().flush();
         }
         let sleep = tokio::time::sleep(backoff);
@@ -396,7 +405,7 @@ async fn watch_session(
                     );
                 }
                 if dirty && !json {
-                    print!("{}", screen.render());
+                    write!(std::io::stdout(), "{}", screen.render())?;
                     std::io::stdout().flush()?;
                     dirty = false;
                 }
@@ -406,7 +415,7 @@ async fn watch_session(
                 heard = tokio::time::Instant::now();
                 screen.last_heard = Some(hazardd::hazard::utc_string(SystemTime::now()));
                 if json {
-                    println!("{raw}");
+                    writeln!(std::io::stdout(), "{raw}")?;
                 }
                 if let ServerMsg::Error { code, message } = &msg {
                     screen.connection = format!("server error {code}: {message}");

@@ -196,7 +196,7 @@ struct DecodeArgs {
     /// Azimuth interpolation (rate: production; veloview/nebula: compare modes).
     #[arg(long, value_enum, default_value_t = InterpArg::Rate)]
     interpolation: InterpArg,
-    /// Per-rotation file format.
+    /// Per-rotation file format (with --out and no format: pcd).
     #[arg(long, value_enum, default_value_t = FormatArg::None)]
     format: FormatArg,
     /// Directory for the per-rotation files.
@@ -270,10 +270,12 @@ fn decode_options(a: &DecodeArgs) -> hazardd::offline::decode::Options {
             },
             ..Default::default()
         },
-        format: match a.format {
-            FormatArg::Csv => Format::Csv,
-            FormatArg::Pcd => Format::Pcd,
-            FormatArg::None => Format::None,
+        // `--out DIR` alone writes PCD: an output folder that stays empty
+        // without a word helps nobody.
+        format: match (a.format, &a.out) {
+            (FormatArg::Csv, _) => Format::Csv,
+            (FormatArg::Pcd, _) | (FormatArg::None, Some(_)) => Format::Pcd,
+            (FormatArg::None, None) => Format::None,
         },
         out: a.out.clone(),
     }
@@ -308,11 +310,18 @@ fn runtime(threads: usize) -> std::io::Result<tokio::runtime::Runtime> {
 
 /// Prints a JSON value on stdout, or the error on stderr with exit 1.
 fn print_json<T: serde::Serialize>(r: anyhow::Result<T>) -> ExitCode {
-    match r.and_then(|v| Ok(serde_json::to_string_pretty(&v)?)) {
-        Ok(s) => {
-            println!("{s}");
-            ExitCode::SUCCESS
-        }
+    use std::io::Write;
+    let r = r.and_then(|v| Ok(serde_json::to_string_pretty(&v)?));
+    let r = r.and_then(|s| Ok(writeln!(std::io::stdout().lock(), "{s}")?));
+    exit(r)
+}
+
+/// The exit of a command: an error is printed once, unless it is only
+/// that the reader of our output went away.
+fn exit<T>(r: anyhow::Result<T>) -> ExitCode {
+    match r {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) if hazardd::offline::is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("hazardd: {e:#}");
             ExitCode::FAILURE
@@ -323,8 +332,13 @@ fn print_json<T: serde::Serialize>(r: anyhow::Result<T>) -> ExitCode {
 fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Colour only on a terminal, and never with NO_COLOR set (no-color.org):
+    // journald and log files must not get escape codes.
+    use std::io::IsTerminal;
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(colour)
         .with_writer(std::io::stderr);
     match format {
         LogFormat::Human => builder.init(),
@@ -480,13 +494,7 @@ fn main() -> ExitCode {
                     Err(e) => Err(e.into()),
                 },
             };
-            match r {
-                Ok(_) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("hazardd: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            exit(r)
         }
         Command::ReplayUdp {
             file,
