@@ -358,12 +358,7 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
     );
     let d = Daemon::start(dir.path(), &cfg);
     // The slow client: tiny receive buffer, subscribes, then stops reading.
-    let sock = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
-    sock.set_recv_buffer_size(4096).unwrap();
-    let addr: std::net::SocketAddr = d.addr.parse().unwrap();
-    sock.connect(&addr.into()).unwrap();
-    sock.set_nonblocking(true).unwrap();
-    let stream = tokio::net::TcpStream::from_std(sock.into()).unwrap();
+    let stream = d.slow_socket();
     let mut slow = FeedClient::from_stream(stream, None).await.unwrap();
     slow.send(&ClientMsg::Subscribe {
         topics: vec![Topic::Hazards],

@@ -68,12 +68,7 @@ async fn a_client_whose_socket_blocks_reads_slow_consumer_not_a_torn_line() {
         "[feed]\nsend_buffer_bytes = 4096\nwrite_timeout_ms = 300\n",
     );
     let d = Daemon::start(dir.path(), &cfg);
-    let sock = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
-    sock.set_recv_buffer_size(4096).unwrap();
-    let addr: std::net::SocketAddr = d.addr.parse().unwrap();
-    sock.connect(&addr.into()).unwrap();
-    sock.set_nonblocking(true).unwrap();
-    let mut s = tokio::net::TcpStream::from_std(sock.into()).unwrap();
+    let mut s = d.slow_socket();
     s.write_all(b"{\"type\":\"subscribe\",\"topics\":[\"health\",\"hazards\"]}\n")
         .await
         .unwrap();

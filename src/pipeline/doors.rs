@@ -174,7 +174,9 @@ pub fn half_contrast_edges(frame: &ThermalFrame, q: [[f64; 2]; 4]) -> [[f64; 2];
         q.iter().map(|p| p[0]).sum::<f64>() / 4.0,
         q.iter().map(|p| p[1]).sum::<f64>() / 4.0,
     ];
-    let shift: [f64; 4] = std::array::from_fn(|i| {
+    // Side i: from corner i to i + 1, its unit direction and its outward
+    // normal (away from the centroid).
+    let side = |i: usize| {
         let (a, b) = (q[i], q[(i + 1) % 4]);
         let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
         let u = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
@@ -183,49 +185,51 @@ pub fn half_contrast_edges(frame: &ThermalFrame, q: [[f64; 2]; 4]) -> [[f64; 2];
         if (mid[0] - c[0]) * n[0] + (mid[1] - c[1]) * n[1] < 0.0 {
             n = [-n[0], -n[1]];
         }
+        (a, b, u, n)
+    };
+    let shift: [f64; 4] = std::array::from_fn(|i| {
+        let (a, b, _, n) = side(i);
         // Not further inside than a quarter of the door's other extent.
         let other = (q[(i + 2) % 4][0] - a[0]) * n[0] + (q[(i + 2) % 4][1] - a[1]) * n[1];
         let reach = EDGE_REACH_PX.min(other.abs() / 4.0);
-        let mut found: Vec<f64> = (0..EDGE_SAMPLES)
-            .filter_map(|k| {
-                let f = 0.15 + 0.7 * k as f64 / (EDGE_SAMPLES - 1) as f64;
-                let p = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f];
-                let at = |d: f64| kelvin_at(frame, p[0] + n[0] * d, p[1] + n[1] * d);
-                let (inside, outside) = (at(-reach)?, at(reach)?);
-                if (inside - outside).abs() < 2.0 {
-                    return None;
+        let mut found = [0.0f64; EDGE_SAMPLES];
+        let mut count = 0;
+        let crossings = (0..EDGE_SAMPLES).filter_map(|k| {
+            let f = 0.15 + 0.7 * k as f64 / (EDGE_SAMPLES - 1) as f64;
+            let p = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f];
+            let at = |d: f64| kelvin_at(frame, p[0] + n[0] * d, p[1] + n[1] * d);
+            let (inside, outside) = (at(-reach)?, at(reach)?);
+            if (inside - outside).abs() < 2.0 {
+                return None;
+            }
+            let half = (inside + outside) / 2.0;
+            let steps = (2.0 * reach / EDGE_STEP_PX) as usize;
+            let mut prev = (-reach, inside);
+            for s in 1..=steps {
+                let d = -reach + s as f64 * EDGE_STEP_PX;
+                let t = at(d)?;
+                if (prev.1 - half) * (t - half) <= 0.0 && prev.1 != t {
+                    let frac = ((half - prev.1) / (t - prev.1)) as f64;
+                    return Some(prev.0 + frac * EDGE_STEP_PX);
                 }
-                let half = (inside + outside) / 2.0;
-                let steps = (2.0 * reach / EDGE_STEP_PX) as usize;
-                let mut prev = (-reach, inside);
-                for s in 1..=steps {
-                    let d = -reach + s as f64 * EDGE_STEP_PX;
-                    let t = at(d)?;
-                    if (prev.1 - half) * (t - half) <= 0.0 && prev.1 != t {
-                        let frac = ((half - prev.1) / (t - prev.1)) as f64;
-                        return Some(prev.0 + frac * EDGE_STEP_PX);
-                    }
-                    prev = (d, t);
-                }
-                None
-            })
-            .collect();
-        if found.len() < EDGE_SAMPLES / 2 {
+                prev = (d, t);
+            }
+            None
+        });
+        for d in crossings {
+            found[count] = d;
+            count += 1;
+        }
+        if count < EDGE_SAMPLES / 2 {
             return 0.0;
         }
+        let found = &mut found[..count];
         found.sort_by(f64::total_cmp);
-        found[found.len() / 2]
+        found[count / 2]
     });
     // Side i, shifted along its normal, meets side i − 1 at corner i.
     let line = |i: usize| {
-        let (a, b) = (q[i], q[(i + 1) % 4]);
-        let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
-        let u = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
-        let mut n = [u[1], -u[0]];
-        let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
-        if (mid[0] - c[0]) * n[0] + (mid[1] - c[1]) * n[1] < 0.0 {
-            n = [-n[0], -n[1]];
-        }
+        let (a, _, u, n) = side(i);
         ([a[0] + n[0] * shift[i], a[1] + n[1] * shift[i]], u)
     };
     std::array::from_fn(|i| {

@@ -230,6 +230,18 @@ impl Daemon {
             .expect("connect")
     }
 
+    /// A raw connection with a 4 KB receive buffer: a client that can be
+    /// made slow by not reading.
+    pub fn slow_socket(&self) -> tokio::net::TcpStream {
+        let sock =
+            socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+        sock.set_recv_buffer_size(4096).unwrap();
+        let addr: std::net::SocketAddr = self.addr.parse().unwrap();
+        sock.connect(&addr.into()).unwrap();
+        sock.set_nonblocking(true).unwrap();
+        tokio::net::TcpStream::from_std(sock.into()).unwrap()
+    }
+
     /// A client subscribed to hazards (and health), after the ack.
     pub async fn subscriber(&self, since: Option<u64>) -> FeedClient {
         let mut c = self.client().await;
