@@ -239,29 +239,28 @@ fn blur(t: &mut [f32], w: usize, h: usize, sigma: f64, region: Bbox) {
         clamp(region[1] - grow as f64, h),
         clamp(region[3] + grow as f64 + 1.0, h),
     );
+    // One pass along a line of `len` samples: `line` holds it, `i` in
+    // `from..to` are written back through `put`.
+    let pass = |line: &[f32], from: usize, to: usize, put: &mut dyn FnMut(usize, f32)| {
+        let len = line.len() as i64;
+        for i in from..to {
+            let s: f32 = k
+                .iter()
+                .enumerate()
+                .map(|(j, kv)| kv * line[(i as i64 + j as i64 - r).clamp(0, len - 1) as usize])
+                .sum();
+            put(i, s / norm);
+        }
+    };
     let mut line = Vec::new();
     for y in y0..y1 {
         line.clear();
         line.extend_from_slice(&t[y * w..(y + 1) * w]);
-        for x in x0..x1 {
-            let mut s = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                let xx = (x as i64 + j as i64 - r).clamp(0, w as i64 - 1) as usize;
-                s += kv * line[xx];
-            }
-            t[y * w + x] = s / norm;
-        }
+        pass(&line, x0, x1, &mut |x, v| t[y * w + x] = v);
     }
     for x in x0..x1 {
         line.clear();
         line.extend((0..h).map(|y| t[y * w + x]));
-        for y in y0..y1 {
-            let mut s = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                let yy = (y as i64 + j as i64 - r).clamp(0, h as i64 - 1) as usize;
-                s += kv * line[yy];
-            }
-            t[y * w + x] = s / norm;
-        }
+        pass(&line, y0, y1, &mut |y, v| t[y * w + x] = v);
     }
 }
