@@ -232,6 +232,8 @@ pub struct Assembler {
     finished: Rotation,
     last_rel: Option<f32>,
     last_ts: Option<u32>,
+    /// Return mode of the previous packet (dual or not).
+    last_dual: Option<bool>,
     /// Global index of the current packet's first firing sequence.
     packet_base: u64,
     /// Global index of the current rotation's first firing sequence.
@@ -255,6 +257,7 @@ impl Assembler {
             finished: Rotation::new(cfg.max_columns),
             last_rel: None,
             last_ts: None,
+            last_dual: None,
             packet_base: 0,
             rotation_start: 0,
             t0: (0, 0.0),
@@ -287,6 +290,15 @@ impl Assembler {
     ) {
         self.stats.packets += 1;
         let dual = p.return_mode().is_dual();
+        // A return mode changed mid-stream (the sensor's web page allows
+        // it) changes how many firing sequences a packet holds, so the
+        // column indices of the two modes cannot be joined: the rotation in
+        // progress ends there (incomplete) and continuity starts over. The
+        // fuzzer found the index underflow this used to cause.
+        if self.last_dual.is_some_and(|d| d != dual) {
+            self.flush(on_rotation);
+        }
+        self.last_dual = Some(dual);
         let seqs: u64 = if dual { 12 } else { 24 };
         let ts = p.timestamp_us();
         if let Some(prev) = self.last_ts {
@@ -324,7 +336,11 @@ impl Assembler {
                 }
                 self.last_rel = Some(rel);
             }
-            let col = (g - self.rotation_start) as usize;
+            // Never before the rotation's start; if it were, the point
+            // cannot be placed (counted as overflow by `store`).
+            let col = g
+                .checked_sub(self.rotation_start)
+                .map_or(usize::MAX, |c| c as usize);
             self.store(col, packet_offset + pt.time_offset_us, pt);
         });
     }
@@ -521,5 +537,40 @@ mod tests {
         assert_eq!(lost_between(0, 664, true), 0);
         assert_eq!(lost_between(0, 664 * 3, true), 2);
         assert_eq!(lost_between(3_599_999_000, 327, false), 0);
+    }
+
+    /// Found by the fuzzer (fuzz/corpus/vlp16_data/crash-mixed-return-modes):
+    /// a stream whose return mode changes mid-rotation made the column index
+    /// underflow (a panic with debug assertions, a wrapped index without).
+    #[test]
+    fn a_return_mode_change_ends_the_rotation_instead_of_underflowing() {
+        let dec = Decoder::new(DecoderConfig::default());
+        let mut asm = Assembler::new(AssemblerConfig::default());
+        let mut emitted = Vec::new();
+        // The azimuth wraps (a cut) at block 10 of the single-return packet,
+        // so the rotation starts at firing sequence 20; the dual packet after
+        // it begins at sequence 12 (dual packets hold 12): before the start.
+        let single = stream(1, 35_600, 0, &[]);
+        let dual: Vec<[u8; 1206]> = stream(40, 440, 664, &[])
+            .into_iter()
+            .map(|mut b| {
+                b[1204] = 0x39;
+                b
+            })
+            .collect();
+        for (i, b) in single
+            .iter()
+            .chain(&dual)
+            .chain(&stream(40, 0, 0, &[]))
+            .enumerate()
+        {
+            let p = DataPacket::parse(b).unwrap();
+            asm.push(&dec, &p, i as i64, &mut |r| {
+                emitted.push((r.points(), r.complete, r.overflow_points))
+            });
+        }
+        // Each change of mode ends the rotation in progress, incomplete.
+        assert!(emitted.len() >= 2, "{emitted:?}");
+        assert!(emitted.iter().all(|e| !e.1 && e.2 == 0), "{emitted:?}");
     }
 }
