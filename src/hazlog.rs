@@ -288,12 +288,8 @@ impl HazardLog {
     /// Syncs pending updates (at shutdown); an error when events could
     /// not be written.
     pub fn flush(&mut self) -> io::Result<()> {
-        self.drain(true)?;
-        if self.unsynced {
-            self.file.sync_data()?;
-            self.unsynced = false;
-        }
-        Ok(())
+        // Writes what waits, then fsyncs everything written.
+        self.drain(true)
     }
 
     /// Writes the waiting lines in order, after truncating a torn tail;
