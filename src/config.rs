@@ -105,6 +105,8 @@ pub struct PerceptionConfig {
     pub camera: crate::pipeline::temperature_mapping::CameraConfig,
     /// Hotspot threshold T_max.
     pub hotspot_threshold_c: f64,
+    /// A hotspot this hot (mean, °C) is raised at the critical level.
+    pub hotspot_critical_c: f64,
     /// Euclidean clustering.
     pub cluster: crate::pipeline::hotspot::ClusterConfig,
     /// Smoke level (1 − LRR) for a remote low-visibility hazard.
@@ -129,6 +131,7 @@ impl Default for PerceptionConfig {
             fusion: Default::default(),
             camera: Default::default(),
             hotspot_threshold_c: 60.0,
+            hotspot_critical_c: 200.0,
             cluster: crate::pipeline::hotspot::ClusterConfig {
                 tolerance_m: 0.35,
                 min_points: 2,
@@ -295,6 +298,22 @@ pub struct LidarConfig {
     pub record_dir: Option<PathBuf>,
     /// Rotate recordings beyond this size.
     pub record_max_bytes: u64,
+}
+
+impl LidarConfig {
+    /// The decoder for this config. The simulator's beams start at the
+    /// optical centre, so its packets decode without the per-laser
+    /// vertical offsets whatever `vertical_offset` says.
+    pub fn decoder_config(&self) -> vlp16::DecoderConfig {
+        vlp16::DecoderConfig {
+            model: self.model,
+            frame: self.frame,
+            vertical_offset: self.vertical_offset && self.source != LidarSource::Sim,
+            min_range_m: self.min_range_m,
+            max_range_m: self.max_range_m,
+            ..Default::default()
+        }
+    }
 }
 
 impl Default for LidarConfig {

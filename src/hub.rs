@@ -93,9 +93,8 @@ pub struct Hub {
 /// A virtual 2D scan of one complete rotation.
 #[derive(Debug, Clone)]
 pub struct LidarScan {
-    /// The scan, LiDAR frame.
-    pub scan: crate::pipeline::virtual_scan::Scan2d,
-    /// The organized rotation itself, for SQME (flashover smoke detection).
+    /// The organized rotation (the perception task builds its virtual
+    /// scan, moved by the robot's motion, and SQME pairs its cells).
     pub rotation: Arc<vlp16::Rotation>,
     /// Host time of the rotation's first packet.
     pub host_ns: i64,

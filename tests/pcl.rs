@@ -173,7 +173,7 @@ fn rotation() -> Vec<[f32; 3]> {
         &s,
         7,
         0.25,
-        hazardd::offline::eval::sim_decoder(),
+        hazardd::sim::extrinsics::sim_decoder(),
         |r| {
             if out.is_empty() {
                 out.extend(r.iter().map(|c| [c.x, c.y, c.z]));

@@ -334,9 +334,10 @@ fn poses_carry_odometry_with_the_configured_noise_and_gas_along_the_path() {
     let mut g = hazardd::sim::gas::GasField::new(&s);
     let mut along = Vec::new();
     for i in 0..=450 {
-        let p = pose_at(&s, i as f64 * 0.1);
-        g.advance_to(p.t);
-        along.push((p.t, g.ppm("CO", p.x, p.y)));
+        let t = i as f64 * 0.1;
+        let p = pose_at(&s, t);
+        g.advance_to(t);
+        along.push((t, g.ppm("CO", p.x, p.y)));
     }
     let before: f64 = along.iter().filter(|(t, _)| *t < 5.0).map(|x| x.1).sum();
     assert_eq!(before, 0.0, "the source starts at 5 s");

@@ -100,12 +100,27 @@ enum Command {
     Eval {
         /// The scenario.
         scenario: PathBuf,
+        /// The daemon config whose `[perception]` and `[lidar]` are
+        /// evaluated (default: the built-in defaults, `hazardd
+        /// default-config`); the extrinsics always come from the scenario.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Hotspots from pure LiDAR scans (the paper's Fig. 9b).
         #[arg(long)]
         lidar_only: bool,
-        /// Flashover threshold for scenarios with doors (deliverable: 500 °C).
-        #[arg(long, default_value_t = 500.0)]
-        flashover_c: f32,
+        /// Overrides `[perception.flashover] flashover_c`.
+        #[arg(long)]
+        flashover_c: Option<f32>,
+        /// Overrides `[perception] hotspot_threshold_c`.
+        #[arg(long)]
+        threshold_c: Option<f64>,
+        /// A detection this close (plan view) to a hot object is a true
+        /// positive.
+        #[arg(long, default_value_t = 0.7)]
+        match_radius_m: f64,
+        /// List every false hotspot with its position and cause.
+        #[arg(long)]
+        explain: bool,
         /// Seconds (default: the scenario's).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -459,22 +474,41 @@ fn main() -> ExitCode {
         }
         Command::Eval {
             scenario,
+            config,
             lidar_only,
             flashover_c,
+            threshold_c,
+            match_radius_m,
+            explain,
             duration_s,
             seed,
-        } => print_json((|| {
-            let (s, seed, d) = scenario_args(&scenario, seed, duration_s)?;
-            let mut out = hazardd::offline::eval::eval(&s, seed, d, lidar_only)?;
-            if !s.doors.is_empty() {
-                let cfg = hazardd::pipeline::flashover::FlashoverConfig {
-                    flashover_c,
-                    ..Default::default()
-                };
-                out.flashover = Some(hazardd::offline::eval::eval_flashover(&s, seed, d, &cfg)?);
+        } => {
+            let mut cfg = match config.as_deref().map(Config::load) {
+                None => Config::default(),
+                Some(Ok(c)) => c,
+                Some(Err(e)) => {
+                    print_config_error(&e);
+                    return ExitCode::from(2);
+                }
+            };
+            if let Some(c) = flashover_c {
+                cfg.perception.flashover.flashover_c = c;
             }
-            Ok(out)
-        })()),
+            if let Some(c) = threshold_c {
+                cfg.perception.hotspot_threshold_c = c;
+            }
+            print_json((|| {
+                let (s, seed, duration_s) = scenario_args(&scenario, seed, duration_s)?;
+                let o = hazardd::offline::eval::EvalOptions {
+                    seed,
+                    duration_s,
+                    lidar_only,
+                    match_radius_m,
+                    explain,
+                };
+                hazardd::offline::eval::eval(&s, &cfg, &o)
+            })())
+        }
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();
             // A path that does not exist is a typo or an unplugged radar:

@@ -267,6 +267,11 @@ fn perception(p: &crate::config::PerceptionConfig, v: &mut Validator) {
     }
     finite(v, "perception.hotspot_threshold_c", p.hotspot_threshold_c);
     v.check(
+        p.hotspot_critical_c.is_finite() && p.hotspot_critical_c >= p.hotspot_threshold_c,
+        "perception.hotspot_critical_c",
+        "must be at least perception.hotspot_threshold_c",
+    );
+    v.check(
         p.low_visibility_level > 0.0 && p.low_visibility_level <= 1.0,
         "perception.low_visibility_level",
         &format!(
@@ -304,6 +309,15 @@ fn perception(p: &crate::config::PerceptionConfig, v: &mut Validator) {
     v.non_negative(
         "perception.fusion.type_i_margin_m",
         f64::from(f.type_i_margin_m),
+    );
+    v.check(
+        (0.0..=90.0).contains(&f.radar_vertical_half_width_deg),
+        "perception.fusion.radar_vertical_half_width_deg",
+        &format!("{} is not within [0, 90]", f.radar_vertical_half_width_deg),
+    );
+    v.non_negative(
+        "perception.fusion.radar_spread_max_m",
+        f64::from(f.radar_spread_max_m),
     );
     v.check(
         f.radar_beam_half_width_deg > 0.0 && f.radar_beam_half_width_deg <= 180.0,
@@ -378,6 +392,10 @@ fn perception(p: &crate::config::PerceptionConfig, v: &mut Validator) {
     );
     v.positive("perception.flashover.sqme_factor", o.sqme_factor);
     v.non_negative("perception.flashover.sqme_floor_m", o.sqme_floor_m);
+    v.non_negative(
+        "perception.flashover.box_margin_m",
+        f64::from(o.box_margin_m),
+    );
     v.range(
         "perception.flashover.baseline_rotations",
         o.baseline_rotations as u64,

@@ -39,18 +39,8 @@ pub struct Reading {
     pub sensor_time_s: Option<f64>,
 }
 
-/// The robot's pose in the map frame, until SLAM provides one.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Pose {
-    /// Metres.
-    pub x: f64,
-    /// Metres.
-    pub y: f64,
-    /// Radians, counter-clockwise from the map's x axis.
-    #[serde(default)]
-    pub yaw: f64,
-}
+/// The robot's pose in the map frame (the pipeline's one pose type).
+pub use crate::pose::Pose;
 
 /// Messages from a client.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

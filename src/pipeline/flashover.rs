@@ -34,6 +34,10 @@ pub struct FlashoverConfig {
     /// Smoke stays indicated this many rotations after the last SQME above
     /// the threshold.
     pub smoke_hold_rotations: usize,
+    /// The LiDAR box behind the door is the points projecting inside its
+    /// rectangle, grown by this on every side (metres): smoke pouring out
+    /// of a door is in front of it, not in its plane.
+    pub box_margin_m: f32,
 }
 
 impl Default for FlashoverConfig {
@@ -45,6 +49,7 @@ impl Default for FlashoverConfig {
             sqme_floor_m: 0.02,
             baseline_rotations: 10,
             smoke_hold_rotations: 20,
+            box_margin_m: 1.0,
         }
     }
 }
@@ -123,7 +128,7 @@ impl FlashoverMonitor {
         let door = doors
             .iter()
             .max_by(|a, b| a.hottest_c().total_cmp(&b.hottest_c()))?;
-        let bbox = box_from_rect(rotation, proj, &door.corners, 1.0);
+        let bbox = box_from_rect(rotation, proj, &door.corners, cfg.box_margin_m);
         let q = match (&prev, &bbox) {
             (Some(p), Some(b)) => sqme(p, rotation, b).map(|q| q.sqme),
             _ => None,

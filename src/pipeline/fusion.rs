@@ -18,6 +18,8 @@
 
 use mpr::RadarScan;
 
+use crate::pose::Pose;
+
 use super::virtual_scan::Scan2d;
 
 /// Fusion settings.
@@ -36,6 +38,16 @@ pub struct FusionConfig {
     pub radar_beam_half_width_deg: f32,
     /// Height given to radar points (the radar plane in the LiDAR frame).
     pub radar_z_m: f32,
+    /// Half the radar beam's height, degrees: a radar point's surface is
+    /// known only within it (the top given to radar points for
+    /// temperature mapping). The seeds do not state the MPR's; 3° is a
+    /// guess for a 94 GHz pencil beam (the simulator's beam is flat), set
+    /// it to your radar's.
+    pub radar_vertical_half_width_deg: f32,
+    /// A radar echo is not spread towards a neighbouring beam whose range
+    /// differs by more than this over `radar_beam_half_width_deg`
+    /// ([`spread_sides`]); 0 turns the rule off.
+    pub radar_spread_max_m: f32,
 }
 
 impl Default for FusionConfig {
@@ -47,6 +59,8 @@ impl Default for FusionConfig {
             type_i_margin_m: 0.3,
             radar_beam_half_width_deg: 2.0,
             radar_z_m: -0.15,
+            radar_spread_max_m: 0.3,
+            radar_vertical_half_width_deg: 3.0,
         }
     }
 }
@@ -59,6 +73,11 @@ pub enum Origin {
     Lidar,
     /// Radar (Type I or Type II).
     Radar,
+    /// Radar, an echo spread to a bearing where it may not hold (beyond an
+    /// edge, along a surface seen edge-on: [`spread_sides`]). Kept for
+    /// obstacle avoidance (the nearest echo is the safe answer), not given
+    /// a temperature or used for SLAM.
+    RadarUnsure,
     /// LiDAR, confirmed by the radar.
     Fused,
 }
@@ -72,6 +91,9 @@ pub struct FusedPoint {
     pub y: f32,
     /// Metres.
     pub z: f32,
+    /// Where the surface ends above, LiDAR frame ([`Scan2d::top_z`]; for
+    /// radar points the top of the radar's beam at the point's range).
+    pub top_z: f32,
     /// Origin.
     pub origin: Origin,
 }
@@ -94,6 +116,11 @@ pub struct FusionStats {
 pub struct Fusion {
     /// Radar ranges per LiDAR bin (NaN: none).
     pub radar: Scan2d,
+    /// Per LiDAR bin: its radar range is an echo spread to a bearing where
+    /// it may not hold ([`spread_sides`]).
+    pub radar_unsure: Vec<bool>,
+    /// Per radar beam: the sides its echo holds on (scratch).
+    beam_sides: Vec<u8>,
     /// The scan for obstacle avoidance and hazard detection.
     pub obstacle: Vec<FusedPoint>,
     /// The scan for SLAM.
@@ -110,28 +137,114 @@ impl FusionConfig {
     /// the radar scan in the LiDAR frame "by extrinsics and timestamps": at
     /// 2.5 Hz a radar scan is up to 0.4 s old, and a robot turning at
     /// 10 °/s would otherwise see a thin target's radar echo 4° off.
-    pub fn compensated(&self, motion: [f64; 3], lidar_mount: [f64; 3]) -> FusionConfig {
-        use nalgebra::{Isometry2, Vector2};
-        let iso = |p: [f64; 3]| Isometry2::new(Vector2::new(p[0], p[1]), p[2]);
-        let e0 = iso([
+    pub fn compensated(&self, motion: &Pose, lidar_mount: &Pose) -> FusionConfig {
+        let e0 = Pose::new(
             self.radar_x_m as f64,
             self.radar_y_m as f64,
             (self.radar_yaw_deg as f64).to_radians(),
-        ]);
-        let m = iso(lidar_mount);
-        let e = m.inverse() * iso(motion) * m * e0;
+        );
+        let e = crate::pose::extrinsics_at(&e0, motion, lidar_mount);
         FusionConfig {
-            radar_x_m: e.translation.x as f32,
-            radar_y_m: e.translation.y as f32,
-            radar_yaw_deg: e.rotation.angle().to_degrees() as f32,
+            radar_x_m: e.x as f32,
+            radar_y_m: e.y as f32,
+            radar_yaw_deg: e.yaw.to_degrees() as f32,
             ..*self
         }
     }
 }
 
-/// Bins the radar scan into the LiDAR scan's bins, in the LiDAR frame.
-pub fn bin_radar(radar: &RadarScan, cfg: &FusionConfig, bins: usize, out: &mut Scan2d) {
+/// Per radar beam: on which sides its echo may be spread (bits below).
+const LOWER_OK: u8 = 1;
+const UPPER_OK: u8 = 2;
+
+/// Marks, for each radar beam, the sides (lower and higher angle) on which
+/// its echo holds. A beam reports the nearest echo anywhere in its width,
+/// and fusion spreads it over the bins of ±`radar_beam_half_width_deg`.
+/// Towards a neighbouring beam whose range differs by more than
+/// `radar_spread_max_m` over that half width, the surface ends or turns
+/// edge-on within the spread: beyond a doorway's jamb, past a thin
+/// object, along a corridor wall far ahead. On those bearings the true
+/// surface may be much farther than the echo, and a camera column there
+/// sees whatever is behind (the hot object in the room, at the corridor's
+/// end). The beam's centre bin holds unless its range lies strictly
+/// between both neighbours' with neither alike (a surface seen edge-on,
+/// whose nearest echo comes from the beam's edge). No echo counts as
+/// infinitely far; a beam at the sweep's end holds towards the end.
+/// Beyond the paper, whose fused points are all tempered.
+pub fn spread_sides(radar: &RadarScan, cfg: &FusionConfig, out: &mut Vec<u8>) {
+    out.clear();
+    out.resize(radar.len(), LOWER_OK | UPPER_OK);
+    if cfg.radar_spread_max_m <= 0.0 {
+        return;
+    }
+    let half = cfg.radar_beam_half_width_deg.to_radians();
+    let range = |j: usize| {
+        if radar.no_return[j] {
+            f32::INFINITY
+        } else {
+            radar.ranges_m[j]
+        }
+    };
+    let n = radar.len();
+    for (i, flags) in out.iter_mut().enumerate() {
+        if radar.no_return[i] {
+            continue;
+        }
+        let r = radar.ranges_m[i];
+        // Alike: the range change towards neighbour j over the spread.
+        let alike = |j: usize| {
+            let step = (radar.angles_rad[j] - radar.angles_rad[i]).abs();
+            step > 0.0 && (range(j) - r).abs() / step * half <= cfg.radar_spread_max_m
+        };
+        let (prev, next) = (i.checked_sub(1), (i + 1 < n).then_some(i + 1));
+        let (p_ok, n_ok) = (prev.is_none_or(alike), next.is_none_or(alike));
+        // Which neighbour lies at the lower angle.
+        let ascending = match (prev, next) {
+            (_, Some(j)) => radar.angles_rad[j] > radar.angles_rad[i],
+            (Some(j), None) => radar.angles_rad[j] < radar.angles_rad[i],
+            (None, None) => true,
+        };
+        let (lower_ok, upper_ok) = if ascending {
+            (p_ok, n_ok)
+        } else {
+            (n_ok, p_ok)
+        };
+        *flags = u8::from(lower_ok) * LOWER_OK | u8::from(upper_ok) * UPPER_OK;
+    }
+}
+
+/// Whether a beam's centre bin holds: not a surface seen edge-on (range
+/// strictly between its neighbours', alike to neither).
+fn centre_holds(radar: &RadarScan, i: usize, flags: u8) -> bool {
+    if flags != 0 || i == 0 || i + 1 >= radar.len() {
+        return true;
+    }
+    let range = |j: usize| {
+        if radar.no_return[j] {
+            f32::INFINITY
+        } else {
+            radar.ranges_m[j]
+        }
+    };
+    let (a, r, b) = (range(i - 1), radar.ranges_m[i], range(i + 1));
+    !(a.min(b) < r && r < a.max(b))
+}
+
+/// Bins the radar scan into the LiDAR scan's bins, in the LiDAR frame;
+/// `sides` (from [`spread_sides`]) says where each echo holds, and
+/// `unsure[b]` is set where bin b's range is an echo spread to a bearing
+/// where it may not hold.
+pub fn bin_radar(
+    radar: &RadarScan,
+    cfg: &FusionConfig,
+    bins: usize,
+    sides: &[u8],
+    out: &mut Scan2d,
+    unsure: &mut Vec<bool>,
+) {
     out.reset(bins);
+    unsure.clear();
+    unsure.resize(bins, false);
     let yaw = cfg.radar_yaw_deg.to_radians();
     let half = cfg.radar_beam_half_width_deg.to_radians();
     let step = std::f32::consts::TAU / bins as f32;
@@ -139,6 +252,8 @@ pub fn bin_radar(radar: &RadarScan, cfg: &FusionConfig, bins: usize, out: &mut S
         if radar.no_return[i] {
             continue;
         }
+        let flags = sides.get(i).copied().unwrap_or(LOWER_OK | UPPER_OK);
+        let centre_ok = centre_holds(radar, i, flags);
         let (a, r) = (radar.angles_rad[i] + yaw, radar.ranges_m[i]);
         let (x, y) = (cfg.radar_x_m + r * a.cos(), cfg.radar_y_m + r * a.sin());
         let (ang, d) = (y.atan2(x), (x * x + y * y).sqrt());
@@ -148,6 +263,11 @@ pub fn bin_radar(radar: &RadarScan, cfg: &FusionConfig, bins: usize, out: &mut S
             let b = (centre + k).rem_euclid(bins as isize) as usize;
             if out.no_return[b] || d < out.range[b] {
                 let c = out.angle(b);
+                unsure[b] = match k.cmp(&0) {
+                    std::cmp::Ordering::Less => flags & LOWER_OK == 0,
+                    std::cmp::Ordering::Equal => !centre_ok,
+                    std::cmp::Ordering::Greater => flags & UPPER_OK == 0,
+                };
                 out.range[b] = d;
                 out.point[b] = [d * c.cos(), d * c.sin(), cfg.radar_z_m];
                 out.no_return[b] = false;
@@ -158,7 +278,15 @@ pub fn bin_radar(radar: &RadarScan, cfg: &FusionConfig, bins: usize, out: &mut S
 
 /// Fuses a LiDAR virtual scan with a radar scan.
 pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fusion) {
-    bin_radar(radar, cfg, lidar.len(), &mut out.radar);
+    spread_sides(radar, cfg, &mut out.beam_sides);
+    bin_radar(
+        radar,
+        cfg,
+        lidar.len(),
+        &out.beam_sides,
+        &mut out.radar,
+        &mut out.radar_unsure,
+    );
     out.obstacle.clear();
     out.slam.clear();
     out.stats = FusionStats::default();
@@ -169,13 +297,24 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
             x: lp[0],
             y: lp[1],
             z: lp[2],
+            top_z: lidar.top_z.get(b).copied().unwrap_or(f32::INFINITY),
             origin,
         };
+        let unsure = out.radar_unsure[b];
+        // The radar saw something in its beam's height at this range;
+        // above that, nothing is known of this surface.
+        let radar_top =
+            rp[2] + out.radar.range[b] * cfg.radar_vertical_half_width_deg.to_radians().tan();
         let radar_pt = FusedPoint {
             x: rp[0],
             y: rp[1],
             z: rp[2],
-            origin: Origin::Radar,
+            top_z: radar_top,
+            origin: if unsure {
+                Origin::RadarUnsure
+            } else {
+                Origin::Radar
+            },
         };
         match (lidar.no_return[b], out.radar.no_return[b]) {
             (false, false) if lr < rr - cfg.type_i_margin_m => {
@@ -185,7 +324,9 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
             (true, false) => {
                 out.stats.type_ii += 1;
                 out.obstacle.push(radar_pt);
-                out.slam.push(radar_pt);
+                if !unsure {
+                    out.slam.push(radar_pt);
+                }
             }
             (false, false) if (lr - rr).abs() <= cfg.type_i_margin_m => {
                 out.stats.fused += 1;
@@ -212,6 +353,7 @@ pub fn lidar_only(lidar: &Scan2d, out: &mut Vec<FusedPoint>) {
                 x: p[0],
                 y: p[1],
                 z: p[2],
+                top_z: lidar.top_z.get(b).copied().unwrap_or(f32::INFINITY),
                 origin: Origin::Lidar,
             });
         }
@@ -244,9 +386,9 @@ mod tests {
             radar_x_m: 0.1,
             ..Default::default()
         };
-        let lidar = [0.1, 0.0, 0.0];
-        assert_eq!(cfg.compensated([0.0; 3], lidar), cfg, "no motion");
-        let c = cfg.compensated([-1.0, 0.0, -std::f64::consts::FRAC_PI_2], lidar);
+        let lidar = Pose::new(0.1, 0.0, 0.0);
+        assert_eq!(cfg.compensated(&Pose::default(), &lidar), cfg, "no motion");
+        let c = cfg.compensated(&Pose::new(-1.0, 0.0, -std::f64::consts::FRAC_PI_2), &lidar);
         // The robot's old centre is 1 m behind its current centre; the
         // LiDAR is 0.1 m ahead of the centre, the radar 0.1 m ahead of the
         // LiDAR, and the radar was turned 90° to the right.

@@ -50,6 +50,31 @@ pub struct CameraConfig {
     pub point_footprint_deg: f64,
 }
 
+impl CameraConfig {
+    /// The extrinsics for a frame exposed while the robot was elsewhere
+    /// (see [`crate::pose::extrinsics_at`]): beyond the paper, which maps
+    /// each scan with the latest frame as it is. At 9–30 Hz a frame is up
+    /// to 0.1 s older than the rotation; a robot turning at 10 °/s would
+    /// otherwise paint a thin target's heat 1° beside it, on the wall.
+    pub fn compensated(
+        &self,
+        motion: &crate::pose::Pose,
+        lidar_mount: &crate::pose::Pose,
+    ) -> CameraConfig {
+        let p = self.position_m;
+        let e = crate::pose::extrinsics_at(
+            &crate::pose::Pose::new(p[0], p[1], self.yaw_deg.to_radians()),
+            motion,
+            lidar_mount,
+        );
+        CameraConfig {
+            position_m: [e.x, e.y, p[2]],
+            yaw_deg: e.yaw.to_degrees(),
+            ..*self
+        }
+    }
+}
+
 impl Default for CameraConfig {
     /// A FLIR A655sc (640×480, 45° × 34°) 5 cm ahead of and 20 cm above the LiDAR.
     fn default() -> Self {
@@ -119,10 +144,16 @@ impl Projector {
 
     /// The highest temperature (K) along the point's vertical segment from
     /// z_min to z_max, clipped to the image; `None` outside the view.
+    ///
+    /// Beyond the paper's Fig. 4, the segment stops where the LiDAR saw the
+    /// point's surface end ([`FusedPoint::top_z`], plus the gap to the next
+    /// laser up, 2°): above a desk the camera sees what is behind it.
     pub fn temperature(&self, frame: &ThermalFrame, p: &FusedPoint) -> Option<f32> {
         let (x, y) = (p.x as f64, p.y as f64);
+        let gap = x.hypot(y) * 2f64.to_radians().tan() + 0.05;
+        let top = (p.top_z as f64 + gap).min(self.cfg.z_max_m);
         let a = self.project([x, y, self.cfg.z_min_m])?;
-        let b = self.project([x, y, self.cfg.z_max_m])?;
+        let b = self.project([x, y, top.max(self.cfg.z_min_m)])?;
         let (w, h) = (frame.width as f64, frame.height as f64);
         let (a, b) = clip(a, b, w, h)?;
         let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
@@ -183,6 +214,9 @@ pub type TemperedPoint = [f32; 4];
 pub struct Tempered {
     /// The tempered points, in scan order.
     pub points: Vec<TemperedPoint>,
+    /// For each tempered point, its index in the input scan (to find its
+    /// fusion origin or its bin).
+    pub index: Vec<u32>,
     /// Nearest depth per image column.
     zbuf: Vec<f32>,
 }
@@ -190,6 +224,7 @@ pub struct Tempered {
 /// Builds S_Temp from a fused scan and the thermal frame.
 pub fn temper(proj: &Projector, frame: &ThermalFrame, scan: &[FusedPoint], out: &mut Tempered) {
     out.points.clear();
+    out.index.clear();
     let margin = proj.cfg.occlusion_margin_m;
     let w = frame.width as usize;
     if margin > 0.0 {
@@ -207,7 +242,7 @@ pub fn temper(proj: &Projector, frame: &ThermalFrame, scan: &[FusedPoint], out: 
             }
         }
     }
-    for p in scan {
+    for (i, p) in scan.iter().enumerate() {
         if margin > 0.0 {
             let hidden = proj
                 .project_depth([p.x as f64, p.y as f64, p.z as f64])
@@ -221,6 +256,7 @@ pub fn temper(proj: &Projector, frame: &ThermalFrame, scan: &[FusedPoint], out: 
         }
         if let Some(t) = proj.temperature(frame, p) {
             out.points.push([p.x, p.y, p.z, t]);
+            out.index.push(i as u32);
         }
     }
 }
@@ -249,6 +285,7 @@ mod tests {
             x: 3.0,
             y: 0.0,
             z: 0.0,
+            top_z: f32::INFINITY,
             origin: Origin::Fused,
         };
         let t = proj.temperature(&f, &p).unwrap();
@@ -260,6 +297,7 @@ mod tests {
             x: 0.5,
             y: 5.0,
             z: 0.0,
+            top_z: f32::INFINITY,
             origin: Origin::Lidar,
         };
         assert!(
@@ -287,6 +325,7 @@ mod tests {
             x,
             y,
             z: 0.0,
+            top_z: f32::INFINITY,
             origin: Origin::Radar,
         };
         let scan = [pt(2.0, 0.0), pt(5.0, 0.01), pt(5.0, 1.0)];

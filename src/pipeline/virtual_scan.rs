@@ -3,7 +3,10 @@
 //! lies in the robot's band [z_min, z_max], with a "no return" flag per bin
 //! (the Type II candidates). Pure, over preallocated buffers.
 
+use vlp16::packet::LASERS;
 use vlp16::rotation::{Rotation, SLOTS};
+
+use crate::pose::Pose;
 
 /// Virtual scan settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -17,6 +20,9 @@ pub struct VirtualScanConfig {
     pub bins: usize,
     /// Points closer than this are the robot itself.
     pub min_range_m: f32,
+    /// Returns up to this far behind a bin's nearest belong to its surface
+    /// (for the height the surface reaches, [`Scan2d::top_z`]).
+    pub surface_depth_m: f32,
 }
 
 impl Default for VirtualScanConfig {
@@ -26,6 +32,7 @@ impl Default for VirtualScanConfig {
             z_max_m: 0.6,
             bins: 720,
             min_range_m: 0.3,
+            surface_depth_m: 0.3,
         }
     }
 }
@@ -40,6 +47,11 @@ pub struct Scan2d {
     pub point: Vec<[f32; 3]>,
     /// No point in the height band at this bin.
     pub no_return: Vec<bool>,
+    /// The highest return (z, LiDAR frame) on the bin's nearest surface:
+    /// where the obstacle ends above. Infinite where it may go on above
+    /// what the LiDAR saw (its top laser still hit it) or is unknown
+    /// (radar).
+    pub top_z: Vec<f32>,
 }
 
 impl Scan2d {
@@ -67,6 +79,8 @@ impl Scan2d {
         self.point.resize(bins, [f32::NAN; 3]);
         self.no_return.clear();
         self.no_return.resize(bins, true);
+        self.top_z.clear();
+        self.top_z.resize(bins, f32::INFINITY);
     }
 
     /// The bin of an angle.
@@ -77,10 +91,34 @@ impl Scan2d {
     }
 }
 
-/// Builds the virtual scan of a rotation into `out`.
+/// Builds the virtual scan of a rotation into `out`, as if the LiDAR had
+/// stood still.
 pub fn virtual_scan(r: &Rotation, cfg: &VirtualScanConfig, out: &mut Scan2d) {
+    virtual_scan_moving(r, cfg, |_| Pose::default(), out);
+}
+
+/// Builds the virtual scan of a rotation taken while the robot moved:
+/// `motion(t_us)` is the LiDAR's pose `t_us` after the rotation's first
+/// firing, in the LiDAR frame at the reference instant (the rotation's
+/// middle, for the pipeline). Every column is moved by its own pose, so a
+/// robot turning at 45 °/s does not smear its 0.1 s rotation over 4.5°
+/// (beyond the paper, which takes each rotation as a snapshot).
+pub fn virtual_scan_moving(
+    r: &Rotation,
+    cfg: &VirtualScanConfig,
+    motion: impl Fn(f32) -> Pose,
+    out: &mut Scan2d,
+) {
     out.reset(cfg.bins.max(1));
     let min2 = cfg.min_range_m * cfg.min_range_m;
+    let moved = |c: &vlp16::rotation::Cell| -> (f32, f32) {
+        let p = motion(c.time_offset_us);
+        if p == Pose::default() {
+            return (c.x, c.y);
+        }
+        let [x, y] = p.apply([c.x as f64, c.y as f64]);
+        (x as f32, y as f32)
+    };
     for col in 0..r.columns() {
         for ring in 0..16 {
             for slot in 0..SLOTS {
@@ -90,6 +128,8 @@ pub fn virtual_scan(r: &Rotation, cfg: &VirtualScanConfig, out: &mut Scan2d) {
                 if !c.valid || c.z < cfg.z_min_m || c.z > cfg.z_max_m {
                     continue;
                 }
+                let (cx, cy) = moved(c);
+                let c = &vlp16::rotation::Cell { x: cx, y: cy, ..*c };
                 let d2 = c.x * c.x + c.y * c.y;
                 if d2 < min2 {
                     continue;
@@ -103,5 +143,33 @@ pub fn virtual_scan(r: &Rotation, cfg: &VirtualScanConfig, out: &mut Scan2d) {
                 }
             }
         }
+    }
+    // Beyond the paper: how high each bin's surface reaches, so that
+    // temperature mapping's vertical segment (Fig. 4) can stop at a low
+    // obstacle's top instead of reading what the camera sees over it (a
+    // hot object behind a desk). Returns of any height count; a surface
+    // that the top laser still hits may go on above.
+    for b in 0..out.len() {
+        if !out.no_return[b] {
+            out.top_z[b] = f32::NEG_INFINITY;
+        }
+    }
+    let top_ring = (LASERS - 1) as u8;
+    for c in r.iter() {
+        let (cx, cy) = moved(c);
+        let c = &vlp16::rotation::Cell { x: cx, y: cy, ..*c };
+        let d2 = c.x * c.x + c.y * c.y;
+        if d2 < min2 {
+            continue;
+        }
+        let b = out.bin_of(c.y.atan2(c.x));
+        if out.no_return[b] || d2.sqrt() > out.range[b] + cfg.surface_depth_m {
+            continue;
+        }
+        out.top_z[b] = if c.ring >= top_ring {
+            f32::INFINITY
+        } else {
+            out.top_z[b].max(c.z)
+        };
     }
 }

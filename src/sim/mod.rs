@@ -5,6 +5,7 @@
 
 pub mod camera;
 pub mod door_scene;
+pub mod extrinsics;
 pub mod gas;
 pub mod samples;
 pub mod scenario;
@@ -146,16 +147,17 @@ fn run_lidar_radar_truth(
     let mut gas = GasField::new(s);
     let poses: Vec<_> = (0..=(duration_s * 10.0) as usize)
         .map(|i| {
-            let p = pose_at(s, i as f64 * 0.1);
+            let t = i as f64 * 0.1;
+            let p = pose_at(s, t);
             let o = odom.update(&p);
-            gas.advance_to(p.t);
+            gas.advance_to(t);
             let ppm: serde_json::Map<String, serde_json::Value> = gas
                 .species
                 .iter()
                 .map(|sp| (sp.clone(), json!(gas.ppm(sp, p.x, p.y))))
                 .collect();
             json!({
-                "t_s": p.t, "x": p.x, "y": p.y, "yaw": p.yaw,
+                "t_s": t, "x": p.x, "y": p.y, "yaw": p.yaw,
                 "odometry": {"x": o.x, "y": o.y, "yaw": o.yaw},
                 "wifi_dbm": wifi_dbm(s, p.x, p.y),
                 "gas_ppm": ppm,

@@ -15,7 +15,7 @@ use super::sensors::{LidarSim, RadarSim};
 /// enough.
 fn play_lidar(s: &Scenario, seed: u64, mut f: impl FnMut(&vlp16::Rotation) -> bool) {
     let mut lidar = LidarSim::new(s, seed);
-    let dec = vlp16::Decoder::new(crate::offline::eval::sim_decoder());
+    let dec = vlp16::Decoder::new(super::extrinsics::sim_decoder());
     let mut asm = vlp16::Assembler::new(vlp16::AssemblerConfig::default());
     let mut more = true;
     while more {

@@ -254,9 +254,17 @@ pub struct Robot {
     pub circle_radius_m: f64,
     /// Speed.
     pub speed_mps: f64,
+    /// At a waypoint the robot stops and turns on the spot at this rate
+    /// towards the next one, degrees per second (0: at once).
+    #[serde(default = "default_turn_rate_dps")]
+    pub turn_rate_dps: f64,
     /// Odometry noise (standard deviation per metre travelled).
     #[serde(default)]
     pub odometry_noise: f64,
+}
+
+fn default_turn_rate_dps() -> f64 {
+    45.0
 }
 
 /// A sensor's pose on the robot.
@@ -277,6 +285,13 @@ pub struct Mount {
     /// Pitch (positive down), degrees.
     #[serde(default)]
     pub pitch_deg: f64,
+}
+
+impl Mount {
+    /// The mount's pose on the robot (its plane part).
+    pub fn pose(&self) -> crate::pose::Pose {
+        crate::pose::Pose::new(self.x, self.y, self.yaw_deg.to_radians())
+    }
 }
 
 /// All sensors.

@@ -10,20 +10,7 @@ use vlp16::{Model, PacketEncoder, ReturnMode};
 
 use super::scenario::{Mount, Scenario};
 use super::scene::Scene;
-use crate::pose::{relative, wrap_angle};
-
-/// Robot pose in the map frame.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Pose {
-    /// Time, s.
-    pub t: f64,
-    /// Metres.
-    pub x: f64,
-    /// Metres.
-    pub y: f64,
-    /// Radians, counter-clockwise from the map's x axis.
-    pub yaw: f64,
-}
+use crate::pose::{Pose, wrap_angle};
 
 /// The robot's pose at time `t`.
 pub fn pose_at(s: &Scenario, t: f64) -> Pose {
@@ -33,7 +20,6 @@ pub fn pose_at(s: &Scenario, t: f64) -> Pose {
         let a = r.speed_mps * t / rad;
         // Counter-clockwise, facing along the tangent.
         return Pose {
-            t,
             x: c[0] + rad * a.cos(),
             y: c[1] + rad * a.sin(),
             yaw: a + std::f64::consts::FRAC_PI_2,
@@ -43,36 +29,54 @@ pub fn pose_at(s: &Scenario, t: f64) -> Pose {
     if w.len() < 2 || r.speed_mps <= 0.0 {
         let p = w.first().copied().unwrap_or([0.0, 0.0]);
         return Pose {
-            t,
             x: p[0],
             y: p[1],
             yaw: 0.0,
         };
     }
-    let seg = |i: usize| (w[i], w[(i + 1) % w.len()]);
-    let len = |(a, b): ([f64; 2], [f64; 2])| ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-    let total: f64 = (0..w.len()).map(|i| len(seg(i))).sum();
-    let mut d = (r.speed_mps * t) % total.max(1e-9);
-    for i in 0..w.len() {
-        let (a, b) = seg(i);
-        let l = len((a, b));
-        if d <= l || i == w.len() - 1 {
-            let f = if l > 0.0 { (d / l).min(1.0) } else { 0.0 };
-            return Pose {
-                t,
-                x: a[0] + f * (b[0] - a[0]),
-                y: a[1] + f * (b[1] - a[1]),
-                yaw: (b[1] - a[1]).atan2(b[0] - a[0]),
-            };
+    // A lap: drive segment 0, turn on the spot towards segment 1, drive
+    // it, …, turn back towards segment 0. A robot cannot change heading
+    // in an instant; one that did would mix two headings in one LiDAR
+    // rotation and smear every camera frame across the turn.
+    let n = w.len();
+    let seg = |i: usize| (w[i % n], w[(i + 1) % n]);
+    let len = |(a, b): ([f64; 2], [f64; 2])| (b[0] - a[0]).hypot(b[1] - a[1]);
+    let heading = |(a, b): ([f64; 2], [f64; 2])| (b[1] - a[1]).atan2(b[0] - a[0]);
+    let turn_rate = r.turn_rate_dps.to_radians();
+    let turn_s = |i: usize| {
+        if turn_rate > 0.0 {
+            wrap_angle(heading(seg(i + 1)) - heading(seg(i))).abs() / turn_rate
+        } else {
+            0.0
         }
-        d -= l;
+    };
+    let lap: f64 = (0..n).map(|i| len(seg(i)) / r.speed_mps + turn_s(i)).sum();
+    let mut left = t.rem_euclid(lap.max(1e-9));
+    for i in 0..n {
+        let (a, b) = seg(i);
+        let drive = len((a, b)) / r.speed_mps;
+        if left <= drive {
+            let f = if drive > 0.0 { left / drive } else { 0.0 };
+            return Pose::new(
+                a[0] + f * (b[0] - a[0]),
+                a[1] + f * (b[1] - a[1]),
+                heading((a, b)),
+            );
+        }
+        left -= drive;
+        let turn = turn_s(i);
+        if left <= turn || i == n - 1 {
+            let (h0, h1) = (heading(seg(i)), heading(seg(i + 1)));
+            let f = if turn > 0.0 {
+                (left / turn).min(1.0)
+            } else {
+                1.0
+            };
+            return Pose::new(b[0], b[1], wrap_angle(h0 + wrap_angle(h1 - h0) * f));
+        }
+        left -= turn;
     }
-    Pose {
-        t,
-        x: w[0][0],
-        y: w[0][1],
-        yaw: 0.0,
-    }
+    Pose::new(w[0][0], w[0][1], 0.0)
 }
 
 /// Wheel odometry: the true motion between two updates, in the robot's
@@ -105,7 +109,11 @@ impl Odometry {
             return self.est;
         };
         // The true increment in the previous pose's frame.
-        let [fwd, lat, turn] = relative([truth.x, truth.y, truth.yaw], [last.x, last.y, last.yaw]);
+        let Pose {
+            x: fwd,
+            y: lat,
+            yaw: turn,
+        } = truth.relative_to(&last);
         let sigma = self.noise * fwd.hypot(lat).sqrt();
         let (fwd, lat, turn) = if sigma > 0.0 {
             let mut n = || gauss(&mut self.rng) * sigma;
@@ -113,24 +121,15 @@ impl Odometry {
         } else {
             (fwd, lat, turn)
         };
-        let (se, ce) = self.est.yaw.sin_cos();
-        self.est = Pose {
-            t: truth.t,
-            x: self.est.x + ce * fwd - se * lat,
-            y: self.est.y + se * fwd + ce * lat,
-            yaw: self.est.yaw + turn,
-        };
+        self.est = self.est.compose(&Pose::new(fwd, lat, turn));
         self.est
     }
 }
 
 /// Sensor origin and yaw in the map frame.
 pub fn sensor_pose(p: &Pose, m: &Mount) -> ([f64; 3], f64) {
-    let (s, c) = p.yaw.sin_cos();
-    (
-        [p.x + c * m.x - s * m.y, p.y + s * m.x + c * m.y, m.z],
-        p.yaw + m.yaw_deg.to_radians(),
-    )
+    let o = p.compose(&m.pose());
+    ([o.x, o.y, m.z], o.yaw)
 }
 
 /// Ground truth of one LiDAR rotation (cut at 0°, block granularity, as

@@ -18,7 +18,7 @@ use vlp16::pcap::{CaptureReader, CaptureWriter};
 use vlp16::position::{PositionPacket, PpsStatus, parse_nmea};
 use vlp16::rotation::{Assembler, AssemblerConfig, Rotation};
 use vlp16::source::{Received, UdpConfig, UdpSource, now_ns};
-use vlp16::{DataPacket, Decoder, DecoderConfig};
+use vlp16::{DataPacket, Decoder};
 
 use crate::config::{LidarConfig, LidarSource};
 use crate::hazard::{Detection, HazardKind, LevelBands};
@@ -46,17 +46,6 @@ struct Driver {
     loss_mark: (Instant, u64),
 }
 
-fn decoder_config(c: &LidarConfig) -> DecoderConfig {
-    DecoderConfig {
-        model: c.model,
-        frame: c.frame,
-        vertical_offset: c.vertical_offset,
-        min_range_m: c.min_range_m,
-        max_range_m: c.max_range_m,
-        ..Default::default()
-    }
-}
-
 impl Driver {
     fn new(cfg: LidarConfig) -> anyhow::Result<Driver> {
         let recorder = match &cfg.record_dir {
@@ -71,7 +60,7 @@ impl Driver {
             None => None,
         };
         Ok(Driver {
-            decoder: Decoder::new(decoder_config(&cfg)),
+            decoder: Decoder::new(cfg.decoder_config()),
             assembler: Assembler::new(AssemblerConfig {
                 cut_angle_deg: cfg.cut_angle_deg,
                 ..Default::default()
@@ -94,8 +83,8 @@ impl Driver {
 
     /// Applies hot keys (decoder settings) without losing the stream.
     fn reconfigure(&mut self, cfg: &LidarConfig) {
-        if decoder_config(cfg) != decoder_config(&self.cfg) {
-            self.decoder = Decoder::new(decoder_config(cfg));
+        if cfg.decoder_config() != self.cfg.decoder_config() {
+            self.decoder = Decoder::new(cfg.decoder_config());
         }
         if cfg.cut_angle_deg != self.cfg.cut_angle_deg {
             self.assembler = Assembler::new(AssemblerConfig {
@@ -130,20 +119,15 @@ impl Driver {
                     754.0
                 };
                 let (mut rotations, mut incomplete) = (0, 0);
-                let vcfg = ctx.config().perception.virtual_scan;
                 let perceive = ctx.config().perception.enabled;
                 let hub = &ctx.hub;
                 self.assembler
                     .push(&self.decoder, &p, host_ns, &mut |r: &Rotation| {
                         rotations += 1;
                         incomplete += u64::from(!r.complete);
-                        // Only complete rotations feed the pipeline; the
-                        // virtual scan is small, the rotation stays here.
+                        // Only complete rotations feed the pipeline.
                         if perceive && r.complete {
-                            let mut scan = crate::pipeline::virtual_scan::Scan2d::default();
-                            crate::pipeline::virtual_scan::virtual_scan(r, &vcfg, &mut scan);
                             hub.scans.send(crate::hub::LidarScan {
-                                scan,
                                 rotation: std::sync::Arc::new(r.clone()),
                                 host_ns: r.stamp.host_ns,
                             });
@@ -415,14 +399,7 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
                 crate::config::SimPose::Truth => truth,
                 crate::config::SimPose::Odometry => odom,
             };
-            ctx.hub.set_pose(
-                crate::feed::protocol::Pose {
-                    x: p.x,
-                    y: p.y,
-                    yaw: p.yaw,
-                },
-                host_ns,
-            );
+            ctx.hub.set_pose(p, host_ns);
             if sim_cfg.gas_hz > 0.0 && t >= next_gas && !gas.species.is_empty() {
                 next_gas += 1.0 / sim_cfg.gas_hz;
                 gas.advance_to(t);

@@ -17,48 +17,36 @@ use crate::config::PerceptionConfig;
 use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
 use crate::hub::LidarScan;
-use crate::pipeline::fusion::{FusedPoint, Fusion, fuse, lidar_only};
-use crate::pipeline::hotspot::{Clusterer, detect};
-use crate::pipeline::lrr::laser_radar_ratio;
-use crate::pipeline::temperature_mapping::{Projector, Tempered, temper};
+use crate::pipeline::flashover::Verdict;
+use crate::pipeline::perception::{
+    FlashoverReading, MapHotspot, Perception, PerceptionInput, RadarInput, SmokeReading,
+    ThermalInput,
+};
+use crate::pose::SweepMotion;
 use crate::supervisor::TaskCtx;
 
 fn age_ms(host_ns: i64) -> u64 {
     (vlp16::source::now_ns() - host_ns).max(0) as u64 / 1_000_000
 }
 
-/// Applies `[perception] extrinsics_from_sim`.
+/// Applies `[perception] extrinsics_from_sim` (the simulated sensors'
+/// mounts, as `hazardd eval` takes them).
 fn effective(ctx: &TaskCtx) -> anyhow::Result<PerceptionConfig> {
     let c = ctx.config();
-    let mut p = c.perception.clone();
-    if p.extrinsics_from_sim {
+    if c.perception.extrinsics_from_sim {
         let s = crate::sim::scenario::Scenario::load(&c.sim.scenario)?;
-        let (vs, fu, cam) = crate::offline::eval::settings(&s);
-        let m = s.sensors.lidar.mount;
-        p.virtual_scan = vs;
-        p.fusion = fu;
-        p.camera = cam;
-        p.lidar_mount = [m.x, m.y, m.z, m.yaw_deg];
+        return Ok(crate::sim::extrinsics::perception_config(&s, &c.perception));
     }
-    Ok(p)
+    Ok(c.perception.clone())
 }
 
 /// The supervised perception task.
 pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::Result<()> {
     let mut rx = rx.lock().await;
-    let mut cfg = effective(&ctx)?;
     let mut loaded = ctx.config().perception.clone();
-    let mut proj = Projector::new(cfg.camera);
-    let (mut fusion, mut pts, mut tempered) = (
-        Fusion::default(),
-        Vec::<FusedPoint>::new(),
-        Tempered::default(),
-    );
-    let (mut clusterer, mut hot, mut idx, mut lrr) =
-        (Clusterer::default(), Vec::new(), Vec::new(), Vec::new());
+    let mut perception = Perception::new(&effective(&ctx)?);
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
-    let mut flashover = Flashover::new(&cfg.flashover);
     loop {
         let item = tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -73,129 +61,96 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                 // Hot reload: re-derive when the file's table changed.
                 if ctx.config().perception != loaded {
                     loaded = ctx.config().perception.clone();
-                    cfg = effective(&ctx)?;
-                    proj = Projector::new(cfg.camera);
+                    perception.reconfigure(&effective(&ctx)?);
                 }
                 continue;
             }
             s = rx.recv() => s,
         };
-        let Some(LidarScan {
-            scan,
-            rotation,
-            host_ns,
-        }) = item
-        else {
+        let Some(LidarScan { rotation, host_ns }) = item else {
             return Ok(());
         };
         let t0 = Instant::now();
-        let mut notes = Vec::new();
+        let cfg = perception.config();
         let radar = ctx.hub.radar_scan.borrow().clone();
         let radar = radar.filter(|r| age_ms(r.host_ns) <= cfg.max_radar_age_ms);
-        let robot = *ctx.hub.pose.borrow();
-        let [mx, my, _, myaw] = cfg.lidar_mount;
-        // LiDAR frame → map frame through the robot pose and the mount.
-        let to_map = |x: f64, y: f64| -> Option<[f64; 3]> {
-            let p = robot?;
-            let (s, c) = p.yaw.sin_cos();
-            let (sx, sy) = (p.x + c * mx - s * my, p.y + s * mx + c * my);
-            let (s2, c2) = (p.yaw + myaw.to_radians()).sin_cos();
-            Some([sx + c2 * x - s2 * y, sy + s2 * x + c2 * y, 0.0])
-        };
-        match &radar {
-            Some(r) => {
-                // The radar scan at the rotation's time: mid-sweep (it
-                // arrives when complete) to mid-rotation (10 Hz), through
-                // the pose history.
-                let radar_ns =
-                    r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2;
-                let motion = ctx
-                    .hub
-                    .pose_history
-                    .lock()
-                    .map(|h| h.motion(radar_ns, host_ns + 50_000_000))
-                    .unwrap_or([0.0; 3]);
-                let fusion_cfg = cfg.fusion.compensated(motion, [mx, my, myaw.to_radians()]);
-                fuse(&scan, r, &fusion_cfg, &mut fusion);
-                pts.clear();
-                pts.extend_from_slice(&fusion.obstacle);
-                if let Some(m) = laser_radar_ratio(&scan, &fusion.radar, &mut lrr) {
-                    let smoke = 1.0 - m as f64;
-                    if smoke >= cfg.low_visibility_level {
-                        let pos = robot.map(|p| [p.x, p.y, 0.0]);
-                        ctx.hub.detect(
-                            Detection::new(
-                                HazardKind::RemoteLowVisibility,
-                                "lidar_radar",
-                                Level::Warning,
-                            )
-                            .with_value((smoke * 100.0).round() / 100.0, "smoke_level")
-                            .with_source("vlp16")
-                            .with_source("mpr")
-                            .with_detail("lrr", (m as f64 * 100.0).round() / 100.0)
-                            .with_detail("type_i_bins", fusion.stats.type_i as u64)
-                            .with_detail("type_ii_bins", fusion.stats.type_ii as u64)
-                            .at(pos),
-                        );
-                    }
-                }
-            }
-            None => {
-                lidar_only(&scan, &mut pts);
-                notes.push("fusion: no recent radar scan, LiDAR only".to_string());
-            }
-        }
         let frame = ctx.hub.thermal_frame.borrow().clone();
-        match frame.filter(|f| age_ms(f.host_ns) <= cfg.max_thermal_age_ms && f.radiometric) {
-            Some(f) => {
-                flashover.check(&ctx, &cfg, &proj, &f, &rotation, &to_map);
-                temper(&proj, &f, &pts, &mut tempered);
-                let t_max = (cfg.hotspot_threshold_c + 273.15) as f32;
-                for h in detect(
-                    &mut clusterer,
-                    &tempered.points,
-                    t_max,
-                    &cfg.cluster,
-                    &mut hot,
-                    &mut idx,
-                ) {
-                    let Some(pos) = to_map(h.position[0], h.position[1]) else {
-                        notes.push("hotspot without a robot pose".into());
-                        continue;
-                    };
-                    let c = h.mean_temperature - 273.15;
-                    let level = if c >= 200.0 {
-                        Level::Critical
-                    } else {
-                        Level::Warning
-                    };
-                    ctx.hub.detect(
-                        Detection::new(HazardKind::RemoteHotspot, "", level)
-                            .with_value((c * 10.0).round() / 10.0, "degC")
-                            .with_source("vlp16")
-                            .with_source("thermal")
-                            .with_detail("points", h.points as u64)
-                            .with_detail("position_variance", h.position_variance.to_vec())
-                            .with_detail("temperature_variance", h.temperature_variance)
-                            // Algorithm 1's per-hotspot frame and stamp: the
-                            // position is in the map frame (the LiDAR-frame
-                            // mean is kept too), the time is the rotation's.
-                            .with_detail("frame", "map")
-                            .with_detail("lidar_position", h.position.to_vec())
-                            .with_sensor_time(rotation_time_s(&rotation))
-                            .at(Some(pos)),
-                    );
-                }
+        let frame = frame.filter(|f| age_ms(f.host_ns) <= cfg.max_thermal_age_ms && f.radiometric);
+        // Everything is brought to the rotation's middle (its first packet's
+        // host time + half a 10 Hz rotation): the robot's pose there, and
+        // where it was when the radar swept (mid-sweep: a scan arrives when
+        // complete) and when the frame was exposed.
+        let mid_ns = host_ns + 50_000_000;
+        let history = ctx.hub.pose_history.lock().ok();
+        let robot = history
+            .as_ref()
+            .and_then(|h| h.at(mid_ns))
+            .or(*ctx.hub.pose.borrow());
+        let motion = |then_ns: i64| {
+            history
+                .as_ref()
+                .map(|h| h.motion(then_ns, mid_ns))
+                .unwrap_or_default()
+        };
+        let flashover_c = cfg.flashover.flashover_c;
+        let radar_input = radar.as_deref().map(|r| RadarInput {
+            scan: r,
+            motion: motion(r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2),
+        });
+        let thermal_input = frame.as_deref().map(|f| ThermalInput {
+            frame: f,
+            motion: motion(f.host_ns),
+        });
+        // The robot's motion across the rotation (10 Hz), for de-skewing.
+        let sweep = history.as_ref().and_then(|h| {
+            let mid = h.at(mid_ns)?;
+            Some(SweepMotion::new(100_000.0, |t_us| {
+                h.at(host_ns + (t_us * 1e3) as i64)
+                    .map(|p| p.relative_to(&mid))
+                    .unwrap_or_default()
+            }))
+        });
+        drop(history);
+        let bins = perception.config().virtual_scan.bins;
+        let out = perception.step(&PerceptionInput {
+            rotation: &rotation,
+            sweep: sweep.as_ref(),
+            radar: radar_input,
+            thermal: thermal_input,
+            robot,
+        });
+        let mut notes = Vec::new();
+        if !out.radar_fused {
+            notes.push("fusion: no recent radar scan, LiDAR only".to_string());
+        }
+        if !out.thermal_used {
+            notes.push("temperature mapping paused: no recent thermal frame".into());
+        }
+        let position = robot.map(|p| [p.x, p.y, 0.0]);
+        if let Some(smoke) = out.smoke.filter(|s| s.raised) {
+            ctx.hub.detect(smoke_detection(&smoke, out, position));
+        }
+        if let Some(f) = out
+            .flashover
+            .as_ref()
+            .filter(|f| f.assessment.verdict != Verdict::None)
+        {
+            ctx.hub.detect(flashover_detection(f, flashover_c));
+        }
+        let sensor_time = rotation_time_s(&rotation);
+        for h in &out.hotspots {
+            match hotspot_detection(h, sensor_time) {
+                Some(d) => ctx.hub.detect(d),
+                None => notes.push("hotspot without a robot pose".into()),
             }
-            None => notes.push("temperature mapping paused: no recent thermal frame".into()),
         }
         ctx.health.data(1);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         let msg = format!(
             "{ms:.2} ms per rotation; type I {} type II {} of {} bins; scan age {} ms{}{}",
-            fusion.stats.type_i,
-            fusion.stats.type_ii,
-            scan.len(),
+            out.fusion.type_i,
+            out.fusion.type_ii,
+            bins,
             age_ms(host_ns),
             if notes.is_empty() { "" } else { "; " },
             notes.join("; ")
@@ -211,72 +166,84 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
     }
 }
 
+/// A remote low-visibility hazard at the robot's position.
+fn smoke_detection(
+    s: &SmokeReading,
+    out: &crate::pipeline::perception::PerceptionOutput,
+    position: Option<[f64; 3]>,
+) -> Detection {
+    Detection::new(
+        HazardKind::RemoteLowVisibility,
+        "lidar_radar",
+        Level::Warning,
+    )
+    .with_value((s.level * 100.0).round() / 100.0, "smoke_level")
+    .with_source("vlp16")
+    .with_source("mpr")
+    .with_detail("lrr", (s.lrr as f64 * 100.0).round() / 100.0)
+    .with_detail("type_i_bins", out.fusion.type_i as u64)
+    .with_detail("type_ii_bins", out.fusion.type_ii as u64)
+    .at(position)
+}
+
+/// A remote hotspot; `None` without a map position.
+fn hotspot_detection(m: &MapHotspot, sensor_time_s: f64) -> Option<Detection> {
+    let pos = m.map_position?;
+    let h = &m.hotspot;
+    let level = if m.critical {
+        Level::Critical
+    } else {
+        Level::Warning
+    };
+    Some(
+        Detection::new(HazardKind::RemoteHotspot, "", level)
+            .with_value((m.celsius * 10.0).round() / 10.0, "degC")
+            .with_source("vlp16")
+            .with_source("thermal")
+            .with_detail("points", h.points as u64)
+            .with_detail("position_variance", h.position_variance.to_vec())
+            .with_detail("temperature_variance", h.temperature_variance)
+            // Algorithm 1's per-hotspot frame and stamp: the position is in
+            // the map frame (the LiDAR-frame mean is kept too), the time is
+            // the rotation's.
+            .with_detail("frame", "map")
+            .with_detail("lidar_position", h.position.to_vec())
+            .with_sensor_time(sensor_time_s)
+            .at(Some(pos)),
+    )
+}
+
+/// A flashover warning (critical) or partial indication (info).
+fn flashover_detection(f: &FlashoverReading, flashover_c: f32) -> Detection {
+    let a = &f.assessment;
+    let door = &a.door;
+    let level = if a.verdict == Verdict::Warning {
+        Level::Critical
+    } else {
+        Level::Info
+    };
+    Detection::new(HazardKind::FlashoverWarning, "", level)
+        .with_value((door.hottest_c() * 10.0).round() as f64 / 10.0, "degC")
+        .with_source("thermal")
+        .with_source("vlp16")
+        .with_detail("rectangle", true)
+        .with_detail("gradient", door.gradient)
+        .with_detail("smoke", a.smoke)
+        .with_detail(
+            "profile_c",
+            door.profile_c
+                .iter()
+                .map(|t| (*t * 10.0).round() as f64 / 10.0)
+                .collect::<Vec<_>>(),
+        )
+        .with_detail("hot", door.hottest_c() >= flashover_c)
+        // Explicitly null when not measured: the tracker merges details.
+        .with_detail("sqme_m", a.sqme.map(|q| (q * 1000.0).round() / 1000.0))
+        .at(f.map_position)
+}
+
 /// The rotation's sensor time, s since the Unix epoch (the device clock's
 /// hour resolved by the driver).
 fn rotation_time_s(r: &vlp16::Rotation) -> f64 {
     r.stamp.device_ns as f64 * 1e-9
-}
-
-/// Flashover indicators across rotations (see
-/// [`crate::pipeline::flashover::FlashoverMonitor`]), raised as hazards.
-struct Flashover {
-    monitor: crate::pipeline::flashover::FlashoverMonitor,
-}
-
-impl Flashover {
-    fn new(cfg: &crate::pipeline::flashover::FlashoverConfig) -> Flashover {
-        Flashover {
-            monitor: crate::pipeline::flashover::FlashoverMonitor::new(cfg),
-        }
-    }
-
-    fn check(
-        &mut self,
-        ctx: &TaskCtx,
-        cfg: &PerceptionConfig,
-        proj: &Projector,
-        frame: &thermal::ThermalFrame,
-        rotation: &Arc<vlp16::Rotation>,
-        to_map: &dyn Fn(f64, f64) -> Option<[f64; 3]>,
-    ) {
-        use crate::pipeline::flashover::Verdict;
-        let doors = crate::pipeline::doors::detect(frame, &cfg.doors);
-        let Some(a) = self.monitor.step(&doors, rotation, proj, &cfg.flashover) else {
-            return;
-        };
-        let (v, door, smoke, bbox) = (a.verdict, &a.door, a.smoke, a.bbox);
-        if v == Verdict::None {
-            return;
-        }
-        let pos = bbox.and_then(|b| {
-            to_map(
-                ((b.lo[0] + b.hi[0]) / 2.0) as f64,
-                ((b.lo[1] + b.hi[1]) / 2.0) as f64,
-            )
-        });
-        let level = if v == Verdict::Warning {
-            Level::Critical
-        } else {
-            Level::Info
-        };
-        let mut d = Detection::new(HazardKind::FlashoverWarning, "", level)
-            .with_value((door.hottest_c() * 10.0).round() as f64 / 10.0, "degC")
-            .with_source("thermal")
-            .with_source("vlp16")
-            .with_detail("rectangle", true)
-            .with_detail("gradient", door.gradient)
-            .with_detail("smoke", smoke)
-            .with_detail(
-                "profile_c",
-                door.profile_c
-                    .iter()
-                    .map(|t| (*t * 10.0).round() as f64 / 10.0)
-                    .collect::<Vec<_>>(),
-            )
-            .with_detail("hot", door.hottest_c() >= cfg.flashover.flashover_c)
-            .at(pos);
-        // Explicitly null when not measured: the tracker merges details.
-        d = d.with_detail("sqme_m", a.sqme.map(|q| (q * 1000.0).round() / 1000.0));
-        ctx.hub.detect(d);
-    }
 }
