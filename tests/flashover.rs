@@ -125,11 +125,20 @@ fn sqme_rises_with_smoke_and_the_pre_flashover_room_warns_within_two_seconds() {
     let mut s = Scenario::load(Path::new("config/scenarios/pre-flashover.toml")).unwrap();
     s.sensors.thermal.width = 320;
     s.sensors.thermal.height = 240;
-    let cfg = hazardd::pipeline::flashover::FlashoverConfig {
-        flashover_c: 300.0,
-        ..Default::default()
+    let flashover = |flashover_c: f32| {
+        let mut cfg = hazardd::config::Config::default();
+        cfg.perception.flashover.flashover_c = flashover_c;
+        let o = hazardd::offline::eval::EvalOptions {
+            seed: 4,
+            duration_s: 6.0,
+            lidar_only: false,
+            match_radius_m: 0.7,
+            explain: false,
+        };
+        let out = hazardd::offline::eval::eval(&s, &cfg, &o).unwrap();
+        out.flashover.expect("a scenario with a door")
     };
-    let f = hazardd::offline::eval::eval_flashover(&s, 4, 6.0, &cfg).unwrap();
+    let f = flashover(300.0);
     let onset = f.smoke_onset_s.unwrap();
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
@@ -162,7 +171,6 @@ fn sqme_rises_with_smoke_and_the_pre_flashover_room_warns_within_two_seconds() {
         "hot door with a gradient before the smoke: partial"
     );
     // At the deliverable's 500 °C the 340 °C door gives partial indications only.
-    let strict = hazardd::pipeline::flashover::FlashoverConfig::default();
-    let g = hazardd::offline::eval::eval_flashover(&s, 4, 6.0, &strict).unwrap();
+    let g = flashover(hazardd::pipeline::flashover::FlashoverConfig::default().flashover_c);
     assert!(g.first_warning_s.is_none() && g.first_partial_s.is_some());
 }

@@ -6,6 +6,8 @@ mod output;
 
 use std::path::Path;
 
+use hazardd::config::Config;
+use hazardd::offline::eval::{EvalOptions, EvalOut};
 use hazardd::sim::scenario::Scenario;
 
 fn workshop() -> Scenario {
@@ -17,11 +19,22 @@ fn workshop() -> Scenario {
     s
 }
 
+fn eval(s: &Scenario, seed: u64, duration_s: f64, lidar_only: bool) -> EvalOut {
+    let o = EvalOptions {
+        seed,
+        duration_s,
+        lidar_only,
+        match_radius_m: 0.7,
+        explain: true,
+    };
+    hazardd::offline::eval::eval(s, &Config::default(), &o).unwrap()
+}
+
 #[test]
 fn fusion_removes_the_false_hotspots_of_pure_lidar_scans() {
     let s = workshop();
-    let fused = hazardd::offline::eval::eval(&s, 17, 12.0, false).unwrap();
-    let lidar = hazardd::offline::eval::eval(&s, 17, 12.0, true).unwrap();
+    let fused = eval(&s, 17, 12.0, false);
+    let lidar = eval(&s, 17, 12.0, true);
     eprintln!(
         "fused: {:?}\nlidar-only: {:?}",
         fused.hotspots, lidar.hotspots

@@ -209,7 +209,7 @@ pub fn spread_sides(radar: &RadarScan, cfg: &FusionConfig, out: &mut Vec<u8>) {
         } else {
             (n_ok, p_ok)
         };
-        *flags = u8::from(lower_ok) * LOWER_OK | u8::from(upper_ok) * UPPER_OK;
+        *flags = (u8::from(lower_ok) * LOWER_OK) | (u8::from(upper_ok) * UPPER_OK);
     }
 }
 
@@ -376,6 +376,99 @@ mod tests {
             .collect();
         r.from_detections(0, 0, &d, 0);
         r
+    }
+
+    /// Bins 0.5° apart, radar beams 2° apart spread over ±2°: which bins
+    /// each kind of surface leaves unsure.
+    fn unsure_bins(beams: &[(f32, f32)]) -> (Scan2d, Vec<bool>) {
+        let r = radar_at(
+            &beams
+                .iter()
+                .map(|&(deg, range)| (deg.to_radians(), range))
+                .collect::<Vec<_>>(),
+        );
+        let cfg = FusionConfig {
+            radar_x_m: 0.0,
+            ..Default::default()
+        };
+        let (mut sides, mut out, mut unsure) = (Vec::new(), Scan2d::default(), Vec::new());
+        spread_sides(&r, &cfg, &mut sides);
+        bin_radar(&r, &cfg, 720, &sides, &mut out, &mut unsure);
+        (out, unsure)
+    }
+
+    fn unsure_at(scan: &Scan2d, unsure: &[bool], deg: f32) -> bool {
+        unsure[scan.bin_of(deg.to_radians() + 0.001)]
+    }
+
+    #[test]
+    fn echoes_are_spread_only_where_their_surface_is() {
+        // A wall square-on at 5 m: every bin holds.
+        let wall: Vec<(f32, f32)> = (-3..=3)
+            .map(|k| (2.0 * k as f32, 5.0 / (2.0 * k as f32).to_radians().cos()))
+            .collect();
+        let (s, u) = unsure_bins(&wall);
+        assert!(!u.iter().any(|x| *x), "a square-on wall is sure");
+        assert!(!s.no_return[s.bin_of(0.0)]);
+        // A corridor wall 1 m to the side, far ahead: its range changes by
+        // metres per beam, so the middle beams hold nowhere.
+        let grazing: Vec<(f32, f32)> = [8.0f32, 10.0, 12.0, 14.0]
+            .iter()
+            .map(|&deg| (deg, 1.0 / deg.to_radians().sin()))
+            .collect();
+        let (s, u) = unsure_bins(&grazing);
+        for deg in [10.0, 11.0, 12.0, 13.0] {
+            assert!(unsure_at(&s, &u, deg), "grazing at {deg}°");
+        }
+        // A jamb: the wall (3 m) ends between the beams at 4° and 6°,
+        // beyond it the room (8 m). The jamb's echo holds towards the wall
+        // and at its centre, not spread into the doorway.
+        let jamb = [(0.0, 3.0), (2.0, 3.0), (4.0, 3.0), (6.0, 8.0), (8.0, 8.0)];
+        let (s, u) = unsure_bins(&jamb);
+        assert!(!unsure_at(&s, &u, 3.0) && !unsure_at(&s, &u, 4.0));
+        assert!(unsure_at(&s, &u, 5.0), "spread into the doorway");
+        assert!((s.range[s.bin_of(5.0f32.to_radians() + 0.001)] - 3.0).abs() < 0.01);
+        // A thin post nearer than both neighbours: its centre holds.
+        let post = [(0.0, 8.0), (2.0, 3.0), (4.0, 8.0)];
+        let (s, u) = unsure_bins(&post);
+        assert!(!unsure_at(&s, &u, 2.0) && unsure_at(&s, &u, 1.0) && unsure_at(&s, &u, 3.0));
+        // Off, nothing is unsure.
+        let r = radar_at(&[(0.14, 7.1), (0.17, 5.8), (0.21, 4.8)]);
+        let cfg = FusionConfig {
+            radar_spread_max_m: 0.0,
+            ..Default::default()
+        };
+        let mut sides = Vec::new();
+        spread_sides(&r, &cfg, &mut sides);
+        assert!(sides.iter().all(|&f| f == LOWER_OK | UPPER_OK));
+    }
+
+    /// Unsure radar points stay obstacles but leave the SLAM scan; radar
+    /// points carry the beam's top as their height.
+    #[test]
+    fn unsure_radar_points_are_obstacles_only() {
+        let mut l = Scan2d::default();
+        l.reset(720);
+        let beams: Vec<(f32, f32)> = [8.0f32, 10.0, 12.0, 14.0]
+            .iter()
+            .map(|&deg| (deg.to_radians(), 1.0 / deg.to_radians().sin()))
+            .collect();
+        let mut f = Fusion::default();
+        fuse(&l, &radar_at(&beams), &FusionConfig::default(), &mut f);
+        let unsure = f
+            .obstacle
+            .iter()
+            .filter(|p| p.origin == Origin::RadarUnsure)
+            .count();
+        assert!(unsure > 0, "{:?}", f.obstacle);
+        assert!(f.slam.iter().all(|p| p.origin != Origin::RadarUnsure));
+        assert_eq!(f.obstacle.len(), f.slam.len() + unsure);
+        let cfg = FusionConfig::default();
+        for p in &f.obstacle {
+            let top = cfg.radar_z_m
+                + p.x.hypot(p.y) * cfg.radar_vertical_half_width_deg.to_radians().tan();
+            assert!((p.top_z - top).abs() < 1e-3, "{p:?}");
+        }
     }
 
     /// A radar scan taken 1 m back and 90° to the right brings its echo to

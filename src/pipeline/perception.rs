@@ -272,7 +272,7 @@ impl Perception {
             return out;
         };
         self.frame_proj = if motion == Pose::default() {
-            self.proj.clone()
+            self.proj
         } else {
             Projector::new(cfg.camera.compensated(&motion, &mount))
         };

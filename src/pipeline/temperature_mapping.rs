@@ -306,6 +306,33 @@ mod tests {
         );
     }
 
+    /// Over a low obstacle the segment stops at its top: a desk point does
+    /// not take the heat of what the camera sees above it.
+    #[test]
+    fn the_segment_stops_at_the_surfaces_top() {
+        let proj = Projector::new(CameraConfig {
+            position_m: [0.0; 3],
+            ..Default::default()
+        });
+        // Hot rows in the upper half of the image only.
+        let mut ck = vec![29315u16; 640 * 480];
+        ck[..640 * 200].fill(42315);
+        let f = ThermalFrame::from_centikelvin(640, 480, &ck);
+        let mut p = FusedPoint {
+            x: 2.0,
+            y: 0.0,
+            z: -0.3,
+            top_z: f32::INFINITY,
+            origin: Origin::Fused,
+        };
+        assert!(proj.temperature(&f, &p).unwrap() > 420.0, "full band");
+        p.top_z = -0.3;
+        assert!(
+            proj.temperature(&f, &p).unwrap() < 300.0,
+            "clipped at the top"
+        );
+    }
+
     /// A wall point straight behind a thin hot post gets no temperature
     /// (the camera cannot see it); beside the post it does; with the
     /// filter off it would take the post's temperature.

@@ -173,3 +173,85 @@ pub fn virtual_scan_moving(
         };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::scenario::Scenario;
+
+    fn scenario(extra: &str) -> Scenario {
+        toml::from_str(&format!(
+            r#"
+name = "t"
+walls = [
+  {{ from = [-5, -5], to = [5, -5] }}, {{ from = [5, -5], to = [5, 5] }},
+  {{ from = [5, 5], to = [-5, 5] }}, {{ from = [-5, 5], to = [-5, -5] }},
+]
+boxes = [ {{ name = "desk", center = [2.0, 0.0], size = [0.6, 1.6, 0.75] }} ]
+[sensors.lidar]
+mount = {{ x = 0.0, z = 0.6 }}
+range_noise_m = 0.0
+{extra}
+"#
+        ))
+        .unwrap()
+    }
+
+    /// The desk ahead ends at its top (0.75 m, 0.15 m above the LiDAR);
+    /// a wall the top laser still hits may go on above.
+    #[test]
+    fn each_bin_knows_where_its_surface_ends_above() {
+        let s = scenario("[robot]\nwaypoints = [[0, 0]]\nspeed_mps = 0");
+        let r = &crate::sim::samples::rotations(&s, 1, 1)[0];
+        let mut out = Scan2d::default();
+        virtual_scan(r, &VirtualScanConfig::default(), &mut out);
+        let desk = out.bin_of(0.0);
+        assert!((out.range[desk] - 1.7).abs() < 0.05, "{}", out.range[desk]);
+        let top = out.top_z[desk];
+        assert!(
+            top > 0.15 - 1.7 * 2f32.to_radians().tan() - 0.02 && top <= 0.151,
+            "desk top {top}"
+        );
+        let wall = out.bin_of(std::f32::consts::FRAC_PI_2);
+        assert!(out.top_z[wall].is_infinite(), "{}", out.top_z[wall]);
+    }
+
+    /// A robot turning on the spot at 90 °/s sweeps a wall 9° across one
+    /// rotation; moved by its motion, the wall is straight again.
+    #[test]
+    fn a_turning_robots_rotation_is_de_skewed() {
+        let s = scenario(
+            "[robot]\ncircle_center = [0, 0]\ncircle_radius_m = 0.001\nspeed_mps = 0.00157\n",
+        );
+        let r = &crate::sim::samples::rotations(&s, 1, 2)[1];
+        let t0 = r.stamp.device_us_past_hour as f64 * 1e-6;
+        let pose = |t: f64| crate::sim::sensors::pose_at(&s, t);
+        let mid = pose(t0 + 0.05);
+        let sweep = crate::pose::SweepMotion::new(100_000.0, |t_us| {
+            pose(t0 + t_us as f64 * 1e-6).relative_to(&mid)
+        });
+        let cfg = VirtualScanConfig::default();
+        let (mut raw, mut moved) = (Scan2d::default(), Scan2d::default());
+        virtual_scan(r, &cfg, &mut raw);
+        virtual_scan_moving(r, &cfg, |t| sweep.at(t), &mut moved);
+        // Distance of each point, in the map, to the nearest wall line.
+        let error = |scan: &Scan2d| {
+            let mut worst = 0.0f64;
+            for b in 0..scan.len() {
+                if scan.no_return[b] {
+                    continue;
+                }
+                let p = scan.point[b];
+                let [x, y] = mid.apply([p[0] as f64, p[1] as f64]);
+                if x.abs() < 4.5 && y.abs() < 4.5 {
+                    continue; // the desk
+                }
+                worst = worst.max((5.0 - x.abs()).abs().min((5.0 - y.abs()).abs()));
+            }
+            worst
+        };
+        let (before, after) = (error(&raw), error(&moved));
+        assert!(before > 0.2, "skewed: {before}");
+        assert!(after < 0.1, "de-skewed: {after} (was {before})");
+    }
+}

@@ -28,7 +28,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::calib::Model;
-use crate::packet::{BLOCKS, CHANNELS, DISTANCE_UNIT_M, DataPacket, LASERS, ReturnMode};
+use crate::packet::{BLOCK_LEN, BLOCKS, CHANNELS, DISTANCE_UNIT_M, DataPacket, LASERS, ReturnMode};
 
 /// Time between two laser firings, µs.
 pub const FIRING_US: f32 = 2.304;
@@ -150,7 +150,7 @@ pub struct Point {
 #[derive(Debug, Clone)]
 pub struct Decoder {
     cfg: DecoderConfig,
-    sin_table: Box<[f32]>,
+    sin_table: Box<[f32; SIN_TABLE_LEN]>,
     cos_el: [f32; LASERS],
     sin_el: [f32; LASERS],
     offset_m: [f32; LASERS],
@@ -162,6 +162,10 @@ pub struct Decoder {
     max_raw: u32,
 }
 
+/// The sine table: 360° in 0.01° steps and 90° more, so that
+/// cos(a) = sin(a + 90°) needs no wrap.
+const SIN_TABLE_LEN: usize = 36000 + 9000;
+
 /// τ(c) of channel c inside its block, µs.
 #[inline]
 fn tau(c: usize) -> f32 {
@@ -171,9 +175,11 @@ fn tau(c: usize) -> f32 {
 impl Decoder {
     /// Builds the tables (one 36000-entry sine table, 141 KiB).
     pub fn new(cfg: DecoderConfig) -> Decoder {
-        let sin_table: Box<[f32]> = (0..36000 + 9000)
+        let sin_table: Box<[f32; SIN_TABLE_LEN]> = (0..SIN_TABLE_LEN)
             .map(|i| ((i % 36000) as f32 * 0.01f32).to_radians().sin())
-            .collect();
+            .collect::<Box<[f32]>>()
+            .try_into()
+            .unwrap_or_else(|_| Box::new([0.0; SIN_TABLE_LEN]));
         let el = cfg.model.elevations_deg();
         let off = cfg.model.vertical_offsets_mm();
         let mut cos_el = [0.0; LASERS];
@@ -212,18 +218,18 @@ impl Decoder {
         // az < 36000 (callers wrap it), and the table extends 90° past 360°
         // so that cos = sin(az + 90°) needs no wrap; min() keeps the index
         // provably in range without a panic path.
-        let i = (az as usize).min(35999);
+        // Through i32: a saturating f32 → i32 cast is two instructions,
+        // f32 → usize a dozen; the fixed-size table needs no bounds check.
+        let i = (az as i32).clamp(0, 35999) as usize;
         let frac = az - i as f32;
         let s = self.sin_table[i];
         let c = self.sin_table[i + 9000];
-        if frac == 0.0 {
-            (s, c)
-        } else {
-            // First-order correction: |frac| < 0.01° = 1.7e-4 rad, so the
-            // neglected term is below 1.5e-8.
-            let d = frac * (std::f32::consts::PI / 18000.0);
-            (s + d * c, c - d * s)
-        }
+        // First-order correction: |frac| < 0.01° = 1.7e-4 rad, so the
+        // neglected term is below 1.5e-8. Branchless: at an integer azimuth
+        // d is 0 and the table values come back exactly, and a branch on
+        // it mispredicted often enough to cost a tenth of decoding.
+        let d = frac * (std::f32::consts::PI / 18000.0);
+        (s + d * c, c - d * s)
     }
 
     /// Per-block base azimuth and increment (0.01°) for the configured variant.
@@ -284,6 +290,91 @@ impl Decoder {
         }
     }
 
+    /// Per-block base azimuth and increment (0.01°) of a packet.
+    #[inline]
+    pub(crate) fn block_azimuths(
+        &self,
+        p: &DataPacket,
+        dual: bool,
+    ) -> ([f32; BLOCKS], [f32; BLOCKS]) {
+        let mut deltas = [0f32; BLOCKS];
+        let mut base = [0f32; BLOCKS];
+        self.deltas(p, dual, &mut base, &mut deltas);
+        (base, deltas)
+    }
+
+    /// The azimuth (0.01°, in [0, 36000)) at which channel `c` of a block
+    /// fired.
+    #[inline(always)]
+    pub(crate) fn channel_azimuth(&self, (az_b, delta): (f32, f32), c: usize) -> f32 {
+        let mut az = az_b + delta * self.tau_frac[c % CHANNELS];
+        if self.cfg.interpolation != Interpolation::Rate {
+            az = az.round();
+        }
+        if az >= 36000.0 {
+            az -= 36000.0;
+        }
+        az
+    }
+
+    /// [`Decoder::channel_azimuth`] of all 32 channels of a block, with the
+    /// interpolation's test made once rather than per channel.
+    #[inline(always)]
+    pub(crate) fn block_channel_azimuths(
+        &self,
+        (az_b, delta): (f32, f32),
+        out: &mut [f32; CHANNELS],
+    ) {
+        let wrap = |az: f32| if az >= 36000.0 { az - 36000.0 } else { az };
+        if self.cfg.interpolation == Interpolation::Rate {
+            for (o, t) in out.iter_mut().zip(&self.tau_frac) {
+                *o = wrap(az_b + delta * t);
+            }
+        } else {
+            for (o, t) in out.iter_mut().zip(&self.tau_frac) {
+                *o = wrap((az_b + delta * t).round());
+            }
+        }
+    }
+
+    /// Channel `c`'s raw distance (2 mm units) in a block, and whether it
+    /// lies within the configured range.
+    #[inline(always)]
+    pub(crate) fn raw_distance(&self, blk: &[u8; BLOCK_LEN], c: usize) -> (u32, bool) {
+        // c % 32 keeps every index provably inside the 100-byte block.
+        let i = 4 + 3 * (c % CHANNELS);
+        let raw = u16::from_le_bytes([blk[i], blk[i + 1]]) as u32;
+        (raw, raw >= self.min_raw && raw <= self.max_raw)
+    }
+
+    /// Channel `c`'s reflectivity in a block.
+    #[inline(always)]
+    pub(crate) fn intensity(blk: &[u8; BLOCK_LEN], c: usize) -> u8 {
+        blk[6 + 3 * (c % CHANNELS)]
+    }
+
+    /// The point of laser `laser` at raw distance `raw` and azimuth `az`:
+    /// (x, y, z) in the configured frame, and the range in metres.
+    #[inline(always)]
+    pub(crate) fn xyz(&self, raw: u32, laser: usize, az: f32) -> ([f32; 3], f32) {
+        let laser = laser % LASERS;
+        let r = raw as f32 * DISTANCE_UNIT_M;
+        let (s, co) = self.sin_cos(az);
+        let xy = r * self.cos_el[laser];
+        let z = r * self.sin_el[laser] + self.offset_m[laser];
+        if self.cfg.frame == Frame::Ros {
+            ([xy * co, -xy * s, z], r)
+        } else {
+            ([xy * s, xy * co, z], r)
+        }
+    }
+
+    /// The ring of laser `laser`.
+    #[inline(always)]
+    pub(crate) fn ring(&self, laser: usize) -> u8 {
+        self.ring[laser % LASERS]
+    }
+
     /// Decodes every channel of `p` (384), calling `f` for each in block,
     /// channel order (dual mode: pair, channel, block); invalid channels
     /// come with `valid == false`.
@@ -295,11 +386,7 @@ impl Decoder {
         } else {
             ReturnType::Strongest
         };
-        let mut deltas = [0f32; BLOCKS];
-        let mut base = [0f32; BLOCKS];
-        self.deltas(p, dual, &mut base, &mut deltas);
-        let rounded = self.cfg.interpolation != Interpolation::Rate;
-        let ros = self.cfg.frame == Frame::Ros;
+        let (base, deltas) = self.block_azimuths(p, dual);
         let mut pt = Point::default();
         // Dual mode interleaves a pair's two returns channel by channel, so
         // that a consumer cutting rotations at point granularity sees both
@@ -309,17 +396,7 @@ impl Decoder {
             for c in 0..CHANNELS {
                 for k in 0..per_pair {
                     let b = pair * per_pair + k;
-                    self.point(
-                        p,
-                        b,
-                        c,
-                        dual,
-                        single_type,
-                        (base[b], deltas[b]),
-                        rounded,
-                        ros,
-                        &mut pt,
-                    );
+                    self.point(p, b, c, dual, single_type, (base[b], deltas[b]), &mut pt);
                     f(&pt);
                 }
             }
@@ -335,23 +412,15 @@ impl Decoder {
         c: usize,
         dual: bool,
         single_type: ReturnType,
-        (az_b, delta): (f32, f32),
-        rounded: bool,
-        ros: bool,
+        block_az: (f32, f32),
         pt: &mut Point,
     ) {
         let firing_block = if dual { b / 2 } else { b };
         pt.block = b as u8;
         let laser = c % LASERS;
-        let mut az = az_b + delta * self.tau_frac[c];
-        if rounded {
-            az = az.round();
-        }
-        if az >= 36000.0 {
-            az -= 36000.0;
-        }
+        let az = self.channel_azimuth(block_az, c);
         let blk = p.block(b);
-        let raw = u16::from_le_bytes([blk[4 + 3 * c], blk[5 + 3 * c]]) as u32;
+        let (raw, in_range) = self.raw_distance(blk, c);
         let (return_type, duplicate) = if dual {
             let o = p.block(b ^ 1);
             let other = u16::from_le_bytes([o[4 + 3 * c], o[5 + 3 * c]]) as u32;
@@ -368,21 +437,12 @@ impl Decoder {
         } else {
             (single_type, false)
         };
-        pt.valid = raw >= self.min_raw && raw <= self.max_raw && !duplicate;
-        let r = raw as f32 * DISTANCE_UNIT_M;
-        let (s, co) = self.sin_cos(az);
-        let xy = r * self.cos_el[laser];
-        if ros {
-            pt.x = xy * co;
-            pt.y = -xy * s;
-        } else {
-            pt.x = xy * s;
-            pt.y = xy * co;
-        }
-        pt.z = r * self.sin_el[laser] + self.offset_m[laser];
+        pt.valid = in_range && !duplicate;
+        let ([x, y, z], r) = self.xyz(raw, laser, az);
+        (pt.x, pt.y, pt.z) = (x, y, z);
         pt.distance_m = r;
         pt.azimuth = az;
-        pt.intensity = blk[6 + 3 * c];
+        pt.intensity = Decoder::intensity(blk, c);
         pt.ring = self.ring[laser];
         pt.laser = laser as u8;
         pt.sequence = (c / LASERS) as u8;

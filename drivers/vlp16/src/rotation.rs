@@ -15,8 +15,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::decode::{Decoder, PACKET_US_DUAL, PACKET_US_SINGLE, Point, ReturnType};
-use crate::packet::{DataPacket, LASERS};
+use crate::decode::{
+    Decoder, FIRING_US, PACKET_US_DUAL, PACKET_US_SINGLE, Point, ReturnType, SEQUENCE_US,
+};
+use crate::packet::{BLOCKS, DataPacket, LASERS};
 
 /// Where a rotation may be cut.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -244,6 +246,8 @@ pub struct Assembler {
     reference_offset_ns: i64,
     stats: AssemblyStats,
     next_seq: u64,
+    /// Tests compare the block fast path with the general one.
+    general_only: bool,
 }
 
 impl Assembler {
@@ -264,6 +268,7 @@ impl Assembler {
             reference_offset_ns: 0,
             stats: AssemblyStats::default(),
             next_seq: 0,
+            general_only: false,
         }
     }
 
@@ -316,6 +321,10 @@ impl Assembler {
         // Time of this packet's timestamp after the rotation's first firing;
         // recomputed only when a cut moves the origin.
         let mut packet_offset = us_between(self.t0.0, ts) as f32 - self.t0.1;
+        if !dual && self.cfg.granularity == CutGranularity::Block && !self.general_only {
+            self.push_single_blocks(decoder, p, base, ts, host_ns, packet_offset, on_rotation);
+            return;
+        }
         decoder.decode(p, |pt| {
             let firing_block = if dual { pt.block / 2 } else { pt.block } as u64;
             let g = base + firing_block * 2 + pt.sequence as u64;
@@ -341,8 +350,96 @@ impl Assembler {
             let col = g
                 .checked_sub(self.rotation_start)
                 .map_or(usize::MAX, |c| c as usize);
-            self.store(col, packet_offset + pt.time_offset_us, pt);
+            self.store(col, packet_offset + pt.time_offset_us, pt, dual);
         });
+    }
+
+    /// The common case of [`Assembler::push`] (one return per firing, cuts
+    /// at block granularity), block by block straight into the cells: one
+    /// cut check and one column test per firing sequence instead of per
+    /// channel, no [`Point`] built. The same results as the general path
+    /// (`fast_path_matches_the_general_path`); it makes decoding a long
+    /// capture about twice as fast.
+    #[allow(clippy::too_many_arguments)]
+    fn push_single_blocks(
+        &mut self,
+        decoder: &Decoder,
+        p: &DataPacket,
+        base: u64,
+        ts: u32,
+        host_ns: i64,
+        mut packet_offset: f32,
+        on_rotation: &mut impl FnMut(&Rotation),
+    ) {
+        let return_type = if p.return_mode() == crate::packet::ReturnMode::Last {
+            ReturnType::Last
+        } else {
+            ReturnType::Strongest
+        } as u8;
+        let (az_base, deltas) = decoder.block_azimuths(p, false);
+        let mut azs = [0f32; crate::packet::CHANNELS];
+        for b in 0..BLOCKS {
+            let blk = p.block(b);
+            decoder.block_channel_azimuths((az_base[b], deltas[b]), &mut azs);
+            let rel = (azs[0] - self.cut).rem_euclid(36000.0);
+            let g0 = base + b as u64 * 2;
+            if self.last_rel.is_some_and(|l| rel < l) {
+                let offset = SEQUENCE_US * (2 * b) as f32;
+                self.finish(on_rotation);
+                self.start_rotation(g0, ts, offset, host_ns, true);
+                self.current.packets = 1;
+                packet_offset = -offset;
+            }
+            self.last_rel = Some(rel);
+            for seq in 0..2 {
+                let col = (g0 + seq as u64)
+                    .checked_sub(self.rotation_start)
+                    .map_or(usize::MAX, |c| c as usize);
+                let r = &mut self.current;
+                if col >= r.max_columns {
+                    for laser in 0..LASERS {
+                        r.overflow_points +=
+                            u32::from(decoder.raw_distance(blk, seq * LASERS + laser).1);
+                    }
+                    continue;
+                }
+                if col >= r.columns {
+                    r.grow(col);
+                    r.column_azimuth[col] = azs[seq * LASERS];
+                }
+                let Some(cells) = r
+                    .cells
+                    .get_mut(col * LASERS * SLOTS..(col + 1) * LASERS * SLOTS)
+                else {
+                    continue;
+                };
+                let mut stored = 0;
+                for laser in 0..LASERS {
+                    let c = seq * LASERS + laser;
+                    let (raw, valid) = decoder.raw_distance(blk, c);
+                    if !valid {
+                        continue;
+                    }
+                    let ([x, y, z], _) = decoder.xyz(raw, laser, azs[c % crate::packet::CHANNELS]);
+                    let ring = decoder.ring(laser);
+                    if let Some(cell) = cells.get_mut(ring as usize * SLOTS) {
+                        *cell = Cell {
+                            x,
+                            y,
+                            z,
+                            time_offset_us: packet_offset
+                                + (SEQUENCE_US * (2 * b + seq) as f32 + FIRING_US * laser as f32),
+                            intensity: Decoder::intensity(blk, c),
+                            ring,
+                            return_type,
+                            valid: true,
+                        };
+                        stored += 1;
+                    }
+                }
+                r.points += stored;
+            }
+        }
     }
 
     fn start_rotation(&mut self, g: u64, ts: u32, offset_us: f32, host_ns: i64, at_cut: bool) {
@@ -360,7 +457,7 @@ impl Assembler {
         self.current.started_at_cut = at_cut;
     }
 
-    fn store(&mut self, col: usize, time_offset_us: f32, pt: &Point) {
+    fn store(&mut self, col: usize, time_offset_us: f32, pt: &Point, dual: bool) {
         let r = &mut self.current;
         if col >= r.max_columns {
             if pt.valid {
@@ -375,8 +472,13 @@ impl Assembler {
         if !pt.valid {
             return;
         }
-        // The second distinct return of a dual pair (odd block) goes to slot 1.
-        let slot = usize::from(pt.block % 2 == 1 && pt.return_type == ReturnType::Strongest as u8);
+        // The second distinct return of a dual pair (odd block) goes to slot
+        // 1. (In single-return mode every block is a firing of its own and
+        // slot 0 it is; the odd blocks once went to slot 1, leaving half the
+        // columns' slot 0 empty. The block fast path's equivalence test
+        // found it.)
+        let slot =
+            usize::from(dual && pt.block % 2 == 1 && pt.return_type == ReturnType::Strongest as u8);
         let i = (col * LASERS + pt.ring as usize) * SLOTS + slot;
         let Some(cell) = r.cells.get_mut(i) else {
             return;
@@ -464,6 +566,90 @@ mod tests {
                 *e.bytes()
             })
             .collect()
+    }
+
+    /// Every rotation of `pkts`, cells and all, through the fast path or
+    /// the general one.
+    fn rotations(pkts: &[[u8; 1206]], general: bool, cfg: DecoderConfig) -> Vec<Rotation> {
+        let d = Decoder::new(cfg);
+        let mut a = Assembler::new(AssemblerConfig {
+            max_columns: 1900,
+            ..Default::default()
+        });
+        a.general_only = general;
+        let mut out = vec![];
+        for (i, p) in pkts.iter().enumerate() {
+            let p = DataPacket::parse(p).unwrap();
+            a.push(&d, &p, i as i64 * 1_327_104, &mut |r| out.push(r.clone()));
+        }
+        a.flush(&mut |r| out.push(r.clone()));
+        out
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Random distances (some out of range, some zero), azimuth steps
+        /// that jitter, wrap and stall, lost packets, both single-return
+        /// modes, both frames, a column limit that overflows: the block
+        /// fast path stores exactly what the general path stores.
+        #[test]
+        fn fast_path_matches_the_general_path(
+            seed in 0u64..u64::MAX,
+            last in proptest::bool::ANY,
+            velodyne in proptest::bool::ANY,
+            step in 20u32..60,
+        ) {
+            let mut x = seed | 1;
+            let mut rnd = move |n: u32| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x % n as u64) as u32
+            };
+            let mode = if last { ReturnMode::Last } else { ReturnMode::Strongest };
+            let (mut az, mut ts) = (rnd(36000), rnd(3_600_000_000) as u64);
+            let mut pkts = Vec::new();
+            for _ in 0..200 {
+                let mut e = PacketEncoder::new(mode, 0x22);
+                for b in 0..12 {
+                    e.set_azimuth(b, (az % 36000) as u16);
+                    az += step + rnd(3);
+                    for c in 0..32 {
+                        let raw = match rnd(10) {
+                            0 => 0,
+                            1 => 60_000,
+                            _ => rnd(20_000) as u16 + 1,
+                        };
+                        e.set_channel(b, c, raw, rnd(256) as u8);
+                    }
+                }
+                e.set_timestamp((ts % 3_600_000_000) as u32);
+                ts += 1327 * (1 + u64::from(rnd(20) == 0));
+                pkts.push(*e.bytes());
+            }
+            let cfg = DecoderConfig {
+                frame: if velodyne { crate::Frame::Velodyne } else { crate::Frame::Ros },
+                ..Default::default()
+            };
+            let (fast, general) = (rotations(&pkts, false, cfg), rotations(&pkts, true, cfg));
+            proptest::prop_assert_eq!(fast.len(), general.len());
+            for (f, g) in fast.iter().zip(&general) {
+                proptest::prop_assert_eq!(
+                    (f.points(), f.columns(), f.complete, f.lost_packets, f.overflow_points, f.stamp),
+                    (g.points(), g.columns(), g.complete, g.lost_packets, g.overflow_points, g.stamp)
+                );
+                proptest::prop_assert_eq!(&f.column_azimuth[..f.columns()], &g.column_azimuth[..g.columns()]);
+                let n = f.columns() * LASERS * SLOTS;
+                let diff = (0..n).find(|&i| f.cells[i] != g.cells[i]);
+                proptest::prop_assert!(
+                    diff.is_none(),
+                    "cell {:?} of {n}: fast {:?} general {:?}",
+                    diff,
+                    diff.map(|i| f.cells[i]),
+                    diff.map(|i| g.cells[i])
+                );
+            }
+        }
     }
 
     /// (points, complete, lost packets, stamp, columns) of a rotation.

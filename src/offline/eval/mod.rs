@@ -32,7 +32,8 @@ use crate::sim::extrinsics::perception_config;
 use crate::sim::scenario::Scenario;
 use crate::sim::scene::Scene;
 use crate::sim::sensors::{LidarSim, pose_at, sensor_pose};
-use truth::{PointCause, View, classify, hot_objects};
+pub use truth::PointCause;
+use truth::{View, classify, hot_objects};
 
 /// How to run an evaluation.
 #[derive(Debug, Clone)]
