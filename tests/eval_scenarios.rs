@@ -43,11 +43,9 @@ fn eval(path: &Path, seed: u64, lidar_only: bool) -> EvalOut {
         s.sensors.thermal.height /= 4;
     }
     let o = EvalOptions {
-        seed,
-        duration_s,
         lidar_only,
-        match_radius_m: 0.7,
         explain: true,
+        ..EvalOptions::new(seed, duration_s)
     };
     hazardd::offline::eval::eval(&s, &Config::default(), &o).unwrap()
 }

@@ -128,13 +128,7 @@ fn sqme_rises_with_smoke_and_the_pre_flashover_room_warns_within_two_seconds() {
     let flashover = |flashover_c: f32| {
         let mut cfg = hazardd::config::Config::default();
         cfg.perception.flashover.flashover_c = flashover_c;
-        let o = hazardd::offline::eval::EvalOptions {
-            seed: 4,
-            duration_s: 6.0,
-            lidar_only: false,
-            match_radius_m: 0.7,
-            explain: false,
-        };
+        let o = hazardd::offline::eval::EvalOptions::new(4, 6.0);
         let out = hazardd::offline::eval::eval(&s, &cfg, &o).unwrap();
         out.flashover.expect("a scenario with a door")
     };

@@ -21,11 +21,9 @@ fn workshop() -> Scenario {
 
 fn eval(s: &Scenario, seed: u64, duration_s: f64, lidar_only: bool) -> EvalOut {
     let o = EvalOptions {
-        seed,
-        duration_s,
         lidar_only,
-        match_radius_m: 0.7,
         explain: true,
+        ..EvalOptions::new(seed, duration_s)
     };
     hazardd::offline::eval::eval(s, &Config::default(), &o).unwrap()
 }

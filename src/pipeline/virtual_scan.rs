@@ -111,13 +111,18 @@ pub fn virtual_scan_moving(
 ) {
     out.reset(cfg.bins.max(1));
     let min2 = cfg.min_range_m * cfg.min_range_m;
-    let moved = |c: &vlp16::rotation::Cell| -> (f32, f32) {
+    // A cell moved by the motion at its time, with its squared range and
+    // its bin; `None` when it is the robot itself.
+    let place = |c: &vlp16::rotation::Cell, bins: &Scan2d| {
         let p = motion(c.time_offset_us);
-        if p == Pose::default() {
-            return (c.x, c.y);
-        }
-        let [x, y] = p.apply([c.x as f64, c.y as f64]);
-        (x as f32, y as f32)
+        let (x, y) = if p == Pose::default() {
+            (c.x, c.y)
+        } else {
+            let [x, y] = p.apply([c.x as f64, c.y as f64]);
+            (x as f32, y as f32)
+        };
+        let d2 = x * x + y * y;
+        (d2 >= min2).then(|| ([x, y, c.z], d2, bins.bin_of(y.atan2(x))))
     };
     for col in 0..r.columns() {
         for ring in 0..16 {
@@ -128,17 +133,13 @@ pub fn virtual_scan_moving(
                 if !c.valid || c.z < cfg.z_min_m || c.z > cfg.z_max_m {
                     continue;
                 }
-                let (cx, cy) = moved(c);
-                let c = &vlp16::rotation::Cell { x: cx, y: cy, ..*c };
-                let d2 = c.x * c.x + c.y * c.y;
-                if d2 < min2 {
+                let Some((p, d2, b)) = place(c, out) else {
                     continue;
-                }
-                let b = out.bin_of(c.y.atan2(c.x));
+                };
                 let d = d2.sqrt();
                 if out.no_return[b] || d < out.range[b] {
                     out.range[b] = d;
-                    out.point[b] = [c.x, c.y, c.z];
+                    out.point[b] = p;
                     out.no_return[b] = false;
                 }
             }
@@ -156,13 +157,9 @@ pub fn virtual_scan_moving(
     }
     let top_ring = (LASERS - 1) as u8;
     for c in r.iter() {
-        let (cx, cy) = moved(c);
-        let c = &vlp16::rotation::Cell { x: cx, y: cy, ..*c };
-        let d2 = c.x * c.x + c.y * c.y;
-        if d2 < min2 {
+        let Some((_, d2, b)) = place(c, out) else {
             continue;
-        }
-        let b = out.bin_of(c.y.atan2(c.x));
+        };
         if out.no_return[b] || d2.sqrt() > out.range[b] + cfg.surface_depth_m {
             continue;
         }

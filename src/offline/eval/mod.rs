@@ -51,6 +51,20 @@ pub struct EvalOptions {
     pub explain: bool,
 }
 
+impl EvalOptions {
+    /// `duration_s` of seed `seed`, fused, the default 0.7 m match radius,
+    /// no listing of false hotspots.
+    pub fn new(seed: u64, duration_s: f64) -> EvalOptions {
+        EvalOptions {
+            seed,
+            duration_s,
+            lidar_only: false,
+            match_radius_m: 0.7,
+            explain: false,
+        }
+    }
+}
+
 /// One hot object's score.
 #[derive(Debug, Clone, Serialize)]
 pub struct TargetScore {
