@@ -36,6 +36,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// Allocations (and reallocations) so far in this test binary.
+#[allow(dead_code)]
 pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::Relaxed)
 }
