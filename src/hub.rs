@@ -237,6 +237,27 @@ impl Hub {
     }
 }
 
+/// Says a hazard event in the daemon's log: raised and cleared at info (an
+/// integrator reading journald sees what the operator saw), updates at
+/// debug (they come every second).
+fn log_event(h: &Hazard) {
+    let value = h
+        .value
+        .as_ref()
+        .map(|m| format!("{} {}", m.value, m.unit))
+        .unwrap_or_default();
+    let level = format!("{:?}", h.level).to_lowercase();
+    match h.state {
+        HazardState::Raised => tracing::info!(
+            id = %h.id, level = %level, value = %value, position = ?h.position, "hazard raised"
+        ),
+        HazardState::Cleared => tracing::info!(id = %h.id, "hazard cleared"),
+        HazardState::Updated => tracing::debug!(
+            id = %h.id, level = %level, value = %value, position = ?h.position, "hazard updated"
+        ),
+    }
+}
+
 /// Runs blocking file I/O without stalling the other tasks on this worker.
 fn blocking<R>(f: impl FnOnce() -> R) -> R {
     use tokio::runtime::{Handle, RuntimeFlavor};
@@ -315,6 +336,7 @@ impl HubCore {
     /// took it: the operator's live list never waits for a disk (the log
     /// writes it later, in order; docs/protocol.md, durability).
     pub fn emit(&mut self, hub: &Hub, h: &Hazard) {
+        log_event(h);
         let a = blocking(|| self.log.append(h));
         if !a.durable {
             tracing::debug!(seq = a.seq, "hazard event not yet durable");

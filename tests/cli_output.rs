@@ -86,3 +86,31 @@ fn decode_with_out_and_no_format_writes_pcd() {
     );
     assert_eq!(std::fs::read_dir(&out_dir).unwrap().count(), files.len());
 }
+
+/// A wrong address names the address, the form HOST:PORT, and asks
+/// whether hazardd is running.
+#[test]
+fn a_wrong_feed_address_says_what_is_wrong() {
+    // A port nothing listens on: bind one, then free it.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    for (arg, want) in [
+        (addr.as_str(), vec![addr.as_str(), "is hazardd running"]),
+        ("localhost", vec!["\"localhost\"", "HOST:PORT"]),
+        ("127.0.0.1:http", vec!["HOST:PORT"]),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_hazardctl"))
+            .args(["--addr", arg, "active"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{arg}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{arg}: {err:?} lacks {w:?}");
+        }
+    }
+}

@@ -94,6 +94,11 @@ async fn simulated_fire_scene_raises_hotspots_and_low_visibility_in_the_map_fram
         .sensor_time_s
         .expect("the rotation's sensor time");
     assert!(t > 1.6e9, "device time resolved to the epoch: {t}");
+    // The integrator's log says what the operator saw, at info.
+    let line = d.wait_log("hazard raised", Duration::from_secs(5));
+    assert!(line.contains("INFO") && line.contains("id="), "{line}");
+    let id = &hot.id;
+    d.wait_log(&format!("id={id}"), Duration::from_secs(5));
 }
 
 /// `hazardd run --config config/demo.toml` shows every kind of remote
@@ -270,6 +275,10 @@ gas_hz = 2.0
         "{p:?}"
     );
     assert!(format!("{h:?}").contains("sim-gas"), "{h:?}");
+    // One clock: the simulated gas sensor's time is the LiDAR's, Unix
+    // seconds, not scenario seconds.
+    let t = h.first_seen.sensor_time_s.expect("the gas reading's time");
+    assert!(t > 1.6e9, "Unix seconds, as the LiDAR's: {t}");
 }
 
 trait IntoHazard {

@@ -22,7 +22,9 @@ pub struct FeedClient {
 impl FeedClient {
     /// Connects, reads `hello`, and authenticates when the server asks.
     pub async fn connect(addr: &str, token: Option<&str>) -> anyhow::Result<FeedClient> {
-        let stream = TcpStream::connect(addr).await?;
+        let stream = TcpStream::connect(addr)
+            .await
+            .map_err(|e| connect_error(addr, &e))?;
         Self::from_stream(stream, token).await
     }
 
@@ -105,5 +107,25 @@ impl FeedClient {
                 Ok(Some((line, msg)))
             }
         }
+    }
+}
+
+/// What an operator needs to hear when the feed cannot be reached: which
+/// address, the form it must take, and the likely cause.
+pub fn connect_error(addr: &str, e: &std::io::Error) -> anyhow::Error {
+    use std::io::ErrorKind;
+    let malformed = !addr.contains(':')
+        || addr
+            .rsplit(':')
+            .next()
+            .is_none_or(|p| p.parse::<u16>().is_err());
+    match e.kind() {
+        _ if malformed => anyhow::anyhow!(
+            "{addr:?} is not an address of the form HOST:PORT (e.g. 127.0.0.1:7700): {e}"
+        ),
+        ErrorKind::ConnectionRefused => anyhow::anyhow!(
+            "nothing listens on {addr} (is hazardd running, and is its [feed] bind this address?)"
+        ),
+        _ => anyhow::anyhow!("cannot reach the hazard feed at {addr}: {e}"),
     }
 }

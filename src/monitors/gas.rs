@@ -61,13 +61,33 @@ pub fn classify(
     out
 }
 
+const WAITING: &str = "waiting for readings (feed ingest or the simulated gas sensor)";
+
+/// Health's one line: the latest reading of each sensor and species.
+fn summary(latest: &BTreeMap<String, f64>) -> String {
+    if latest.is_empty() {
+        return WAITING.to_string();
+    }
+    let mut parts: Vec<String> = latest
+        .iter()
+        .take(4)
+        .map(|(k, ppm)| format!("{k} {ppm:.0} ppm"))
+        .collect();
+    if latest.len() > 4 {
+        parts.push(format!("and {} more", latest.len() - 4));
+    }
+    parts.join(", ")
+}
+
 /// The gas task; the receiver is shared so a restarted task picks it up.
 pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow::Result<()> {
     let mut rx = rx.lock().await;
     let mut states: BTreeMap<String, (GasState, Instant)> = BTreeMap::new();
+    // The latest concentration per sensor/species, for health.
+    let mut latest: BTreeMap<String, f64> = BTreeMap::new();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported = rx.dropped();
-    ctx.health.set(State::Ok, "waiting for ingest readings");
+    ctx.health.set(State::Ok, WAITING);
     loop {
         tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -75,6 +95,8 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow:
                 ctx.health.beat();
                 let stale = Duration::from_millis(ctx.config().monitors.gas.stale_after_ms);
                 states.retain(|_, (_, t)| t.elapsed() < stale);
+                latest.retain(|k, _| states.contains_key(k));
+                ctx.health.set(State::Ok, summary(&latest));
                 let d = rx.dropped();
                 ctx.health.dropped(d.saturating_sub(reported));
                 reported = d;
@@ -88,6 +110,9 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow:
                         continue;
                     };
                     let key = format!("{}/{}", r.sensor, species.name);
+                    if let Some(ppm) = r.ppm {
+                        latest.insert(key.clone(), ppm);
+                    }
                     let (st, seen) = states.entry(key).or_insert_with(|| (GasState::default(), batch.received));
                     *seen = batch.received;
                     for d in classify(st, species, r, robot) {
@@ -112,6 +137,22 @@ mod tests {
             low_visibility_ppm: Some(200.0),
             margin_ppm: 5.0,
         }
+    }
+
+    #[test]
+    fn health_says_the_latest_readings() {
+        let mut latest = BTreeMap::new();
+        assert!(summary(&latest).starts_with("waiting"));
+        latest.insert("sim-gas/CO".to_string(), 63.4);
+        assert_eq!(summary(&latest), "sim-gas/CO 63 ppm");
+        for i in 0..5 {
+            latest.insert(format!("g{i}/CO"), 1.0);
+        }
+        assert!(
+            summary(&latest).ends_with("and 2 more"),
+            "{}",
+            summary(&latest)
+        );
     }
 
     fn reading(ppm: f64) -> Reading {

@@ -412,7 +412,14 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
                         species: Some(sp.clone()),
                         ppm: Some(gas.ppm(sp, truth.x, truth.y)),
                         position: None,
-                        sensor_time_s: Some(t),
+                        // The simulated sensors' one clock: the LiDAR's
+                        // device time (scenario time past the hour),
+                        // resolved to the Unix epoch as rotations are.
+                        sensor_time_s: Some(
+                            vlp16::time::resolve(((t * 1e6) as u64 % 3_600_000_000) as u32, host_ns)
+                                as f64
+                                * 1e-9,
+                        ),
                     })
                     .collect();
                 ctx.hub.readings.send(crate::hub::IngestBatch {
