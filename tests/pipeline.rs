@@ -122,3 +122,46 @@ fn hotspots_command_on_ascii_and_binary_pcd() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no field `intensity`"));
 }
+
+/// `eval --export-tempered` writes the tempered scans S_Temp as PCD, and
+/// `hazardd hotspots` on them finds what the pipeline found: the offline
+/// tools chain.
+#[test]
+fn exported_tempered_scans_give_the_same_hotspots_offline() {
+    let s = workshop();
+    let dir = tempfile::tempdir().unwrap();
+    let o = EvalOptions {
+        export_tempered: Some(dir.path().to_path_buf()),
+        ..EvalOptions::new(17, 6.0)
+    };
+    let e = hazardd::offline::eval::eval(&s, &Config::default(), &o).unwrap();
+    let mut files: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|f| f.unwrap().path())
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), e.rotations_with_frame);
+    let cfg = Config::default().perception;
+    let mut offline = 0;
+    for f in &files {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_hazardd"))
+            .arg("hotspots")
+            .arg(f)
+            .args([
+                "--threshold",
+                &cfg.hotspot_threshold_c.to_string(),
+                "--tolerance-m",
+                &cfg.cluster.tolerance_m.to_string(),
+                "--min-points",
+                &cfg.cluster.min_points.to_string(),
+                "--max-points",
+                &cfg.cluster.max_points.to_string(),
+            ])
+            .output()
+            .unwrap();
+        let v = output::json(&out);
+        offline += v["hotspots"].as_array().unwrap().len();
+    }
+    assert!(e.hotspots.detections > 0, "{:?}", e.hotspots);
+    assert_eq!(offline, e.hotspots.detections);
+}

@@ -121,6 +121,10 @@ enum Command {
         /// List every false hotspot with its position and cause.
         #[arg(long)]
         explain: bool,
+        /// Write every rotation's tempered scan here as PCD (x, y, z, m;
+        /// `temperature`, °C), for `hazardd hotspots`.
+        #[arg(long)]
+        export_tempered: Option<PathBuf>,
         /// Seconds (default: the scenario's).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -480,6 +484,7 @@ fn main() -> ExitCode {
             threshold_c,
             match_radius_m,
             explain,
+            export_tempered,
             duration_s,
             seed,
         } => {
@@ -505,6 +510,7 @@ fn main() -> ExitCode {
                     lidar_only,
                     match_radius_m,
                     explain,
+                    export_tempered,
                 };
                 hazardd::offline::eval::eval(&s, &cfg, &o)
             })())

@@ -49,6 +49,10 @@ pub struct EvalOptions {
     pub match_radius_m: f64,
     /// List every false hotspot with its position and cause.
     pub explain: bool,
+    /// Write each rotation's tempered scan S_Temp here, one PCD per
+    /// rotation (x, y, z in the LiDAR frame, m; `temperature` in °C), for
+    /// `hazardd hotspots`.
+    pub export_tempered: Option<std::path::PathBuf>,
 }
 
 impl EvalOptions {
@@ -61,6 +65,7 @@ impl EvalOptions {
             lidar_only: false,
             match_radius_m: 0.7,
             explain: false,
+            export_tempered: None,
         }
     }
 }
@@ -258,6 +263,11 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
     let th = &s.sensors.thermal;
     let mut frames = Frames { s, cache: None };
     let lidar_mount = &s.sensors.lidar.mount;
+    if let Some(dir) = &o.export_tempered {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    }
+    let mut export_error: Option<anyhow::Error> = None;
+    let mut exported = 0usize;
     let mut tally = vec![Tally::default(); hot.len()];
     let (mut fp, mut false_by_cause) = (0usize, BTreeMap::new());
     let mut explained = Vec::new();
@@ -343,6 +353,13 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         let Some(frame) = frame else {
             return;
         };
+        if let Some(dir) = &o.export_tempered {
+            let path = dir.join(format!("tempered_{exported:05}.pcd"));
+            exported += 1;
+            if let Err(e) = write_tempered(&path, &perception.tempered().points) {
+                export_error.get_or_insert(e);
+            }
+        }
         let (eye, _) = sensor_pose(&robot, &th.mount);
         let view = View {
             scene: &scene,
@@ -414,6 +431,9 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
             }
         }
     })?;
+    if let Some(e) = export_error {
+        return Err(e);
+    }
     flash.warning_delay_s = match (flash.first_warning_s, flash.smoke_onset_s) {
         (Some(w), Some(o)) => Some(w - o),
         _ => None,
@@ -474,6 +494,29 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         flashover: (!s.doors.is_empty()).then_some(flash),
         false_hotspots: o.explain.then_some(explained),
     })
+}
+
+/// One tempered scan as a binary PCD: x, y, z (m) and temperature (°C).
+fn write_tempered(path: &std::path::Path, points: &[[f32; 4]]) -> anyhow::Result<()> {
+    use crate::pcd::{FieldType, PcdWriter};
+    use std::io::Write;
+    let fields = [
+        ("x", FieldType::F(4)),
+        ("y", FieldType::F(4)),
+        ("z", FieldType::F(4)),
+        ("temperature", FieldType::F(4)),
+    ];
+    let file =
+        std::fs::File::create(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    PcdWriter { fields: &fields }.header(points.len(), &mut w)?;
+    for p in points {
+        for v in [p[0], p[1], p[2], p[3] - 273.15] {
+            w.write_all(&v.to_le_bytes())?;
+        }
+    }
+    w.flush()?;
+    Ok(())
 }
 
 /// The bins of `scan` whose LiDAR range is clearly (0.3 m) short of the
