@@ -470,6 +470,15 @@ pub struct TrackerConfig {
     /// Minimum time between `updated` events of one hazard (level changes
     /// are always sent at once).
     pub update_interval_ms: u64,
+    /// Time constant of the hazard's shown value, seconds: an exponential
+    /// moving average over its detections, weighted by the time between
+    /// them so that a 10 Hz detector and a 1 Hz one are smoothed alike
+    /// (0: the latest detection as it is).
+    pub value_smoothing_s: f64,
+    /// Per unit (`degC`, `smoke_level`, `ppm`, `dBm`, `MiB`, …): the
+    /// change of the smoothed value since the last event that makes an
+    /// `updated` event; units not listed update on any change.
+    pub deadband: std::collections::BTreeMap<String, f64>,
 }
 
 impl Default for TrackerConfig {
@@ -479,6 +488,17 @@ impl Default for TrackerConfig {
             clear_after_ms: 5000,
             association_radius_m: 1.0,
             update_interval_ms: 1000,
+            value_smoothing_s: 2.0,
+            deadband: [
+                ("degC", 5.0),
+                ("smoke_level", 0.05),
+                ("ppm", 5.0),
+                ("dBm", 3.0),
+                ("MiB", 50.0),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
         }
     }
 }

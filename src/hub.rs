@@ -258,8 +258,9 @@ fn log_event(h: &Hazard) {
     }
 }
 
-/// Runs blocking file I/O without stalling the other tasks on this worker.
-fn blocking<R>(f: impl FnOnce() -> R) -> R {
+/// Runs blocking file I/O (or a long computation) without stalling the
+/// other tasks on this worker.
+pub(crate) fn blocking<R>(f: impl FnOnce() -> R) -> R {
     use tokio::runtime::{Handle, RuntimeFlavor};
     match Handle::try_current() {
         Ok(h) if h.runtime_flavor() == RuntimeFlavor::MultiThread => tokio::task::block_in_place(f),

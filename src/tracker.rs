@@ -13,7 +13,7 @@
 use std::time::{Duration, SystemTime};
 
 use crate::config::TrackerConfig;
-use crate::hazard::{Detection, Hazard, HazardState, Level, Stamp};
+use crate::hazard::{Detection, Hazard, HazardState, Level, Measurement, Stamp};
 
 /// The instant the tracker works with: monotonic for ageing, UTC for stamps.
 #[derive(Debug, Clone, Copy)]
@@ -31,6 +31,14 @@ struct Track {
     raised: bool,
     last_detection: Duration,
     last_emit: Duration,
+    /// Value and position at the last event, for the deadband.
+    emitted: (Option<Measurement>, Option<[f64; 3]>),
+}
+
+/// A smoothed value kept to the precision detections carry (3 decimals):
+/// the log and the feed show 317.4, not 317.40000000000003.
+fn round_like(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
 }
 
 /// Association, raise and clear logic over all active hazards.
@@ -73,7 +81,11 @@ impl Tracker {
             raised: true,
             last_detection: now.mono,
             last_emit: now.mono,
+            emitted: (None, None),
         });
+        if let Some(t) = self.tracks.last_mut() {
+            t.emitted = (t.hazard.value.clone(), t.hazard.position);
+        }
     }
 
     /// Hazards currently raised.
@@ -107,6 +119,7 @@ impl Tracker {
                     raised: false,
                     last_detection: now.mono,
                     last_emit: now.mono,
+                    emitted: (None, None),
                 });
                 self.tracks.len() - 1
             }
@@ -119,11 +132,7 @@ impl Tracker {
         let min_interval = Duration::from_millis(self.cfg.update_interval_ms);
         let track = &mut self.tracks[idx];
         let previous_level = track.hazard.level;
-        let moved = match (track.hazard.position, det.position) {
-            (Some(a), Some(b)) => distance(a, b) > self.cfg.association_radius_m / 2.0,
-            _ => false,
-        };
-        let value_changed = track.hazard.value != det.value;
+        let since = now.mono.saturating_sub(track.last_detection).as_secs_f64();
         track.consecutive = track.consecutive.saturating_add(1);
         track.last_detection = now.mono;
         let h = &mut track.hazard;
@@ -135,7 +144,22 @@ impl Tracker {
         if det.extent_m.is_some() {
             h.extent_m = det.extent_m;
         }
-        h.value = det.value;
+        // The shown value is smoothed (a hotspot's mean swings by tens of
+        // degrees from rotation to rotation); a new unit starts over.
+        h.value = match (h.value.take(), det.value) {
+            (Some(old), Some(new))
+                if old.unit == new.unit
+                    && track.consecutive > 1
+                    && self.cfg.value_smoothing_s > 0.0 =>
+            {
+                let a = 1.0 - (-since / self.cfg.value_smoothing_s).exp();
+                Some(Measurement {
+                    value: round_like(old.value + a * (new.value - old.value)),
+                    unit: new.unit,
+                })
+            }
+            (_, new) => new,
+        };
         for s in det.sources {
             if !h.sources.contains(&s) {
                 h.sources.push(s);
@@ -147,15 +171,32 @@ impl Tracker {
             if track.consecutive >= raise_after {
                 track.raised = true;
                 track.last_emit = now.mono;
+                track.emitted = (h.value.clone(), h.position);
                 h.state = HazardState::Raised;
                 return Some(h.clone());
             }
             return None;
         }
+        // An update is news: a level change at once; a move of more than
+        // half the association radius or a value beyond its unit's deadband
+        // since the last event, at most every update_interval_ms.
+        let moved = match (track.emitted.1, h.position) {
+            (Some(a), Some(b)) => distance(a, b) > self.cfg.association_radius_m / 2.0,
+            (None, Some(_)) => true,
+            _ => false,
+        };
+        let value_changed = match (&track.emitted.0, &h.value) {
+            (Some(a), Some(b)) if a.unit == b.unit => {
+                let band = self.cfg.deadband.get(&b.unit).copied().unwrap_or(0.0);
+                (b.value - a.value).abs() > band
+            }
+            (a, b) => a != b,
+        };
         let level_changed = previous_level != h.level;
         let due = now.mono.saturating_sub(track.last_emit) >= min_interval;
         if level_changed || ((moved || value_changed) && due) {
             track.last_emit = now.mono;
+            track.emitted = (h.value.clone(), h.position);
             h.state = HazardState::Updated;
             return Some(h.clone());
         }
@@ -265,6 +306,7 @@ mod tests {
             clear_after_ms: 2000,
             association_radius_m: 1.0,
             update_interval_ms: 1000,
+            ..TrackerConfig::default()
         }
     }
 
@@ -345,6 +387,49 @@ mod tests {
         let mut crit2 = hot(1.0, 210.0);
         crit2.level = Level::Critical;
         assert!(tr.observe(crit2.clone(), at(1200)).is_some(), "due again");
+    }
+
+    /// A hotspot's mean swinging by 18 °C from one detection to the next
+    /// (the demo's door, 304 ↔ 322 °C): smoothed and within the deadband,
+    /// no news; a real change (the door 40 °C hotter) is one.
+    #[test]
+    fn jitter_within_the_deadband_is_no_update_and_the_value_is_smoothed() {
+        let mut tr = Tracker::new(cfg(), "t");
+        for i in 0..3 {
+            tr.observe(hot(1.0, 330.6), at(i * 10));
+        }
+        let mut updates = 0;
+        let mut shown = 0.0;
+        for i in 0..600u64 {
+            // A minute at 10 Hz: ±9 °C around 330.6, in a pattern that is
+            // not a plain alternation, and centimetres of position noise.
+            let t = 330.6 + [9.0, -9.0, -9.0, 9.0, -1.3, 1.3][(i % 6) as usize];
+            let jittered = hot(1.0 + 0.02 * (i % 3) as f64, t);
+            if tr.observe(jittered, at(100 + i * 100)).is_some() {
+                updates += 1;
+            }
+            shown = tr.active().next().unwrap().value.as_ref().unwrap().value;
+        }
+        assert!(updates <= 1, "a minute of jitter: {updates} updates");
+        assert!((shown - 330.6).abs() < 6.0, "smoothed: {shown}");
+        let mut got = None;
+        for i in 0..50u64 {
+            got = got.or(tr.observe(hot(1.0, 372.0), at(70_000 + i * 100)));
+        }
+        let u = got.expect("a 40 °C rise is news");
+        assert_eq!(u.state, HazardState::Updated);
+        assert!(u.value.unwrap().value > 336.0);
+        // A unit not in the deadband table updates on any change.
+        let mut tr = Tracker::new(cfg(), "t");
+        let d = |v: f64| {
+            keyed(
+                Detection::new(HazardKind::RemoteHotspot, "", Level::Warning).with_value(v, "lux"),
+            )
+        };
+        for i in 0..3 {
+            tr.observe(d(1.0), at(i * 10));
+        }
+        assert!(tr.observe(d(1.1), at(2000)).is_some());
     }
 
     #[test]

@@ -130,12 +130,21 @@ async fn the_demo_scene_raises_hotspots_low_visibility_flashover_and_gas() {
     .await;
     assert!(got[1].value.as_ref().unwrap().value >= 0.5, "{:?}", got[1]);
     assert_eq!(got[2].details["gradient"], true, "{:?}", got[2]);
-    // The warning itself, once the smoke rises in front of the door.
-    common::wait_for(&mut c, Duration::from_secs(30), |m| {
+    // The warning itself, once the smoke rises in front of the door; it
+    // stays at the door (x 7.99), not on the smoke in front of it.
+    let warning = common::wait_for(&mut c, Duration::from_secs(30), |m| {
         matches!(m, ServerMsg::Hazard { hazard, .. } if hazard.kind.as_str() == "flashover_warning"
             && serde_json::to_value(hazard.level).unwrap() == "critical")
     })
     .await;
+    let ServerMsg::Hazard { hazard: w, .. } = warning else {
+        unreachable!()
+    };
+    let p = w.position.expect("the door's position");
+    assert!(
+        (p[0] - 7.99).abs() < 0.2 && (p[1] - 3.0).abs() < 0.5,
+        "{p:?}"
+    );
 }
 
 #[tokio::test]
@@ -209,22 +218,32 @@ flashover_c = 300.0
         "{p:?}"
     );
     // While the smoke rises past the door the warning holds: no flapping
-    // back to a partial indication at every rotation.
+    // back to a partial indication, no clear; the history stays quiet
+    // (updates only beyond the deadband), and the warning is still active.
     let end = tokio::time::Instant::now() + Duration::from_secs(4);
-    let mut updates = 0;
     while let Ok(Ok(Some((_, m)))) = tokio::time::timeout_at(end, c.next()).await {
         if let ServerMsg::Hazard { hazard, .. } = m
             && hazard.kind.as_str() == "flashover_warning"
         {
-            updates += 1;
             assert_eq!(
                 serde_json::to_value(hazard.level).unwrap(),
                 "critical",
                 "{hazard:?}"
             );
+            assert_ne!(
+                serde_json::to_value(hazard.state).unwrap(),
+                "cleared",
+                "{hazard:?}"
+            );
         }
     }
-    assert!(updates >= 1, "the warning is refreshed while it lasts");
+    let mut again = d.subscriber(None).await;
+    let (_, still) = common::wait_for(&mut again, Duration::from_secs(5), |m| {
+        matches!(m, ServerMsg::Hazard { hazard, .. } if hazard.kind.as_str() == "flashover_warning")
+    })
+    .await
+    .into_hazard();
+    assert_eq!(serde_json::to_value(still.level).unwrap(), "critical");
 }
 
 /// The simulated LiDAR task also reads the scenario's gas model at the

@@ -79,6 +79,10 @@ impl Config {
         v.range("tracker.raise_after", t.raise_after as u64, 1, 1000);
         v.range("tracker.clear_after_ms", t.clear_after_ms, 1, 86_400_000);
         v.positive("tracker.association_radius_m", t.association_radius_m);
+        v.non_negative("tracker.value_smoothing_s", t.value_smoothing_s);
+        for (unit, band) in &t.deadband {
+            v.non_negative(&format!("tracker.deadband.{unit}"), *band);
+        }
         let m = &self.monitors;
         v.range(
             "monitors.internal.period_ms",

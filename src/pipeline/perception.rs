@@ -77,6 +77,9 @@ pub struct MapHotspot {
     pub celsius: f64,
     /// At or above `hotspot_critical_c`.
     pub critical: bool,
+    /// Within a metre of the door the flashover detector watches (the
+    /// same object as that warning).
+    pub on_door: bool,
 }
 
 /// The smoke indicator of one fused rotation.
@@ -282,12 +285,11 @@ impl Perception {
             self.flashover
                 .step(&doors, input.rotation, &self.frame_proj, &cfg.flashover)
         {
-            let map_position = a.bbox.and_then(|b| {
-                to_map(
-                    ((b.lo[0] + b.hi[0]) / 2.0) as f64,
-                    ((b.lo[1] + b.hi[1]) / 2.0) as f64,
-                )
-            });
+            // The door itself, not the middle of the box (which the smoke
+            // in front of it pulls towards the robot).
+            let map_position =
+                super::sqme::door_position(input.rotation, &self.frame_proj, &a.door.corners)
+                    .and_then(|[x, y]| to_map(x as f64, y as f64));
             out.flashover = Some(FlashoverReading {
                 assessment: a,
                 map_position,
@@ -304,10 +306,17 @@ impl Perception {
             &mut self.hot_index,
         ) {
             let celsius = h.mean_temperature - 273.15;
+            let map_position = to_map(h.position[0], h.position[1]);
+            let door = out.flashover.as_ref().and_then(|f| f.map_position);
+            let on_door = match (map_position, door) {
+                (Some(p), Some(d)) => (p[0] - d[0]).hypot(p[1] - d[1]) <= 1.0,
+                _ => false,
+            };
             out.hotspots.push(MapHotspot {
-                map_position: to_map(h.position[0], h.position[1]),
+                map_position,
                 celsius,
                 critical: celsius >= cfg.hotspot_critical_c,
+                on_door,
                 hotspot: h,
             });
         }

@@ -76,6 +76,36 @@ pub fn box_from_rect(
     })
 }
 
+/// Where the door is, LiDAR frame (x, y): the mean of the points behind
+/// its rectangle on the farthest surface (within 0.3 m of the 90th
+/// percentile of their ranges). Smoke pours out in front of a door, so the
+/// box's centre moves towards the robot as it thickens; the door's own
+/// surface does not. `None` when no point falls inside.
+pub fn door_position(r: &Rotation, proj: &Projector, corners: &[[f64; 2]; 4]) -> Option<[f32; 2]> {
+    let mut pts: Vec<(f32, f32, f32)> = Vec::new();
+    for c in r.iter() {
+        let Some((u, v)) = proj.project([c.x as f64, c.y as f64, c.z as f64]) else {
+            continue;
+        };
+        if inside(corners, u, v) {
+            pts.push((c.x.hypot(c.y), c.x, c.y));
+        }
+    }
+    if pts.is_empty() {
+        return None;
+    }
+    let k = (pts.len() * 9 / 10).min(pts.len() - 1);
+    let (_, far, _) = pts.select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0));
+    let far = far.0;
+    let (mut sx, mut sy, mut n) = (0.0f32, 0.0f32, 0usize);
+    for &(d, x, y) in &pts {
+        if (d - far).abs() <= 0.3 {
+            (sx, sy, n) = (sx + x, sy + y, n + 1);
+        }
+    }
+    (n > 0).then(|| [sx / n as f32, sy / n as f32])
+}
+
 /// SQME of one pair of rotations.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Sqme {

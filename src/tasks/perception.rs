@@ -112,13 +112,16 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         });
         drop(history);
         let bins = perception.config().virtual_scan.bins;
-        let out = perception.step(&PerceptionInput {
+        // A rotation is milliseconds of CPU work: off the async workers,
+        // so that the hub and the feed never wait behind it.
+        let input = PerceptionInput {
             rotation: &rotation,
             sweep: sweep.as_ref(),
             radar: radar_input,
             thermal: thermal_input,
             robot,
-        });
+        };
+        let out = crate::hub::blocking(|| perception.step(&input));
         let mut notes = Vec::new();
         if !out.radar_fused {
             notes.push("fusion: no recent radar scan, LiDAR only".to_string());
@@ -208,6 +211,8 @@ fn hotspot_detection(m: &MapHotspot, sensor_time_s: f64) -> Option<Detection> {
             // the rotation's.
             .with_detail("frame", "map")
             .with_detail("lidar_position", h.position.to_vec())
+            // The same object as the flashover_warning at this door.
+            .with_detail("on_door", m.on_door)
             .with_sensor_time(sensor_time_s)
             .at(Some(pos)),
     )

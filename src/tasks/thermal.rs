@@ -29,10 +29,6 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
     let scenario = Arc::new(crate::sim::scenario::Scenario::load(&sim.scenario)?);
     let rate = scenario.sensors.thermal.rate_hz.max(0.1);
     let start = tokio::time::Instant::now();
-    // Frames are stamped with their exposure's host time (scene time t on
-    // the host clock), as the LiDAR's packets are, so the pipeline can
-    // bring a frame to a rotation's time through the pose history.
-    let start_ns = vlp16::source::now_ns();
     let mut k = 0u64;
     loop {
         let t = k as f64 / rate;
@@ -47,7 +43,10 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
             tokio::task::spawn_blocking(move || crate::sim::camera::render_thermal(&s, t)).await?;
         let th = &scenario.sensors.thermal;
         let mut f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
-        f.host_ns = start_ns + (t / sim.rate * 1e9) as i64;
+        // Stamped when published, as a camera's frame is when received:
+        // the pipeline's age limit (max_thermal_age_ms) then also covers a
+        // render that ran late on a loaded machine.
+        f.host_ns = vlp16::source::now_ns();
         f.frame_id = k;
         f.camera_id = "sim".into();
         ctx.hub.thermal_frame.send_replace(Some(Arc::new(f)));
