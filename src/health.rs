@@ -266,9 +266,45 @@ pub struct SystemReport {
     pub disk_free_mib: Option<f64>,
 }
 
+impl std::fmt::Display for SystemReport {
+    /// One line for people: `CPU 52.0 °C, load 0.42, memory 1234 MiB
+    /// free, disk 5678 MiB free`, with what is unknown left out.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut parts = Vec::new();
+        if let Some(t) = self.cpu_temp_c {
+            parts.push(format!("CPU {t:.1} °C"));
+        }
+        if let Some(l) = self.load1 {
+            parts.push(format!("load {l:.2}"));
+        }
+        if let Some(m) = self.mem_available_mib {
+            parts.push(format!("memory {m:.0} MiB free"));
+        }
+        if let Some(d) = self.disk_free_mib {
+            parts.push(format!("disk {d:.0} MiB free"));
+        }
+        if parts.is_empty() {
+            return write!(f, "no readings");
+        }
+        write!(f, "{}", parts.join(", "))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_system_line_is_for_people() {
+        let s = SystemReport {
+            cpu_temp_c: Some(52.04),
+            load1: Some(0.4216),
+            mem_available_mib: None,
+            disk_free_mib: Some(5678.4),
+        };
+        assert_eq!(s.to_string(), "CPU 52.0 °C, load 0.42, disk 5678 MiB free");
+        assert_eq!(SystemReport::default().to_string(), "no readings");
+    }
 
     #[test]
     fn snapshot_reports_counters_and_ages() {

@@ -469,6 +469,12 @@ async fn hazardctl_watch_history_active_and_health_show_monitor_hazards() {
     assert!(screen.contains("critical"), "{screen}");
     assert!(screen.contains("-88.0 dBm"), "{screen}");
     assert!(screen.contains("monitor.internal"), "{screen}");
+    // Units as people write them, the position's frame, age since raised.
+    assert!(screen.contains("°C"), "{screen}");
+    assert!(
+        screen.contains("MAP (x, y) m") && screen.contains("AGE"),
+        "{screen}"
+    );
     let hist = run(&["--json", "history", "--since", "0"]);
     let kinds: Vec<String> = hist
         .lines()
@@ -482,6 +488,8 @@ async fn hazardctl_watch_history_active_and_health_show_monitor_hazards() {
     assert!(kinds.contains(&"wifi_dead_spot".to_string()), "{hist}");
     let health = run(&["health"]);
     assert!(health.contains("monitor.wifi"), "{health}");
+    let system = health.lines().find(|l| l.starts_with("system: ")).unwrap();
+    assert!(!system.contains('{'), "formatted, not JSON: {system}");
     // `active`: the list now, as a table or as the hazards' JSON lines.
     let list = run(&["active"]);
     assert!(list.contains("wifi_dead_spot"), "{list}");

@@ -182,11 +182,7 @@ async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
                     std::io::stdout(),
                     "status: {status}, {active_hazards} active hazard(s)"
                 )?;
-                writeln!(
-                    std::io::stdout(),
-                    "system: {}",
-                    serde_json::to_string(&system)?
-                )?;
+                writeln!(std::io::stdout(), "system: {system}")?;
                 write!(std::io::stdout(), "{}", health_table(&components))?;
             }
             return Ok(());
@@ -198,7 +194,11 @@ async fn health(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
 fn value(h: &Hazard) -> String {
     h.value
         .as_ref()
-        .map(|v| format!("{:.1} {}", v.value, v.unit))
+        .map(|v| match v.unit.as_str() {
+            "degC" => format!("{:.1} °C", v.value),
+            "smoke_level" => format!("smoke {:.2}", v.value),
+            u => format!("{:.1} {u}", v.value),
+        })
         .unwrap_or_else(|| "-".into())
 }
 
@@ -208,11 +208,16 @@ fn position(h: &Hazard) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
-fn age(h: &Hazard) -> String {
-    humantime::parse_rfc3339(&h.last_seen.utc)
+/// How long ago a stamp was, compactly: 42s, 7m, 3h.
+fn ago(utc: &str) -> String {
+    humantime::parse_rfc3339(utc)
         .ok()
         .and_then(|t| SystemTime::now().duration_since(t).ok())
-        .map(|d| format!("{:.0}s", d.as_secs_f64()))
+        .map(|d| match d.as_secs() {
+            s if s < 120 => format!("{s}s"),
+            s if s < 7200 => format!("{}m", s / 60),
+            s => format!("{}h", s / 3600),
+        })
         .unwrap_or_else(|| "?".into())
 }
 
@@ -269,20 +274,23 @@ impl Screen {
 
     /// The active hazards, most severe first.
     fn hazard_table(&self) -> String {
+        // AGE: since the hazard was raised. EVENT: since its latest event
+        // (a steady hazard sends none; it stays active while detected).
         let mut s = format!(
-            "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
-            "KIND", "LEVEL", "POSITION", "VALUE", "AGE", "ID"
+            "{:<26} {:<9} {:<16} {:<18} {:<5} {:<5} {}\n",
+            "KIND", "LEVEL", "MAP (x, y) m", "VALUE", "AGE", "EVENT", "ID"
         );
         let mut hs: Vec<&Hazard> = self.active.values().collect();
         hs.sort_by(|a, b| b.level.cmp(&a.level).then(a.kind.cmp(&b.kind)));
         for h in &hs {
             s += &format!(
-                "{:<26} {:<9} {:<16} {:<18} {:<6} {}\n",
+                "{:<26} {:<9} {:<16} {:<18} {:<5} {:<5} {}\n",
                 h.kind.as_str(),
                 format!("{:?}", h.level).to_lowercase(),
                 position(h),
                 value(h),
-                age(h),
+                ago(&h.first_seen.utc),
+                ago(&h.last_seen.utc),
                 h.id
             );
         }

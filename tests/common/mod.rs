@@ -78,6 +78,9 @@ heartbeat_period_ms = 200
 raise_after = 2
 clear_after_ms = 800
 update_interval_ms = 0
+# Every change is an event here (the flood and replay tests count them).
+value_smoothing_s = 0
+[tracker.deadband]
 [monitors.internal]
 period_ms = 100
 thermal_dir = "{thermal}"
