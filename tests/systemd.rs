@@ -75,3 +75,63 @@ fn unit_has_the_required_directives() {
         assert!(unit.contains(d), "missing {d:?}");
     }
 }
+
+/// `scripts/install.sh` into a staging directory puts every file where the
+/// unit expects it; the installed daemon accepts the installed config.
+#[test]
+fn the_install_script_stages_binaries_unit_config_and_docs() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin_dir = std::path::Path::new(env!("CARGO_BIN_EXE_hazardd"))
+        .parent()
+        .unwrap();
+    let out = std::process::Command::new("bash")
+        .arg("scripts/install.sh")
+        .env("DESTDIR", dir.path())
+        .env("SKIP_BUILD", "1")
+        .env("BIN_DIR", bin_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let root = dir.path();
+    for f in [
+        "usr/bin/hazardd",
+        "usr/bin/hazardctl",
+        "etc/systemd/system/hazardd.service",
+        "etc/hazardd/hazardd.toml",
+        "usr/share/doc/hazardd/README.md",
+        "usr/share/doc/hazardd/docs/protocol.md",
+    ] {
+        assert!(root.join(f).is_file(), "{f} not installed");
+    }
+    let unit = std::fs::read_to_string(root.join("etc/systemd/system/hazardd.service")).unwrap();
+    assert!(unit.contains("ExecStart=/usr/bin/hazardd run --config /etc/hazardd/hazardd.toml"));
+    assert!(unit.contains("Documentation=file:///usr/share/doc/hazardd/README.md"));
+    let check = std::process::Command::new(root.join("usr/bin/hazardd"))
+        .arg("check-config")
+        .arg(root.join("etc/hazardd/hazardd.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    // A second run keeps the integrator's edited config.
+    std::fs::write(root.join("etc/hazardd/hazardd.toml"), "# mine\n").unwrap();
+    let again = std::process::Command::new("bash")
+        .arg("scripts/install.sh")
+        .env("DESTDIR", root)
+        .env("SKIP_BUILD", "1")
+        .env("BIN_DIR", bin_dir)
+        .output()
+        .unwrap();
+    assert!(again.status.success());
+    assert_eq!(
+        std::fs::read_to_string(root.join("etc/hazardd/hazardd.toml")).unwrap(),
+        "# mine\n"
+    );
+}
