@@ -347,12 +347,19 @@ async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .clone();
+        let last_detected = ctx
+            .hub
+            .last_detected
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
         let msg = ServerMsg::Health {
             time: utc_string(std::time::SystemTime::now()),
             status: status.into(),
             active_hazards: active,
             components,
             system,
+            last_detected,
         };
         ctx.hub.publish(Topic::Health, msg.to_line());
         ctx.health.data(1);

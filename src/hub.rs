@@ -82,6 +82,10 @@ pub struct Hub {
     pub pose_history: Mutex<crate::pose::PoseHistory>,
     /// Latest machine figures from the internal monitor.
     pub system: Mutex<SystemReport>,
+    /// When each active hazard was last detected (id → UTC), refreshed
+    /// every hub tick: a steady hazard sends no events, but the operator
+    /// should see that it is still being detected.
+    pub last_detected: Mutex<std::collections::BTreeMap<String, String>>,
     /// Latest radar scan (host time inside), for fusion.
     pub radar_scan: watch::Sender<Option<Arc<mpr::RadarScan>>>,
     /// Latest thermal frame, for temperature mapping.
@@ -150,6 +154,7 @@ impl Hub {
             pose,
             pose_history: Mutex::new(crate::pose::PoseHistory::new(5_000_000_000)),
             system: Mutex::new(SystemReport::default()),
+            last_detected: Mutex::new(Default::default()),
             radar_scan,
             thermal_frame,
             scans,
@@ -330,6 +335,12 @@ impl HubCore {
         for h in self.tracker.tick(now) {
             self.emit(hub, &h);
         }
+        let seen = self
+            .tracker
+            .active()
+            .map(|h| (h.id.clone(), h.last_seen.utc.clone()))
+            .collect();
+        *hub.last_detected.lock().unwrap_or_else(|p| p.into_inner()) = seen;
         self.log.status()
     }
 

@@ -488,6 +488,20 @@ async fn hazardctl_watch_history_active_and_health_show_monitor_hazards() {
     assert!(kinds.contains(&"wifi_dead_spot".to_string()), "{hist}");
     let health = run(&["health"]);
     assert!(health.contains("monitor.wifi"), "{health}");
+    // Health says when each active hazard was last detected.
+    let h = wait_for(
+        &mut c,
+        T,
+        |m| matches!(m, ServerMsg::Health { last_detected, .. } if last_detected.len() >= 2),
+    )
+    .await;
+    let ServerMsg::Health { last_detected, .. } = h else {
+        unreachable!()
+    };
+    assert!(
+        last_detected.values().all(|t| t.ends_with('Z')),
+        "{last_detected:?}"
+    );
     let system = health.lines().find(|l| l.starts_with("system: ")).unwrap();
     assert!(!system.contains('{'), "formatted, not JSON: {system}");
     // `active`: the list now, as a table or as the hazards' JSON lines.

@@ -246,6 +246,8 @@ fn health_table(components: &[ComponentReport]) -> String {
 struct Screen {
     active: BTreeMap<String, Hazard>,
     health: Option<(String, Vec<ComponentReport>)>,
+    /// When each active hazard was last detected (from health).
+    last_detected: BTreeMap<String, String>,
     last_seq: Option<u64>,
     connection: String,
     /// Whether the list is live; when not, when it last was (UTC).
@@ -266,19 +268,25 @@ impl Screen {
             }
             ServerMsg::Subscribed { seq, .. } => self.last_seq = Some(*seq),
             ServerMsg::Health {
-                status, components, ..
-            } => self.health = Some((status.clone(), components.clone())),
+                status,
+                components,
+                last_detected,
+                ..
+            } => {
+                self.health = Some((status.clone(), components.clone()));
+                self.last_detected = last_detected.clone();
+            }
             _ => {}
         }
     }
 
     /// The active hazards, most severe first.
     fn hazard_table(&self) -> String {
-        // AGE: since the hazard was raised. EVENT: since its latest event
-        // (a steady hazard sends none; it stays active while detected).
+        // AGE: since the hazard was raised. SEEN: since it was last
+        // detected (health carries it; a steady hazard sends no events).
         let mut s = format!(
             "{:<26} {:<9} {:<16} {:<18} {:<5} {:<5} {}\n",
-            "KIND", "LEVEL", "MAP (x, y) m", "VALUE", "AGE", "EVENT", "ID"
+            "KIND", "LEVEL", "MAP (x, y) m", "VALUE", "AGE", "SEEN", "ID"
         );
         let mut hs: Vec<&Hazard> = self.active.values().collect();
         hs.sort_by(|a, b| b.level.cmp(&a.level).then(a.kind.cmp(&b.kind)));
@@ -290,7 +298,7 @@ impl Screen {
                 position(h),
                 value(h),
                 ago(&h.first_seen.utc),
-                ago(&h.last_seen.utc),
+                ago(self.last_detected.get(&h.id).unwrap_or(&h.last_seen.utc)),
                 h.id
             );
         }

@@ -119,6 +119,11 @@ pub enum ServerMsg {
         components: Vec<ComponentReport>,
         /// Machine figures.
         system: SystemReport,
+        /// When each active hazard was last detected (id → UTC, RFC 3339):
+        /// updates are sent only for news, so this is how a client tells a
+        /// steady hazard from a stale one.
+        #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+        last_detected: std::collections::BTreeMap<String, String>,
     },
     /// Sent every `feed.heartbeat_period_ms` to every client.
     Heartbeat {
