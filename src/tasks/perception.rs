@@ -77,10 +77,11 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         let frame = ctx.hub.thermal_frame.borrow().clone();
         let frame = frame.filter(|f| age_ms(f.host_ns) <= cfg.max_thermal_age_ms && f.radiometric);
         // Everything is brought to the rotation's middle (its first packet's
-        // host time + half a 10 Hz rotation): the robot's pose there, and
+        // host time + half a rotation at the configured rpm): the robot's pose there, and
         // where it was when the radar swept (mid-sweep: a scan arrives when
         // complete) and when the frame was exposed.
-        let mid_ns = host_ns + 50_000_000;
+        let rotation_ns = (60e9 / ctx.config().lidar.rpm.max(1.0)) as i64;
+        let mid_ns = host_ns + rotation_ns / 2;
         let history = ctx.hub.pose_history.lock().ok();
         let robot = history
             .as_ref()
@@ -104,7 +105,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         // The robot's motion across the rotation (10 Hz), for de-skewing.
         let sweep = history.as_ref().and_then(|h| {
             let mid = h.at(mid_ns)?;
-            Some(SweepMotion::new(100_000.0, |t_us| {
+            Some(SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
                 h.at(host_ns + (t_us * 1e3) as i64)
                     .map(|p| p.relative_to(&mid))
                     .unwrap_or_default()
