@@ -43,6 +43,8 @@ pub struct Config {
     pub thermal: ThermalConfig,
     /// The perception pipeline (paper section II).
     pub perception: PerceptionConfig,
+    /// The 2D SLAM on the fused scan (paper section II-A).
+    pub slam: crate::pipeline::slam::SlamConfig,
 }
 
 /// Where thermal frames come from.

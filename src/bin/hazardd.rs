@@ -132,6 +132,9 @@ enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// The SLAM over a 2D laser log (CARMEN or g2o): TUM trajectory and
+    /// the benchmark metric against a relations file.
+    Slam(hazardd::offline::slam::SlamArgs),
     /// Grab radiometric frames from a thermal camera as PGM (centi-kelvin).
     ThermalGrab {
         /// `gige:ADDR` (e.g. gige:192.168.2.10) or `v4l2:/dev/videoN`.
@@ -514,6 +517,17 @@ fn main() -> ExitCode {
                 };
                 hazardd::offline::eval::eval(&s, &cfg, &o)
             })())
+        }
+        Command::Slam(a) => {
+            let cfg = match a.config.as_deref().map(Config::load) {
+                None => Config::default(),
+                Some(Ok(c)) => c,
+                Some(Err(e)) => {
+                    print_config_error(&e);
+                    return ExitCode::from(2);
+                }
+            };
+            print_json(hazardd::offline::slam::run(&a, cfg.slam))
         }
         Command::RadarDump(a) => {
             let mut out = std::io::stdout().lock();

@@ -172,6 +172,9 @@ impl Config {
         }
         sensors(self, &mut v);
         perception(&self.perception, &mut v);
+        for (key, message) in self.slam.problems() {
+            v.check(false, key, &message);
+        }
         cross_keys(self, &mut v);
         v.problems
     }

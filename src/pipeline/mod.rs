@@ -12,6 +12,7 @@ pub mod hotspot;
 pub mod lrr;
 pub mod perception;
 pub mod polygon;
+pub mod slam;
 pub mod sqme;
 pub mod temperature_mapping;
 pub mod virtual_scan;

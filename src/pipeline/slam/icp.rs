@@ -1,0 +1,328 @@
+//! Scan-to-submap registration, the measurement of the paper's SLAM
+//! (section II-A): "Our SLAM is based on ICP registration between the fused
+//! scan S_Fusion and a grid map. The data association is based on Euclidean
+//! distances and the distinction according to the fusion cases."
+//!
+//! Data association, per scan point:
+//! - **Euclidean**: the nearest cell mean within the current association
+//!   radius (it shrinks from `max_distance_m` to `min_distance_m` over the
+//!   iterations, so a coarse initial guess still pulls in);
+//! - **viewing direction**: a cell records from which of 8 sectors it has
+//!   been seen ([`super::submap`]); a point is associated only with a cell
+//!   seen from its own sector or a neighbouring one (within ±67.5° on
+//!   average). The two faces of a thin wall are seen from opposite sectors,
+//!   so a scan of one face never snaps onto the other;
+//! - **fusion case**: the residual of a point is weighted by its case
+//!   (LiDAR and fused points `weight_lidar`, default 1; radar points
+//!   `weight_radar`, default 0.3: the radar's range and bearing are coarser
+//!   and its echoes can come from behind a thin obstacle) and by how much
+//!   of the cell was built from LiDAR: w = w_case · (w_radar + (1 − w_radar)
+//!   · lidar_share). Fused points get the LiDAR weight: their position is
+//!   the LiDAR's, the radar only confirms it.
+//!
+//! The error is point-to-line where the scan gives a line (the normal from
+//! the point's scan neighbours) and point-to-point elsewhere, with a Huber
+//! weight. The covariance of the result is σ²·H⁻¹ (H the weighted
+//! Gauss-Newton matrix, σ² the weighted residual variance): it grows where
+//! the geometry constrains the pose poorly (a corridor along its axis).
+
+use crate::pose::{Pose, wrap_angle};
+
+use super::submap::{Submap, VIEW_SECTORS};
+use super::{PointKind, ScanPoint};
+
+/// Registration settings (`[slam.icp]`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IcpConfig {
+    /// Gauss-Newton iterations at most.
+    pub iterations: usize,
+    /// Association radius of the first iteration, metres. At most the
+    /// submap's bucket size (`[slam] bucket_m`).
+    pub max_distance_m: f64,
+    /// Association radius of the last iterations, metres.
+    pub min_distance_m: f64,
+    /// Residual beyond which the Huber weight falls off, metres.
+    pub huber_m: f64,
+    /// Weight of LiDAR and fused points.
+    pub weight_lidar: f64,
+    /// Weight of radar points.
+    pub weight_radar: f64,
+    /// Stop when an iteration moves the pose less than this, metres (and
+    /// the same in radians).
+    pub converged_m: f64,
+    /// Neighbouring residuals are correlated (one surface, one range
+    /// bias), so σ²H⁻¹ over N points is too confident by about N over the
+    /// number of independent ones: the covariance is scaled by
+    /// N / `independent_points` (when N is larger).
+    pub independent_points: f64,
+}
+
+impl Default for IcpConfig {
+    fn default() -> Self {
+        IcpConfig {
+            iterations: 25,
+            max_distance_m: 0.5,
+            min_distance_m: 0.15,
+            huber_m: 0.05,
+            weight_lidar: 1.0,
+            weight_radar: 0.3,
+            converged_m: 1e-4,
+            independent_points: 20.0,
+        }
+    }
+}
+
+/// One registration's outcome.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// The scan's pose in the map frame.
+    pub pose: Pose,
+    /// Covariance of (x, y, yaw), m² and rad².
+    pub covariance: [[f64; 3]; 3],
+    /// Points associated in the last iteration.
+    pub matched: usize,
+    /// `matched` over the points tried: the match quality.
+    pub ratio: f64,
+    /// Weighted RMS residual of the associated points, metres.
+    pub rms_m: f64,
+    /// Iterations run.
+    pub iterations: usize,
+}
+
+/// A scan ready for registration: its points with their beam angles and
+/// normals, computed once per scan.
+#[derive(Debug, Clone, Default)]
+pub struct PreparedScan {
+    /// The points, robot frame.
+    pub points: Vec<ScanPoint>,
+    /// Beam angle of each point, robot frame, radians.
+    pub beam: Vec<f64>,
+    /// Unit normal of each point (robot frame), or `None` where the
+    /// neighbours do not make a line.
+    pub normal: Vec<Option<[f64; 2]>>,
+}
+
+impl PreparedScan {
+    /// Takes `scan` (in beam order), computing beam angles and normals
+    /// from up to `half_window` neighbours on each side that lie within
+    /// `neighbour_m` (scaled by range) of the point.
+    pub fn prepare(&mut self, scan: &[ScanPoint], half_window: usize) {
+        self.points.clear();
+        self.points.extend_from_slice(scan);
+        self.beam.clear();
+        self.beam
+            .extend(scan.iter().map(|p| (p.y as f64).atan2(p.x as f64)));
+        self.normal.clear();
+        let n = scan.len();
+        for i in 0..n {
+            let p = scan[i];
+            let r = ((p.x * p.x + p.y * p.y) as f64).sqrt();
+            // Neighbours further than this are another surface.
+            let gap = 0.1 + 0.05 * r;
+            let (mut sx, mut sy, mut sxx, mut sxy, mut syy, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            let lo = i.saturating_sub(half_window);
+            let hi = (i + half_window).min(n - 1);
+            for q in &scan[lo..=hi] {
+                let (dx, dy) = ((q.x - p.x) as f64, (q.y - p.y) as f64);
+                if dx * dx + dy * dy > gap * gap * (half_window as f64).powi(2) {
+                    continue;
+                }
+                sx += dx;
+                sy += dy;
+                sxx += dx * dx;
+                sxy += dx * dy;
+                syy += dy * dy;
+                k += 1.0;
+            }
+            if k < 3.0 {
+                self.normal.push(None);
+                continue;
+            }
+            let (mx, my) = (sx / k, sy / k);
+            let (cxx, cxy, cyy) = (sxx / k - mx * mx, sxy / k - mx * my, syy / k - my * my);
+            // Eigen-decomposition of the 2×2 scatter.
+            let tr = cxx + cyy;
+            let det = cxx * cyy - cxy * cxy;
+            let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+            let (l_small, l_big) = (tr / 2.0 - disc, tr / 2.0 + disc);
+            if l_big <= 0.0 || l_small > 0.05 * l_big {
+                self.normal.push(None);
+                continue;
+            }
+            // Eigenvector of l_small.
+            let (nx, ny) = if cxy.abs() > 1e-12 {
+                (l_small - cyy, cxy)
+            } else if cxx < cyy {
+                (1.0, 0.0)
+            } else {
+                (0.0, 1.0)
+            };
+            let norm = (nx * nx + ny * ny).sqrt();
+            self.normal.push(Some([nx / norm, ny / norm]));
+        }
+    }
+
+    /// Points in the scan.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// No points.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+fn case_weight(kind: PointKind, cfg: &IcpConfig) -> f64 {
+    match kind {
+        PointKind::Lidar | PointKind::Fused => cfg.weight_lidar,
+        PointKind::Radar => cfg.weight_radar,
+    }
+}
+
+/// The sectors a beam of angle `a` (submap frame) may associate with: its
+/// own and both neighbours.
+#[inline]
+fn compatible_sectors(a: f64) -> u8 {
+    let s = super::submap::view_sector(a) as u32;
+    let n = VIEW_SECTORS;
+    ((1u32 << s) | (1u32 << ((s + 1) % n)) | (1u32 << ((s + n - 1) % n))) as u8
+}
+
+/// Registers `scan` against `submap` (its index must be built), starting
+/// from `initial` (map frame). `None` when too few points associate to
+/// constrain the pose.
+pub fn register(
+    scan: &PreparedScan,
+    submap: &Submap,
+    initial: &Pose,
+    cfg: &IcpConfig,
+) -> Option<Match> {
+    let index = submap.built_index();
+    let max_d = cfg.max_distance_m.min(index.bucket_m());
+    let mut local = initial.relative_to(&submap.pose);
+    let mut last = None;
+    let iterations = cfg.iterations.max(1);
+    for it in 0..iterations {
+        // Linear shrink of the association radius over the first 2/3.
+        let f = (it as f64 / (iterations as f64 * 2.0 / 3.0).max(1.0)).min(1.0);
+        let radius = max_d + (cfg.min_distance_m.min(max_d) - max_d) * f;
+        let r2 = radius * radius;
+        let (s, c) = local.yaw.sin_cos();
+        let mut h = [[0.0f64; 3]; 3];
+        let mut g = [0.0f64; 3];
+        let (mut matched, mut sum_wr2, mut sum_w) = (0usize, 0.0, 0.0);
+        for (i, p) in scan.points.iter().enumerate() {
+            let (px, py) = (p.x as f64, p.y as f64);
+            let qx = local.x + c * px - s * py;
+            let qy = local.y + s * px + c * py;
+            let mask = compatible_sectors(scan.beam[i] + local.yaw);
+            let mut best = r2;
+            let mut hit = None;
+            index.for_each_near([qx, qy], |m| {
+                if m.views & mask == 0 {
+                    return;
+                }
+                let (dx, dy) = (qx - m.x as f64, qy - m.y as f64);
+                let d2 = dx * dx + dy * dy;
+                if d2 < best {
+                    best = d2;
+                    hit = Some(*m);
+                }
+            });
+            let Some(m) = hit else { continue };
+            matched += 1;
+            let w_case =
+                case_weight(p.kind, cfg) * (cfg.weight_radar + (1.0 - cfg.weight_radar) * m.lidar_share as f64);
+            // d(q)/d(yaw) = (-(qy - ty), qx - tx).
+            let (jx, jy) = (-(qy - local.y), qx - local.x);
+            let (ex, ey) = (qx - m.x as f64, qy - m.y as f64);
+            let mut add = |j: [f64; 3], e: f64| {
+                let ae = e.abs();
+                let w = w_case * if ae <= cfg.huber_m { 1.0 } else { cfg.huber_m / ae };
+                for a in 0..3 {
+                    g[a] += w * j[a] * e;
+                    for b in 0..3 {
+                        h[a][b] += w * j[a] * j[b];
+                    }
+                }
+                sum_wr2 += w * e * e;
+                sum_w += w;
+            };
+            match scan.normal[i] {
+                Some([nx0, ny0]) => {
+                    let (nx, ny) = (c * nx0 - s * ny0, s * nx0 + c * ny0);
+                    add([nx, ny, nx * jx + ny * jy], nx * ex + ny * ey);
+                }
+                None => {
+                    add([1.0, 0.0, jx], ex);
+                    add([0.0, 1.0, jy], ey);
+                }
+            }
+        }
+        if matched < 6 {
+            return None;
+        }
+        let Some(hi) = invert3(&h) else { return None };
+        let d = [
+            -(hi[0][0] * g[0] + hi[0][1] * g[1] + hi[0][2] * g[2]),
+            -(hi[1][0] * g[0] + hi[1][1] * g[1] + hi[1][2] * g[2]),
+            -(hi[2][0] * g[0] + hi[2][1] * g[1] + hi[2][2] * g[2]),
+        ];
+        // The yaw Jacobian is about the scan's own origin (t fixed), so
+        // the step adds to each component.
+        local = Pose::new(local.x + d[0], local.y + d[1], wrap_angle(local.yaw + d[2]));
+        let dof = (sum_w.max(1e-9) * (matched as f64 - 3.0).max(1.0) / matched as f64).max(1e-9);
+        let sigma2 = (sum_wr2 / dof).max(1e-4)
+            * (matched as f64 / cfg.independent_points.max(1.0)).max(1.0);
+        let mut cov = hi;
+        for row in &mut cov {
+            for v in row.iter_mut() {
+                *v *= sigma2;
+            }
+        }
+        last = Some(Match {
+            pose: submap.pose.compose(&local),
+            covariance: cov,
+            matched,
+            ratio: matched as f64 / scan.len().max(1) as f64,
+            rms_m: (sum_wr2 / sum_w.max(1e-12)).sqrt(),
+            iterations: it + 1,
+        });
+        let moved = (d[0] * d[0] + d[1] * d[1]).sqrt().max(d[2].abs());
+        if moved < cfg.converged_m && f >= 1.0 {
+            break;
+        }
+    }
+    last
+}
+
+/// The inverse of a symmetric 3×3 matrix, `None` if it is singular.
+pub fn invert3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let scale = m[0][0].abs() * m[1][1].abs() * m[2][2].abs();
+    if !det.is_finite() || det.abs() <= 1e-12 * scale.max(1e-300) {
+        return None;
+    }
+    let inv = 1.0 / det;
+    Some([
+        [
+            (m[1][1] * m[2][2] - m[1][2] * m[2][1]) * inv,
+            (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * inv,
+            (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * inv,
+        ],
+        [
+            (m[1][2] * m[2][0] - m[1][0] * m[2][2]) * inv,
+            (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * inv,
+            (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * inv,
+        ],
+        [
+            (m[1][0] * m[2][1] - m[1][1] * m[2][0]) * inv,
+            (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * inv,
+            (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv,
+        ],
+    ])
+}

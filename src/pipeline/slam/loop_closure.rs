@@ -1,0 +1,397 @@
+//! Loop-closure search: where, within a window around the current
+//! estimate, does a scan fit an older submap best? A branch-and-bound
+//! correlative search over a multi-resolution grid (Olson 2009; the
+//! "fast correlative scan matcher" of Cartographer, Hess et al. 2016),
+//! which finds the best-scoring pose on the discretised window exactly,
+//! without scoring every cell of it. The winner is then refined by ICP
+//! ([`super::icp`]), whose view-direction rule the grid does not know.
+//!
+//! Beyond the paper, whose SLAM has no loop closure: see [`super::graph`].
+//!
+//! The grid: each surface cell of the submap scores 1, its neighbours
+//! within two cells a Gaussian of the distance (the scan is discretised, so
+//! a point a little off its surface still counts). Level k holds, per cell,
+//! the maximum of level 0 over the 2ᵏ×2ᵏ block it starts: an upper bound
+//! for every pose whose offset lies in that block.
+
+use crate::pose::{Pose, wrap_angle};
+
+use super::submap::Submap;
+
+/// Search settings (`[slam.loop_closure]`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopClosureConfig {
+    /// Search for loop closures at all (off: scan matching alone).
+    pub enabled: bool,
+    /// Search every this many scans.
+    pub every_n_scans: usize,
+    /// Finished submaps whose origin lies within this of the estimate are
+    /// searched, metres.
+    pub search_radius_m: f64,
+    /// Half the linear search window, metres.
+    pub window_m: f64,
+    /// Half the angular search window, degrees.
+    pub window_deg: f64,
+    /// Grid resolution of the search, metres.
+    pub resolution_m: f64,
+    /// Levels of the branch-and-bound grid (the coarsest block is
+    /// 2^levels cells).
+    pub levels: usize,
+    /// Lowest mean score (0..1) for a candidate.
+    pub min_score: f64,
+    /// Lowest share of the scan that ICP must associate when refining.
+    pub min_icp_ratio: f64,
+    /// Points of the scan kept for the search (evenly decimated).
+    pub max_points: usize,
+    /// The angular step moves a point this far away by one cell, metres
+    /// (farther points move more: the refinement takes the rest).
+    pub step_range_m: f64,
+    /// Optimize the graph after this many new loop closures.
+    pub optimize_every: usize,
+}
+
+impl Default for LoopClosureConfig {
+    fn default() -> Self {
+        LoopClosureConfig {
+            enabled: true,
+            every_n_scans: 5,
+            search_radius_m: 10.0,
+            window_m: 3.0,
+            window_deg: 25.0,
+            resolution_m: 0.1,
+            levels: 6,
+            min_score: 0.6,
+            min_icp_ratio: 0.6,
+            max_points: 200,
+            step_range_m: 10.0,
+            optimize_every: 1,
+        }
+    }
+}
+
+/// The multi-resolution grid of one submap (its frame).
+#[derive(Debug, Clone)]
+pub struct SearchGrid {
+    res: f64,
+    origin: [f64; 2],
+    w: usize,
+    h: usize,
+    /// `levels[k][y * w + x]`, 0..=255.
+    levels: Vec<Vec<u8>>,
+    /// The submap version it was built from.
+    pub version: u64,
+}
+
+impl SearchGrid {
+    /// Builds the grid of `submap` (its index must be built).
+    pub fn build(submap: &Submap, res: f64, levels: usize) -> SearchGrid {
+        let pts = submap.built_index().points();
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for p in pts {
+            lo[0] = lo[0].min(p.x as f64);
+            lo[1] = lo[1].min(p.y as f64);
+            hi[0] = hi[0].max(p.x as f64);
+            hi[1] = hi[1].max(p.y as f64);
+        }
+        if pts.is_empty() {
+            lo = [0.0; 2];
+            hi = [0.0; 2];
+        }
+        let margin = 3.0 * res;
+        let origin = [lo[0] - margin, lo[1] - margin];
+        let w = (((hi[0] - lo[0]) + 2.0 * margin) / res).ceil() as usize + 1;
+        let h = (((hi[1] - lo[1]) + 2.0 * margin) / res).ceil() as usize + 1;
+        let mut base = vec![0u8; w * h];
+        // Gaussian of the distance in cells, σ = 1 cell.
+        let kernel: [[u8; 5]; 5] = std::array::from_fn(|dy| {
+            std::array::from_fn(|dx| {
+                let d2 = ((dx as f64 - 2.0).powi(2) + (dy as f64 - 2.0).powi(2)) / 2.0;
+                (255.0 * (-d2).exp()).round() as u8
+            })
+        });
+        for p in pts {
+            let cx = ((p.x as f64 - origin[0]) / res) as usize;
+            let cy = ((p.y as f64 - origin[1]) / res) as usize;
+            for (ky, row) in kernel.iter().enumerate() {
+                let y = (cy + ky).wrapping_sub(2);
+                if y >= h {
+                    continue;
+                }
+                for (kx, &v) in row.iter().enumerate() {
+                    let x = (cx + kx).wrapping_sub(2);
+                    if x < w {
+                        let c = &mut base[y * w + x];
+                        *c = (*c).max(v);
+                    }
+                }
+            }
+        }
+        let mut all = Vec::with_capacity(levels + 1);
+        all.push(base);
+        for k in 1..=levels {
+            let prev = &all[k - 1];
+            let step = 1usize << (k - 1);
+            let mut next = vec![0u8; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let mut m = prev[y * w + x];
+                    if x + step < w {
+                        m = m.max(prev[y * w + x + step]);
+                    }
+                    if y + step < h {
+                        m = m.max(prev[(y + step) * w + x]);
+                        if x + step < w {
+                            m = m.max(prev[(y + step) * w + x + step]);
+                        }
+                    }
+                    next[y * w + x] = m;
+                }
+            }
+            all.push(next);
+        }
+        SearchGrid {
+            res,
+            origin,
+            w,
+            h,
+            levels: all,
+            version: submap.version,
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.levels.iter().map(Vec::len).sum()
+    }
+
+    /// The best pose (submap frame) of `points` (robot frame) within the
+    /// window around `initial` (submap frame), with its mean score 0..1,
+    /// if any scores at least `min_score`.
+    pub fn search(
+        &self,
+        points: &[[f64; 2]],
+        initial: &Pose,
+        cfg: &LoopClosureConfig,
+        scratch: &mut SearchScratch,
+    ) -> Option<(Pose, f64)> {
+        if points.is_empty() {
+            return None;
+        }
+        let depth = self.levels.len() - 1;
+        let max_r = points
+            .iter()
+            .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt())
+            .fold(0.0, f64::max)
+            .min(cfg.step_range_m)
+            .max(self.res);
+        // The angle that moves the farthest point by one cell.
+        let dtheta = (1.0 - self.res * self.res / (2.0 * max_r * max_r)).clamp(-1.0, 1.0).acos();
+        let n_theta = (cfg.window_deg.to_radians() / dtheta).ceil() as i64;
+        let n_lin = (cfg.window_m / self.res).ceil() as i64;
+        let top = 1i64 << depth;
+        scratch.rotated.clear();
+        scratch.candidates.clear();
+        // Each angle's scan, discretised relative to the initial position.
+        for a in -n_theta..=n_theta {
+            let yaw = initial.yaw + a as f64 * dtheta;
+            let (s, c) = yaw.sin_cos();
+            let start = scratch.cells.len();
+            for p in points {
+                let x = initial.x + c * p[0] - s * p[1];
+                let y = initial.y + s * p[0] + c * p[1];
+                scratch.cells.push([
+                    ((x - self.origin[0]) / self.res).floor() as i64,
+                    ((y - self.origin[1]) / self.res).floor() as i64,
+                ]);
+            }
+            scratch.rotated.push((yaw, start, scratch.cells.len()));
+        }
+        for (ai, _) in scratch.rotated.iter().enumerate() {
+            let mut ox = -n_lin;
+            while ox <= n_lin {
+                let mut oy = -n_lin;
+                while oy <= n_lin {
+                    scratch.candidates.push(Candidate {
+                        angle: ai,
+                        ox,
+                        oy,
+                        score: 0.0,
+                    });
+                    oy += top;
+                }
+                ox += top;
+            }
+        }
+        let mut cands = std::mem::take(&mut scratch.candidates);
+        for c in &mut cands {
+            c.score = self.score(depth, scratch, c);
+        }
+        cands.sort_by(|a, b| b.score.total_cmp(&a.score));
+        let mut best = Candidate {
+            angle: 0,
+            ox: 0,
+            oy: 0,
+            score: cfg.min_score,
+        };
+        let mut found = false;
+        self.branch(depth, &cands, scratch, &mut best, &mut found, n_lin);
+        scratch.candidates = cands;
+        scratch.cells.clear();
+        if !found {
+            return None;
+        }
+        let (yaw, _, _) = scratch.rotated[best.angle];
+        Some((
+            Pose::new(
+                initial.x + best.ox as f64 * self.res,
+                initial.y + best.oy as f64 * self.res,
+                wrap_angle(yaw),
+            ),
+            best.score,
+        ))
+    }
+
+    fn branch(
+        &self,
+        level: usize,
+        cands: &[Candidate],
+        scratch: &SearchScratch,
+        best: &mut Candidate,
+        found: &mut bool,
+        n_lin: i64,
+    ) {
+        for c in cands {
+            if c.score <= best.score {
+                // Sorted: no later candidate can beat it either.
+                break;
+            }
+            if level == 0 {
+                *best = *c;
+                *found = true;
+                continue;
+            }
+            let half = 1i64 << (level - 1);
+            let mut kids = Vec::with_capacity(4);
+            for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
+                let (ox, oy) = (c.ox + dx, c.oy + dy);
+                if ox > n_lin || oy > n_lin {
+                    continue;
+                }
+                let mut k = Candidate { ox, oy, ..*c };
+                k.score = self.score(level - 1, scratch, &k);
+                kids.push(k);
+            }
+            kids.sort_by(|a, b| b.score.total_cmp(&a.score));
+            self.branch(level - 1, &kids, scratch, best, found, n_lin);
+        }
+    }
+
+    fn score(&self, level: usize, scratch: &SearchScratch, c: &Candidate) -> f64 {
+        let (_, a, b) = scratch.rotated[c.angle];
+        let grid = &self.levels[level];
+        // A block starting left of (or below) the grid still covers its
+        // first cells: the block at 0 bounds it.
+        let reach = 1i64 << level;
+        let clamp = |v: i64, n: usize| -> Option<usize> {
+            if v >= n as i64 || v <= -reach {
+                None
+            } else {
+                Some(v.max(0) as usize)
+            }
+        };
+        let mut sum = 0u32;
+        for cell in &scratch.cells[a..b] {
+            if let (Some(x), Some(y)) = (clamp(cell[0] + c.ox, self.w), clamp(cell[1] + c.oy, self.h)) {
+                sum += grid[y * self.w + x] as u32;
+            }
+        }
+        sum as f64 / (255.0 * (b - a) as f64)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    angle: usize,
+    ox: i64,
+    oy: i64,
+    score: f64,
+}
+
+/// Buffers a search reuses.
+#[derive(Debug, Default)]
+pub struct SearchScratch {
+    cells: Vec<[i64; 2]>,
+    rotated: Vec<(f64, usize, usize)>,
+    candidates: Vec<Candidate>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{PointKind, ScanPoint};
+    use super::*;
+
+    /// A room with an irregular outline, as seen from `robot`.
+    fn room_scan(robot: &Pose) -> Vec<ScanPoint> {
+        let mut out = Vec::new();
+        let walls = [
+            ([-3.0, -2.0], [4.0, -2.0]),
+            ([4.0, -2.0], [4.0, 1.0]),
+            ([4.0, 1.0], [2.0, 3.0]),
+            ([2.0, 3.0], [-3.0, 3.0]),
+            ([-3.0, 3.0], [-3.0, -2.0]),
+            ([0.5, 0.5], [1.2, 0.5]),
+        ];
+        for (a, b) in walls {
+            let n = 200;
+            for k in 0..n {
+                let t = k as f64 / n as f64;
+                let p = [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t];
+                let q = robot.inverse_apply(p);
+                out.push(ScanPoint {
+                    x: q[0] as f32,
+                    y: q[1] as f32,
+                    kind: PointKind::Lidar,
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_search_finds_a_pose_far_from_the_guess() {
+        let mut m = Submap::new(Pose::default(), 0.05, 0.3);
+        m.insert(&Pose::default(), &room_scan(&Pose::default()));
+        m.index();
+        let cfg = LoopClosureConfig::default();
+        let grid = SearchGrid::build(&m, 0.05, 6);
+        let truth = Pose::new(0.8, -0.4, 0.2);
+        let pts: Vec<[f64; 2]> = room_scan(&truth)
+            .iter()
+            .step_by(6)
+            .map(|p| [p.x as f64, p.y as f64])
+            .collect();
+        let guess = Pose::new(-0.9, 0.9, 0.2 - 15f64.to_radians());
+        let mut scratch = SearchScratch::default();
+        let (p, score) = grid
+            .search(&pts, &guess, &cfg, &mut scratch)
+            .expect("found");
+        assert!(score > 0.8, "{score}");
+        assert!((p.x - truth.x).abs() < 0.06 && (p.y - truth.y).abs() < 0.06, "{p:?}");
+        assert!(wrap_angle(p.yaw - truth.yaw).abs() < 0.02, "{p:?}");
+    }
+
+    #[test]
+    fn nothing_is_found_where_nothing_fits() {
+        let mut m = Submap::new(Pose::default(), 0.05, 0.3);
+        m.insert(&Pose::default(), &room_scan(&Pose::default()));
+        m.index();
+        let cfg = LoopClosureConfig::default();
+        let grid = SearchGrid::build(&m, 0.05, 6);
+        // A scan of a different place: one long straight wall far away.
+        let pts: Vec<[f64; 2]> = (0..100).map(|k| [8.0, -5.0 + 0.1 * k as f64]).collect();
+        assert!(grid
+            .search(&pts, &Pose::default(), &cfg, &mut SearchScratch::default())
+            .is_none());
+    }
+}

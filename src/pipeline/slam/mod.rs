@@ -1,0 +1,623 @@
+//! 2D SLAM on the fused scan (paper section II-A and its reference [18]),
+//! with the submap graph the deliverable's hazard map is stitched from
+//! (section 3.2).
+//!
+//! Front end, as in the paper: each scan is registered against the current
+//! submap by ICP ([`icp`]), and the result is the measurement of a Kalman
+//! filter predicted from odometry or at constant velocity ([`kalman`]).
+//! Back end, beyond the paper: the submaps ([`submap`]), every
+//! `submap_length_m` of travel, and the scan poses are nodes of a pose
+//! graph ([`graph`]); scans are matched against older submaps near the
+//! estimate ([`loop_closure`]) and the graph, when it gains a loop, is
+//! optimized; the submaps move with it and the filter's estimate is
+//! corrected.
+//!
+//! Two submaps are active at a time, as in Cartographer: a scan is
+//! matched against the older (the one with more of the surroundings in it)
+//! and inserted into both; when the older reaches `submap_length_m` it is
+//! finished and a new one starts, so the matching target never starts
+//! empty.
+//!
+//! [`Slam::step`] is pure and allocates nothing per point once its buffers
+//! have grown, except where the graph and the submaps grow.
+
+pub mod graph;
+pub mod icp;
+pub mod kalman;
+pub mod loop_closure;
+pub mod submap;
+
+use nalgebra::Matrix3;
+
+use crate::pose::Pose;
+
+use self::graph::{Edge, PoseGraph};
+use self::icp::{IcpConfig, PreparedScan, register};
+use self::kalman::{Kalman, KalmanConfig};
+use self::loop_closure::{LoopClosureConfig, SearchGrid, SearchScratch};
+use self::submap::Submap;
+
+/// The fusion case of a scan point ([`crate::pipeline::fusion::Origin`]),
+/// as far as the SLAM tells them apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PointKind {
+    /// A LiDAR point.
+    #[default]
+    Lidar,
+    /// A radar point (Type II in the SLAM scan).
+    Radar,
+    /// A LiDAR point the radar confirmed.
+    Fused,
+}
+
+/// One point of the SLAM scan, in the robot's (sensor's) frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ScanPoint {
+    /// Metres.
+    pub x: f32,
+    /// Metres.
+    pub y: f32,
+    /// Its fusion case.
+    pub kind: PointKind,
+}
+
+/// `[slam]`
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlamConfig {
+    /// Run the SLAM (off: hazards are placed with the simulator's truth,
+    /// and without a simulator have no map position).
+    pub enabled: bool,
+    /// Submap cell side, metres.
+    pub cell_m: f64,
+    /// Side of the buckets the matcher searches, metres (at least
+    /// `icp.max_distance_m`).
+    pub bucket_m: f64,
+    /// Travel per submap, metres.
+    pub submap_length_m: f64,
+    /// Points nearer than this are dropped (the robot itself), metres.
+    pub min_range_m: f64,
+    /// Points farther than this are dropped, metres.
+    pub max_range_m: f64,
+    /// Fewer points than this: the scan is not matched, the prediction
+    /// stands.
+    pub min_points: usize,
+    /// A match associating a smaller share of the scan is rejected.
+    pub min_match_ratio: f64,
+    /// A new graph node (and submap insertion) after this much travel,
+    /// metres; a robot at rest adds nothing and does not drift.
+    pub node_min_travel_m: f64,
+    /// ... or this much turning, degrees.
+    pub node_min_turn_deg: f64,
+    /// Scan neighbours each side used for a point's normal.
+    pub normal_half_window: usize,
+    /// Stiffness of a scan-in-submap constraint: 1/σ² with σ in metres.
+    pub constraint_trans_info: f64,
+    /// ... and in radians.
+    pub constraint_rot_info: f64,
+    /// Stiffness of the constraint between consecutive nodes (their
+    /// relative pose as estimated): 1/σ² with σ in metres.
+    pub sequence_trans_info: f64,
+    /// ... and in radians.
+    pub sequence_rot_info: f64,
+    /// Registration.
+    pub icp: IcpConfig,
+    /// The filter.
+    pub kalman: KalmanConfig,
+    /// Loop closure and the graph.
+    pub loop_closure: LoopClosureConfig,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        SlamConfig {
+            enabled: true,
+            cell_m: 0.05,
+            bucket_m: 0.5,
+            submap_length_m: 10.0,
+            min_range_m: 0.1,
+            max_range_m: 30.0,
+            min_points: 20,
+            min_match_ratio: 0.3,
+            node_min_travel_m: 0.1,
+            node_min_turn_deg: 3.0,
+            normal_half_window: 2,
+            constraint_trans_info: 1.0 / (0.02 * 0.02),
+            constraint_rot_info: 1.0 / (0.5f64.to_radians().powi(2)),
+            sequence_trans_info: 1.0 / (0.05 * 0.05),
+            sequence_rot_info: 1.0 / (1f64.to_radians().powi(2)),
+            icp: IcpConfig::default(),
+            kalman: KalmanConfig::default(),
+            loop_closure: LoopClosureConfig::default(),
+        }
+    }
+}
+
+impl SlamConfig {
+    /// The values a SLAM cannot run with, as (key, what is wrong).
+    pub fn problems(&self) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        let pos = [
+            ("slam.cell_m", self.cell_m),
+            ("slam.bucket_m", self.bucket_m),
+            ("slam.submap_length_m", self.submap_length_m),
+            ("slam.max_range_m", self.max_range_m),
+            ("slam.icp.max_distance_m", self.icp.max_distance_m),
+            ("slam.icp.min_distance_m", self.icp.min_distance_m),
+            ("slam.icp.huber_m", self.icp.huber_m),
+            ("slam.constraint_trans_info", self.constraint_trans_info),
+            ("slam.constraint_rot_info", self.constraint_rot_info),
+            ("slam.sequence_trans_info", self.sequence_trans_info),
+            ("slam.sequence_rot_info", self.sequence_rot_info),
+            ("slam.kalman.gate_chi2", self.kalman.gate_chi2),
+            ("slam.loop_closure.resolution_m", self.loop_closure.resolution_m),
+        ];
+        for (k, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                out.push((k, format!("must be a positive number, not {v}")));
+            }
+        }
+        let non_neg = [
+            ("slam.min_range_m", self.min_range_m),
+            ("slam.node_min_travel_m", self.node_min_travel_m),
+            ("slam.node_min_turn_deg", self.node_min_turn_deg),
+            ("slam.loop_closure.search_radius_m", self.loop_closure.search_radius_m),
+            ("slam.loop_closure.window_m", self.loop_closure.window_m),
+            ("slam.loop_closure.window_deg", self.loop_closure.window_deg),
+            ("slam.kalman.odom_trans_per_m", self.kalman.odom_trans_per_m),
+            ("slam.kalman.odom_rot_per_rad", self.kalman.odom_rot_per_rad),
+            ("slam.kalman.odom_rot_per_m", self.kalman.odom_rot_per_m),
+            ("slam.kalman.odom_trans_per_rad", self.kalman.odom_trans_per_rad),
+            ("slam.kalman.odom_floor_m", self.kalman.odom_floor_m),
+            ("slam.kalman.accel_mps2", self.kalman.accel_mps2),
+            ("slam.kalman.angular_accel_radps2", self.kalman.angular_accel_radps2),
+            ("slam.icp.weight_lidar", self.icp.weight_lidar),
+            ("slam.icp.weight_radar", self.icp.weight_radar),
+        ];
+        for (k, v) in non_neg {
+            if !(v.is_finite() && v >= 0.0) {
+                out.push((k, format!("must be a number at least 0, not {v}")));
+            }
+        }
+        if self.bucket_m < self.icp.max_distance_m {
+            out.push((
+                "slam.bucket_m",
+                format!("must be at least slam.icp.max_distance_m ({})", self.icp.max_distance_m),
+            ));
+        }
+        if self.max_range_m <= self.min_range_m {
+            out.push(("slam.max_range_m", "must be above slam.min_range_m".into()));
+        }
+        if !(0.0..=1.0).contains(&self.min_match_ratio) {
+            out.push(("slam.min_match_ratio", "must be within 0..=1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.loop_closure.min_score) {
+            out.push(("slam.loop_closure.min_score", "must be within 0..=1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.loop_closure.min_icp_ratio) {
+            out.push(("slam.loop_closure.min_icp_ratio", "must be within 0..=1".into()));
+        }
+        if self.loop_closure.levels > 12 {
+            out.push(("slam.loop_closure.levels", "must be at most 12".into()));
+        }
+        if self.icp.iterations == 0 || self.icp.iterations > 1000 {
+            out.push(("slam.icp.iterations", "must be within 1..=1000".into()));
+        }
+        if self.cell_m < 0.005 {
+            out.push(("slam.cell_m", "must be at least 0.005".into()));
+        }
+        out
+    }
+
+    /// [`SlamConfig::problems`] as one error.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = self.problems();
+        if p.is_empty() {
+            return Ok(());
+        }
+        Err(p.iter().map(|(k, m)| format!("{k} {m}")).collect::<Vec<_>>().join("; "))
+    }
+}
+
+/// Counters and the last match, for health.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct SlamStats {
+    /// Scans stepped.
+    pub scans: u64,
+    /// Scans whose match was taken.
+    pub matched: u64,
+    /// Matches rejected (too few points associated, or the innovation out
+    /// of the gate).
+    pub rejected_matches: u64,
+    /// ... of which the innovation was out of the filter's gate.
+    pub rejected_gate: u64,
+    /// ... of which too small a share of the scan associated.
+    pub rejected_ratio: u64,
+    /// Loop-closure constraints added.
+    pub loop_closures: u64,
+    /// Graph optimizations run.
+    pub optimizations: u64,
+    /// Submaps so far.
+    pub submaps: usize,
+    /// Graph nodes so far.
+    pub nodes: usize,
+    /// Share of the last scan associated (the match quality), 0..1.
+    pub match_ratio: f64,
+    /// RMS residual of the last match, metres.
+    pub match_rms_m: f64,
+}
+
+/// What one step leaves for the caller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlamOutput {
+    /// The robot's pose in the map frame.
+    pub pose: Pose,
+    /// This step's match was taken.
+    pub matched: bool,
+    /// The graph was optimized in this step (submap poses changed).
+    pub graph_changed: bool,
+}
+
+/// Where a scan sits in the graph: relative to the node before it.
+#[derive(Debug, Clone, Copy)]
+struct ScanRecord {
+    t_s: f64,
+    node: usize,
+    rel: Pose,
+}
+
+/// The SLAM.
+#[derive(Debug)]
+pub struct Slam {
+    cfg: SlamConfig,
+    kf: Kalman,
+    submaps: Vec<Submap>,
+    /// Graph node of each submap.
+    submap_node: Vec<usize>,
+    /// Indices of the active submaps, oldest first.
+    active: Vec<usize>,
+    graph: PoseGraph,
+    /// Node of each scan node: (graph node, the submaps it was inserted into).
+    last_node: Option<usize>,
+    last_node_pose: Pose,
+    scans: Vec<ScanRecord>,
+    last_t: Option<f64>,
+    last_odom: Option<Pose>,
+    filtered: Vec<ScanPoint>,
+    prepared: PreparedScan,
+    decimated: Vec<[f64; 2]>,
+    grids: Vec<(usize, SearchGrid)>,
+    scratch: SearchScratch,
+    loops_pending: usize,
+    scans_since_search: usize,
+    stats: SlamStats,
+    graph_version: u64,
+}
+
+impl Slam {
+    /// A SLAM whose map frame is the robot's first pose, `start`.
+    pub fn new(cfg: SlamConfig, start: Pose) -> Slam {
+        Slam {
+            cfg,
+            kf: Kalman::new(start),
+            submaps: Vec::new(),
+            submap_node: Vec::new(),
+            active: Vec::new(),
+            graph: PoseGraph::new(1.0),
+            last_node: None,
+            last_node_pose: start,
+            scans: Vec::new(),
+            last_t: None,
+            last_odom: None,
+            filtered: Vec::new(),
+            prepared: PreparedScan::default(),
+            decimated: Vec::new(),
+            grids: Vec::new(),
+            scratch: SearchScratch::default(),
+            loops_pending: 0,
+            scans_since_search: 0,
+            stats: SlamStats::default(),
+            graph_version: 0,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &SlamConfig {
+        &self.cfg
+    }
+
+    /// Replaces the settings that can change while running (the matcher,
+    /// the filter, loop closure); the grid geometry stays.
+    pub fn set_config(&mut self, cfg: SlamConfig) {
+        let (cell, bucket) = (self.cfg.cell_m, self.cfg.bucket_m);
+        self.cfg = SlamConfig {
+            cell_m: cell,
+            bucket_m: bucket,
+            ..cfg
+        };
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> SlamStats {
+        self.stats
+    }
+
+    /// The submaps, their poses current with the graph.
+    pub fn submaps(&self) -> &[Submap] {
+        &self.submaps
+    }
+
+    /// Bumped whenever an optimization moved the submaps.
+    pub fn graph_version(&self) -> u64 {
+        self.graph_version
+    }
+
+    /// The current estimate.
+    pub fn pose(&self) -> Pose {
+        self.kf.pose()
+    }
+
+    /// The pose of every scan stepped so far, with its time, as the graph
+    /// has it now.
+    pub fn trajectory(&self) -> impl Iterator<Item = (f64, Pose)> + '_ {
+        self.scans
+            .iter()
+            .map(|s| (s.t_s, self.graph.nodes[s.node].compose(&s.rel)))
+    }
+
+    /// Optimizes the graph with everything it has (at the end of a log).
+    pub fn finish(&mut self) {
+        if self.cfg.loop_closure.enabled && self.stats.loop_closures > 0 {
+            self.optimize();
+        }
+    }
+
+    /// One scan at time `t_s` (seconds, any monotonic base), its points in
+    /// the robot's frame in beam order, and the odometry pose at that time
+    /// (any fixed frame) if there is odometry.
+    pub fn step(&mut self, t_s: f64, scan: &[ScanPoint], odometry: Option<&Pose>) -> SlamOutput {
+        self.stats.scans += 1;
+        let (rmin, rmax) = (self.cfg.min_range_m as f32, self.cfg.max_range_m as f32);
+        self.filtered.clear();
+        self.filtered.extend(scan.iter().copied().filter(|p| {
+            let r2 = p.x * p.x + p.y * p.y;
+            r2.is_finite() && r2 >= rmin * rmin && r2 <= rmax * rmax
+        }));
+        // Prediction.
+        if let Some(t0) = self.last_t {
+            let dt = (t_s - t0).max(0.0);
+            match (odometry, self.last_odom) {
+                (Some(now), Some(then)) => {
+                    let delta = now.relative_to(&then);
+                    self.kf.predict_odometry(dt, &delta, &self.cfg.kalman);
+                }
+                _ => self.kf.predict_constant_velocity(dt, &self.cfg.kalman),
+            }
+        }
+        self.last_t = Some(t_s);
+        if let Some(o) = odometry {
+            self.last_odom = Some(*o);
+        }
+        // Measurement.
+        let mut matched = false;
+        if self.submaps.is_empty() {
+            matched = true;
+        } else if self.filtered.len() >= self.cfg.min_points {
+            self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
+            let target = self.active[0];
+            let initial = self.kf.pose();
+            match register(&self.prepared, &self.submaps[target], &initial, &self.cfg.icp) {
+                Some(m) if m.ratio >= self.cfg.min_match_ratio => {
+                    self.stats.match_ratio = m.ratio;
+                    self.stats.match_rms_m = m.rms_m;
+                    let r = Matrix3::from_fn(|i, j| m.covariance[i][j]);
+                    match self.kf.update(&m.pose, &r, &self.cfg.kalman) {
+                        Ok(_) => matched = true,
+                        Err(e) => {
+                            if std::env::var("SLAM_DEBUG").is_ok() {
+                                let p = self.kf.pose();
+                                eprintln!("reject chi2 {:.1} innov {:.3} {:.3} {:.2}deg cov {:.2e} {:.2e} {:.2e} P {:.2e} {:.2e} {:.2e}", e.chi2, m.pose.x - p.x, m.pose.y - p.y, (m.pose.yaw - p.yaw).to_degrees(), m.covariance[0][0], m.covariance[1][1], m.covariance[2][2], self.kf.pose_covariance()[(0,0)], self.kf.pose_covariance()[(1,1)], self.kf.pose_covariance()[(2,2)]);
+                            }
+                            self.stats.rejected_matches += 1;
+                            self.stats.rejected_gate += 1;
+                        }
+                    }
+                }
+                Some(m) => {
+                    self.stats.match_ratio = m.ratio;
+                    self.stats.rejected_matches += 1;
+                    self.stats.rejected_ratio += 1;
+                }
+                None => {
+                    self.stats.match_ratio = 0.0;
+                    self.stats.rejected_matches += 1;
+                }
+            }
+        } else {
+            self.stats.rejected_matches += 1;
+        }
+        if matched {
+            self.stats.matched += 1;
+        }
+        let pose = self.kf.pose();
+        let added = self.maybe_add_node(t_s, pose);
+        let mut graph_changed = false;
+        if self.cfg.loop_closure.enabled && added {
+            self.scans_since_search += 1;
+            if self.scans_since_search >= self.cfg.loop_closure.every_n_scans.max(1) {
+                self.scans_since_search = 0;
+                self.search_loops();
+            }
+            if self.loops_pending >= self.cfg.loop_closure.optimize_every.max(1) {
+                self.optimize();
+                graph_changed = true;
+            }
+        }
+        SlamOutput {
+            pose: self.kf.pose(),
+            matched,
+            graph_changed,
+        }
+    }
+
+    /// Adds a graph node for this scan and inserts it, unless the robot
+    /// has not moved enough since the last node; true if it did.
+    fn maybe_add_node(&mut self, t_s: f64, pose: Pose) -> bool {
+        let rel = pose.relative_to(&self.last_node_pose);
+        let travel = (rel.x * rel.x + rel.y * rel.y).sqrt();
+        let first = self.last_node.is_none();
+        if !first
+            && travel < self.cfg.node_min_travel_m
+            && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians()
+        {
+            if let Some(n) = self.last_node {
+                self.scans.push(ScanRecord { t_s, node: n, rel: pose.relative_to(&self.graph.nodes[n]) });
+            }
+            return false;
+        }
+        if self.filtered.len() < self.cfg.min_points && !first {
+            if let Some(n) = self.last_node {
+                self.scans.push(ScanRecord { t_s, node: n, rel: pose.relative_to(&self.graph.nodes[n]) });
+            }
+            return false;
+        }
+        // Submap bookkeeping before inserting.
+        if self.submaps.is_empty() {
+            self.start_submap(pose);
+        }
+        for &a in &self.active {
+            self.submaps[a].travelled_m += travel;
+        }
+        if let Some(&newest) = self.active.last()
+            && self.submaps[newest].travelled_m >= self.cfg.submap_length_m / 2.0
+            && self.active.len() < 2
+        {
+            self.start_submap(pose);
+        }
+        let node = self.graph.add_node(pose);
+        self.stats.nodes = self.graph.nodes.len();
+        if let Some(prev) = self.last_node {
+            let z = pose.relative_to(&self.graph.nodes[prev]);
+            self.graph.add_edge(Edge {
+                i: prev,
+                j: node,
+                z,
+                info: diag_info(self.cfg.sequence_trans_info, self.cfg.sequence_rot_info),
+                robust: false,
+            });
+        }
+        for &a in &self.active {
+            let sm = &mut self.submaps[a];
+            sm.insert(&pose, &self.filtered);
+            sm.index();
+            self.graph.add_edge(Edge {
+                i: self.submap_node[a],
+                j: node,
+                z: pose.relative_to(&sm.pose),
+                info: diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info),
+                robust: false,
+            });
+        }
+        if let Some(&oldest) = self.active.first()
+            && self.submaps[oldest].travelled_m >= self.cfg.submap_length_m
+        {
+            self.submaps[oldest].finished = true;
+            self.active.remove(0);
+            if self.active.is_empty() {
+                self.start_submap(pose);
+            }
+        }
+        self.last_node = Some(node);
+        self.last_node_pose = pose;
+        self.scans.push(ScanRecord {
+            t_s,
+            node,
+            rel: Pose::default(),
+        });
+        true
+    }
+
+    fn start_submap(&mut self, pose: Pose) {
+        let node = self.graph.add_node(pose);
+        self.submaps.push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
+        self.submap_node.push(node);
+        self.active.push(self.submaps.len() - 1);
+        self.stats.submaps = self.submaps.len();
+    }
+
+    fn search_loops(&mut self) {
+        let Some(node) = self.last_node else { return };
+        let pose = self.graph.nodes[node];
+        let lc = self.cfg.loop_closure;
+        let stride = (self.filtered.len() / lc.max_points.max(1)).max(1);
+        self.decimated.clear();
+        self.decimated.extend(self.filtered.iter().step_by(stride).map(|p| [p.x as f64, p.y as f64]));
+        if self.prepared.len() != self.filtered.len() {
+            self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
+        }
+        for k in 0..self.submaps.len() {
+            let sm = &self.submaps[k];
+            if !sm.finished || sm.is_empty() {
+                continue;
+            }
+            let d = ((sm.pose.x - pose.x).powi(2) + (sm.pose.y - pose.y).powi(2)).sqrt();
+            if d > lc.search_radius_m {
+                continue;
+            }
+            let grid_at = match self.grids.iter().position(|(i, g)| *i == k && g.version == sm.version) {
+                Some(g) => g,
+                None => {
+                    let g = SearchGrid::build(sm, lc.resolution_m, lc.levels);
+                    // A small cache: revisits search the same few submaps.
+                    if self.grids.len() >= 64 {
+                        self.grids.remove(0);
+                    }
+                    self.grids.push((k, g));
+                    self.grids.len() - 1
+                }
+            };
+            let initial = pose.relative_to(&sm.pose);
+            let Some((found, _score)) = self.grids[grid_at].1.search(&self.decimated, &initial, &lc, &mut self.scratch)
+            else {
+                continue;
+            };
+            let guess = sm.pose.compose(&found);
+            let Some(m) = register(&self.prepared, sm, &guess, &self.cfg.icp) else {
+                continue;
+            };
+            if m.ratio < lc.min_icp_ratio {
+                continue;
+            }
+            self.graph.add_edge(Edge {
+                i: self.submap_node[k],
+                j: node,
+                z: m.pose.relative_to(&sm.pose),
+                info: diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info),
+                robust: true,
+            });
+            self.stats.loop_closures += 1;
+            self.loops_pending += 1;
+        }
+    }
+
+    fn optimize(&mut self) {
+        self.loops_pending = 0;
+        let Some(node) = self.last_node else { return };
+        let before = self.graph.nodes[node];
+        self.graph.optimize(20);
+        self.stats.optimizations += 1;
+        self.graph_version += 1;
+        for (k, sm) in self.submaps.iter_mut().enumerate() {
+            sm.pose = self.graph.nodes[self.submap_node[k]];
+        }
+        let after = self.graph.nodes[node];
+        // The correction C with after = C ⊕ before, applied to the filter.
+        let correction = after.compose(&Pose::default().relative_to(&before));
+        self.kf.correct(&correction);
+        self.last_node_pose = after;
+    }
+}
+
+fn diag_info(t: f64, r: f64) -> [[f64; 3]; 3] {
+    [[t, 0.0, 0.0], [0.0, t, 0.0], [0.0, 0.0, r]]
+}
