@@ -38,8 +38,8 @@ pub struct SlamArgs {
     /// Relations file (t1 t2 x y z roll pitch yaw) to score against.
     #[arg(long)]
     pub relations: Option<PathBuf>,
-    /// Added to the relations' times (for logs whose time base differs;
-    /// FR079: 1211.364).
+    /// The relations' time minus the log's (for logs whose time base
+    /// differs; FR079: 1211.364): a relation at t is scored at t − S.
     #[arg(long, default_value_t = 0.0)]
     pub time_offset_s: f64,
     /// Ignore the log's odometry (the filter predicts at constant velocity).
@@ -194,7 +194,7 @@ pub fn run(args: &SlamArgs, mut cfg: SlamConfig) -> anyhow::Result<SlamReport> {
         None => None,
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let rel = parse_relations(&text, args.time_offset_s)
+            let rel = parse_relations(&text, -args.time_offset_s)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
             Some(evaluate(&Trajectory::new(&traj), &rel))
         }

@@ -61,6 +61,42 @@ pub struct ScanPoint {
     pub kind: PointKind,
 }
 
+/// `[slam.local_search]`: a branch-and-bound correlative search in a
+/// small window around the prediction, whose best pose starts ICP.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocalSearchConfig {
+    /// Half the linear window, metres (0 and `window_deg` 0: off).
+    pub window_m: f64,
+    /// Half the angular window, degrees.
+    pub window_deg: f64,
+    /// Grid resolution, metres.
+    pub resolution_m: f64,
+    /// Branch-and-bound levels (2^levels cells should cover the window).
+    pub levels: usize,
+    /// Lowest mean score (0..1) for the search's pose to replace the
+    /// prediction.
+    pub min_score: f64,
+    /// Points of the scan used (evenly decimated).
+    pub max_points: usize,
+    /// The angular step moves a point this far away by one cell, metres.
+    pub step_range_m: f64,
+}
+
+impl Default for LocalSearchConfig {
+    fn default() -> Self {
+        LocalSearchConfig {
+            window_m: 0.3,
+            window_deg: 20.0,
+            resolution_m: 0.05,
+            levels: 4,
+            min_score: 0.3,
+            max_points: 150,
+            step_range_m: 8.0,
+        }
+    }
+}
+
 /// `[slam]`
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -100,6 +136,11 @@ pub struct SlamConfig {
     pub sequence_trans_info: f64,
     /// ... and in radians.
     pub sequence_rot_info: f64,
+    /// After this many scans in a row whose match was rejected, scans are
+    /// inserted at the predicted pose (the map must grow somewhere).
+    pub max_unmatched_scans: usize,
+    /// The correlative search before ICP.
+    pub local_search: LocalSearchConfig,
     /// Registration.
     pub icp: IcpConfig,
     /// The filter.
@@ -126,6 +167,8 @@ impl Default for SlamConfig {
             constraint_rot_info: 1.0 / (0.5f64.to_radians().powi(2)),
             sequence_trans_info: 1.0 / (0.05 * 0.05),
             sequence_rot_info: 1.0 / (1f64.to_radians().powi(2)),
+            max_unmatched_scans: 5,
+            local_search: LocalSearchConfig::default(),
             icp: IcpConfig::default(),
             kalman: KalmanConfig::default(),
             loop_closure: LoopClosureConfig::default(),
@@ -290,6 +333,8 @@ pub struct Slam {
     scratch: SearchScratch,
     loops_pending: usize,
     scans_since_search: usize,
+    unmatched: usize,
+    local_grid: Option<(usize, SearchGrid)>,
     stats: SlamStats,
     graph_version: u64,
 }
@@ -316,6 +361,8 @@ impl Slam {
             scratch: SearchScratch::default(),
             loops_pending: 0,
             scans_since_search: 0,
+            unmatched: 0,
+            local_grid: None,
             stats: SlamStats::default(),
             graph_version: 0,
         }
@@ -404,43 +451,24 @@ impl Slam {
             matched = true;
         } else if self.filtered.len() >= self.cfg.min_points {
             self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
-            let target = self.active[0];
-            let initial = self.kf.pose();
-            match register(&self.prepared, &self.submaps[target], &initial, &self.cfg.icp) {
-                Some(m) if m.ratio >= self.cfg.min_match_ratio => {
-                    self.stats.match_ratio = m.ratio;
-                    self.stats.match_rms_m = m.rms_m;
-                    let r = Matrix3::from_fn(|i, j| m.covariance[i][j]);
-                    match self.kf.update(&m.pose, &r, &self.cfg.kalman) {
-                        Ok(_) => matched = true,
-                        Err(e) => {
-                            if std::env::var("SLAM_DEBUG").is_ok() {
-                                let p = self.kf.pose();
-                                eprintln!("reject chi2 {:.1} innov {:.3} {:.3} {:.2}deg cov {:.2e} {:.2e} {:.2e} P {:.2e} {:.2e} {:.2e}", e.chi2, m.pose.x - p.x, m.pose.y - p.y, (m.pose.yaw - p.yaw).to_degrees(), m.covariance[0][0], m.covariance[1][1], m.covariance[2][2], self.kf.pose_covariance()[(0,0)], self.kf.pose_covariance()[(1,1)], self.kf.pose_covariance()[(2,2)]);
-                            }
-                            self.stats.rejected_matches += 1;
-                            self.stats.rejected_gate += 1;
-                        }
-                    }
-                }
-                Some(m) => {
-                    self.stats.match_ratio = m.ratio;
-                    self.stats.rejected_matches += 1;
-                    self.stats.rejected_ratio += 1;
-                }
-                None => {
-                    self.stats.match_ratio = 0.0;
-                    self.stats.rejected_matches += 1;
-                }
-            }
+            matched = self.measure();
         } else {
             self.stats.rejected_matches += 1;
         }
         if matched {
             self.stats.matched += 1;
         }
+        if matched {
+            self.unmatched = 0;
+        } else {
+            self.unmatched += 1;
+        }
         let pose = self.kf.pose();
-        let added = self.maybe_add_node(t_s, pose);
+        // A rejected scan is not inserted (it would smear the submap),
+        // unless the robot has gone on unmatched for so long that the map
+        // must grow from the prediction.
+        let insert = matched || self.unmatched > self.cfg.max_unmatched_scans;
+        let added = self.maybe_add_node(t_s, pose, insert);
         let mut graph_changed = false;
         if self.cfg.loop_closure.enabled && added {
             self.scans_since_search += 1;
@@ -460,15 +488,73 @@ impl Slam {
         }
     }
 
+    /// Registers the prepared scan against the matching target and feeds
+    /// the filter; true if the match was taken.
+    fn measure(&mut self) -> bool {
+        let target = self.active[0];
+        let mut initial = self.kf.pose();
+        let ls = self.cfg.local_search;
+        if ls.window_m > 0.0 || ls.window_deg > 0.0 {
+            // A correlative search around the prediction first (as
+            // Cartographer's real-time matcher): ICP alone falls into the
+            // nearest minimum when the prediction is off by more than its
+            // association radius (a fast turn without odometry).
+            let sm = &self.submaps[target];
+            if self.local_grid.as_ref().is_none_or(|(k, g)| *k != target || g.version != sm.version) {
+                self.local_grid = Some((target, SearchGrid::build(sm, ls.resolution_m, ls.levels)));
+            }
+            let stride = (self.filtered.len() / ls.max_points.max(1)).max(1);
+            self.decimated.clear();
+            self.decimated
+                .extend(self.filtered.iter().step_by(stride).map(|p| [p.x as f64, p.y as f64]));
+            let window = LoopClosureConfig {
+                window_m: ls.window_m,
+                window_deg: ls.window_deg,
+                min_score: ls.min_score,
+                step_range_m: ls.step_range_m,
+                ..self.cfg.loop_closure
+            };
+            if let Some((_, g)) = &self.local_grid {
+                let local = initial.relative_to(&sm.pose);
+                if let Some((found, _)) = g.search(&self.decimated, &local, &window, &mut self.scratch) {
+                    initial = sm.pose.compose(&found);
+                }
+            }
+        }
+        let Some(m) = register(&self.prepared, &self.submaps[target], &initial, &self.cfg.icp) else {
+            self.stats.match_ratio = 0.0;
+            self.stats.rejected_matches += 1;
+            self.stats.rejected_ratio += 1;
+            return false;
+        };
+        self.stats.match_ratio = m.ratio;
+        self.stats.match_rms_m = m.rms_m;
+        if m.ratio < self.cfg.min_match_ratio {
+            self.stats.rejected_matches += 1;
+            self.stats.rejected_ratio += 1;
+            return false;
+        }
+        let r = Matrix3::from_fn(|i, j| m.covariance[i][j]);
+        match self.kf.update(&m.pose, &r, &self.cfg.kalman) {
+            Ok(_) => true,
+            Err(_) => {
+                self.stats.rejected_matches += 1;
+                self.stats.rejected_gate += 1;
+                false
+            }
+        }
+    }
+
     /// Adds a graph node for this scan and inserts it, unless the robot
     /// has not moved enough since the last node; true if it did.
-    fn maybe_add_node(&mut self, t_s: f64, pose: Pose) -> bool {
+    fn maybe_add_node(&mut self, t_s: f64, pose: Pose, insert: bool) -> bool {
         let rel = pose.relative_to(&self.last_node_pose);
         let travel = (rel.x * rel.x + rel.y * rel.y).sqrt();
         let first = self.last_node.is_none();
         if !first
-            && travel < self.cfg.node_min_travel_m
-            && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians()
+            && (!insert
+                || (travel < self.cfg.node_min_travel_m
+                    && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians()))
         {
             if let Some(n) = self.last_node {
                 self.scans.push(ScanRecord { t_s, node: n, rel: pose.relative_to(&self.graph.nodes[n]) });
