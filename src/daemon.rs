@@ -159,6 +159,16 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
             crate::tasks::perception::run(ctx, rx).await
         }
     });
+    let slam_rx = Arc::new(Mutex::new(receivers.slam_scans));
+    sup.spawn("slam", ComponentKind::Task, move |ctx| {
+        let rx = slam_rx.clone();
+        async move {
+            if !ctx.wait_enabled(|c| c.slam.enabled && c.perception.enabled).await {
+                return Ok(());
+            }
+            crate::tasks::slam::run(ctx, rx).await
+        }
+    });
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

@@ -92,6 +92,49 @@ pub struct Hub {
     pub thermal_frame: watch::Sender<Option<Arc<thermal::ThermalFrame>>>,
     /// Virtual scans of complete rotations, for the perception task.
     pub scans: channel::Sender<LidarScan>,
+    /// SLAM scans from the perception task to the SLAM task.
+    pub slam_scans: channel::Sender<SlamScan>,
+    /// Odometry poses with their host times (`ingest` or the simulator),
+    /// for the SLAM's prediction.
+    pub odometry: Mutex<OdometryFeed>,
+    /// Where the published pose comes from (`slam`, `sim_truth`,
+    /// `sim_odometry`, `ingest`), for health.
+    pub pose_source: Mutex<&'static str>,
+}
+
+/// One rotation's SLAM scan (the fused scan with as few radar points as
+/// possible), in the robot's frame.
+#[derive(Debug, Clone)]
+pub struct SlamScan {
+    /// Host time of the rotation's middle, ns.
+    pub host_ns: i64,
+    /// The rotation's middle on the LiDAR's clock, seconds past the hour
+    /// (on the simulator: the scenario's time).
+    pub device_s: f64,
+    /// The points, in bearing order.
+    pub points: Vec<crate::pipeline::slam::ScanPoint>,
+}
+
+/// Odometry as it arrives.
+#[derive(Debug, Clone)]
+pub struct OdometryFeed {
+    /// Poses in the odometry's own frame, by host time.
+    pub history: crate::pose::PoseHistory,
+    /// Who sends it (`ingest`, `sim`).
+    pub source: &'static str,
+    /// Host time of the newest, ns (0: none yet).
+    pub last_ns: i64,
+}
+
+impl OdometryFeed {
+    /// The odometry pose at `t_ns`, if odometry arrived within `fresh_ns`
+    /// of it.
+    pub fn at(&self, t_ns: i64, fresh_ns: i64) -> Option<crate::pose::Pose> {
+        if self.last_ns == 0 || (t_ns - self.last_ns).abs() > fresh_ns {
+            return None;
+        }
+        self.history.at(t_ns)
+    }
 }
 
 /// A virtual 2D scan of one complete rotation.
@@ -112,9 +155,40 @@ pub struct HubReceivers {
     pub readings: channel::Receiver<IngestBatch>,
     /// Virtual scans for the perception task.
     pub scans: channel::Receiver<LidarScan>,
+    /// SLAM scans.
+    pub slam_scans: channel::Receiver<SlamScan>,
 }
 
 impl Hub {
+    /// Whether the SLAM published a pose within the last second: an
+    /// ingested `pose` is then ignored (the SLAM owns the pose).
+    pub fn slam_owns_pose(&self, now_ns: i64) -> bool {
+        let slam = self.pose_source.lock().is_ok_and(|s| *s == "slam");
+        slam && self
+            .pose_history
+            .lock()
+            .ok()
+            .and_then(|h| h.newest_ns())
+            .is_some_and(|t| now_ns - t < 1_000_000_000)
+    }
+
+    /// Records an odometry pose from `source` at host time `host_ns`.
+    pub fn push_odometry(&self, p: Pose, host_ns: i64, source: &'static str) {
+        if let Ok(mut o) = self.odometry.lock() {
+            o.history.push(host_ns, p);
+            o.source = source;
+            o.last_ns = host_ns;
+        }
+    }
+
+    /// Publishes the robot pose from `source`, measured at `host_ns`.
+    pub fn set_pose_from(&self, p: Pose, host_ns: i64, source: &'static str) {
+        if let Ok(mut s) = self.pose_source.lock() {
+            *s = source;
+        }
+        self.set_pose(p, host_ns);
+    }
+
     /// Publishes the robot pose, measured at host time `host_ns`.
     pub fn set_pose(&self, p: Pose, host_ns: i64) {
         if let Ok(mut h) = self.pose_history.lock() {
@@ -140,6 +214,8 @@ impl Hub {
         let (thermal_frame, _) = watch::channel(None);
         // A few rotations: perception that falls behind drops the oldest.
         let (scans, scans_rx) = channel::channel(4);
+        // The SLAM keeps up or drops the oldest scans (and says so).
+        let (slam_scans, slam_scans_rx) = channel::channel(8);
         let hub = Arc::new(Hub {
             out,
             active: Mutex::new(Active {
@@ -158,6 +234,13 @@ impl Hub {
             radar_scan,
             thermal_frame,
             scans,
+            slam_scans,
+            odometry: Mutex::new(OdometryFeed {
+                history: crate::pose::PoseHistory::new(5_000_000_000),
+                source: "none",
+                last_ns: 0,
+            }),
+            pose_source: Mutex::new("none"),
         });
         (
             hub,
@@ -165,6 +248,7 @@ impl Hub {
                 input: input_rx,
                 readings: readings_rx,
                 scans: scans_rx,
+                slam_scans: slam_scans_rx,
             },
         )
     }

@@ -133,6 +133,9 @@ pub fn wrap_angle(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
+/// How far past its newest pose a [`PoseHistory`] extrapolates, ns.
+pub const EXTRAPOLATE_NS: i64 = 250_000_000;
+
 /// Poses with their host times (ns), oldest first.
 #[derive(Debug, Clone)]
 pub struct PoseHistory {
@@ -167,10 +170,31 @@ impl PoseHistory {
         }
     }
 
-    /// The pose at `t_ns`: interpolated inside the history, the nearest
-    /// end outside it; `None` when empty.
+    /// Host time of the newest pose.
+    pub fn newest_ns(&self) -> Option<i64> {
+        self.buf.back().map(|(t, _)| *t)
+    }
+
+    /// The pose at `t_ns`: interpolated inside the history; after the
+    /// newest, extrapolated from the last two poses for up to
+    /// [`EXTRAPOLATE_NS`] (a pose source one scan behind, the SLAM, still
+    /// places this scan's hazards where the robot is now), then held;
+    /// before the oldest, the oldest; `None` when empty.
     pub fn at(&self, t_ns: i64) -> Option<Pose> {
         let i = self.buf.partition_point(|(t, _)| *t <= t_ns);
+        if i == self.buf.len() && i >= 2 {
+            let (ta, a) = self.buf[i - 2];
+            let (tb, b) = self.buf[i - 1];
+            let ahead = (t_ns - tb).min(EXTRAPOLATE_NS);
+            if ahead > 0 && tb > ta && tb - ta <= EXTRAPOLATE_NS {
+                let f = ahead as f64 / (tb - ta) as f64;
+                return Some(Pose {
+                    x: b.x + (b.x - a.x) * f,
+                    y: b.y + (b.y - a.y) * f,
+                    yaw: wrap_angle(b.yaw + wrap_angle(b.yaw - a.yaw) * f),
+                });
+            }
+        }
         match (
             i.checked_sub(1).and_then(|j| self.buf.get(j)),
             self.buf.get(i),
@@ -238,7 +262,20 @@ mod tests {
             p.yaw
         );
         assert_eq!(h.at(50), Some(pose(0.0, 0.0, 3.0)), "before: the oldest");
-        assert_eq!(h.at(250), Some(pose(1.0, 0.0, -3.0)), "after: the newest");
+        // After: extrapolated from the last two (the yaw across ±π too).
+        let p = h.at(250).unwrap();
+        assert!((p.x - 1.5).abs() < 1e-12, "{p:?}");
+        // ... but not from poses further apart than EXTRAPOLATE_NS, nor
+        // further ahead than it.
+        let mut far = PoseHistory::new(i64::MAX);
+        far.push(0, pose(0.0, 0.0, 0.0));
+        far.push(EXTRAPOLATE_NS * 2, pose(1.0, 0.0, 0.0));
+        assert_eq!(far.at(EXTRAPOLATE_NS * 3), Some(pose(1.0, 0.0, 0.0)), "held");
+        let mut near = PoseHistory::new(i64::MAX);
+        near.push(0, pose(0.0, 0.0, 0.0));
+        near.push(100_000_000, pose(0.1, 0.0, 0.0));
+        let p = near.at(10_000_000_000).unwrap();
+        assert!((p.x - 0.35).abs() < 1e-9, "at most EXTRAPOLATE_NS ahead: {p:?}");
         // Facing +y, the robot a metre to its right was 1 m further on x.
         let mut h = PoseHistory::new(1_000);
         h.push(0, pose(1.0, 0.0, 0.0));

@@ -80,6 +80,7 @@ async fn wifi_dead_spot_is_raised_with_position_and_cleared_with_hysteresis() {
             y: -1.0,
             yaw: 0.0,
         }),
+        odometry: None,
     })
     .await
     .unwrap();
@@ -147,6 +148,7 @@ async fn gas_ingest_raises_harmful_gas_and_unknown_species_is_refused() {
                 },
             ],
             pose: None,
+            odometry: None,
         })
         .await
         .unwrap();
@@ -381,6 +383,7 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
                 sensor_time_s: None,
             }],
             pose: None,
+            odometry: None,
         })
         .await
         .unwrap();

@@ -29,6 +29,15 @@ enum LogFormat {
     Json,
 }
 
+/// `hazardd eval --pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EvalPose {
+    /// The SLAM's estimate.
+    Slam,
+    /// The simulator's truth.
+    Truth,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run the daemon.
@@ -125,6 +134,14 @@ enum Command {
         /// `temperature`, °C), for `hazardd hotspots`.
         #[arg(long)]
         export_tempered: Option<PathBuf>,
+        /// The pose perception is placed with: `slam` (the SLAM on the
+        /// simulated sensors and noisy odometry) or `truth` (the
+        /// simulator's, as before the SLAM).
+        #[arg(long, value_enum, default_value = "slam")]
+        pose: EvalPose,
+        /// The SLAM without the simulator's odometry (constant velocity).
+        #[arg(long)]
+        no_odometry: bool,
         /// Seconds (default: the scenario's).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -488,6 +505,8 @@ fn main() -> ExitCode {
             match_radius_m,
             explain,
             export_tempered,
+            pose,
+            no_odometry,
             duration_s,
             seed,
         } => {
@@ -514,6 +533,8 @@ fn main() -> ExitCode {
                     match_radius_m,
                     explain,
                     export_tempered,
+                    pose_truth: pose == EvalPose::Truth,
+                    odometry: !no_odometry,
                 };
                 hazardd::offline::eval::eval(&s, &cfg, &o)
             })())

@@ -17,6 +17,8 @@ pub enum Topic {
     Hazards,
     /// Per-component health, every period.
     Health,
+    /// The robot's pose in the map frame, at the scan rate.
+    Pose,
 }
 
 /// An auxiliary reading (a gas unit, an odometry pose) sent by a client.
@@ -71,9 +73,15 @@ pub enum ClientMsg {
         /// Gas and other readings.
         #[serde(default)]
         readings: Vec<Reading>,
-        /// The robot pose.
+        /// The robot pose; ignored while the SLAM publishes one (it owns
+        /// the pose then).
         #[serde(default)]
         pose: Option<Pose>,
+        /// Wheel odometry: the robot's pose in the odometry's own frame
+        /// (it may drift; only its increments are used), for the SLAM's
+        /// prediction.
+        #[serde(default)]
+        odometry: Option<Pose>,
     },
 }
 
@@ -124,6 +132,26 @@ pub enum ServerMsg {
         /// steady hazard from a stale one.
         #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
         last_detected: std::collections::BTreeMap<String, String>,
+    },
+    /// The robot's pose (topic `pose`), every scan.
+    Pose {
+        /// UTC, RFC 3339.
+        time: String,
+        /// Map frame, metres.
+        x: f64,
+        /// Map frame, metres.
+        y: f64,
+        /// Radians, counter-clockwise from the map's x axis.
+        yaw: f64,
+        /// `slam`, `sim_truth`, `sim_odometry` or `ingest`.
+        source: String,
+        /// SLAM figures when the source is `slam`: the last match's quality
+        /// (share of the scan associated) and the loop closures so far.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        match_ratio: Option<f64>,
+        /// See `match_ratio`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        loop_closures: Option<u64>,
     },
     /// Sent every `feed.heartbeat_period_ms` to every client.
     Heartbeat {

@@ -419,9 +419,17 @@ impl Client {
             ClientMsg::Auth { .. } => self.send_msg(&ServerMsg::Authenticated).await?,
             ClientMsg::Ping { id } => self.send_msg(&ServerMsg::Pong { id }).await?,
             ClientMsg::Subscribe { topics, since_seq } => self.subscribe(topics, since_seq).await?,
-            ClientMsg::Ingest { readings, pose } => {
-                if let Some(p) = pose {
-                    self.hub.set_pose(p, vlp16::source::now_ns());
+            ClientMsg::Ingest {
+                readings,
+                pose,
+                odometry,
+            } => {
+                let now = vlp16::source::now_ns();
+                if let Some(p) = pose.filter(|_| !self.hub.slam_owns_pose(now)) {
+                    self.hub.set_pose_from(p, now, "ingest");
+                }
+                if let Some(o) = odometry {
+                    self.hub.push_odometry(o, vlp16::source::now_ns(), "ingest");
                 }
                 let known: Vec<String> = self
                     .cfg

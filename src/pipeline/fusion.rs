@@ -10,11 +10,15 @@
 //!
 //! Two scans come out, as in the paper: one for obstacle avoidance and
 //! hazard detection (every decision above), and one for SLAM with as few
-//! radar points as possible. The paper decides SLAM suitability with a line
-//! segmentation we do not have; we go beyond it with a simpler rule, stated
-//! here: the SLAM scan uses radar only for Type II bins and drops Type I
-//! bins (their LiDAR point is aerosol, their radar point too coarse for the
-//! map).
+//! radar points as possible ("Only if no suitable LiDAR points are
+//! available, then radar is used for SLAM"). The paper decides SLAM
+//! suitability with a line segmentation we do not have; we use a simpler
+//! rule, stated here: a bin's LiDAR point is suitable unless the bin is Type
+//! I (an aerosol echo) or Type II (none), and only then does the SLAM scan
+//! take the radar point, once per radar beam (at the beam's own bearing:
+//! the copies spread over its width make steps along a wall that would
+//! bias the registration); unsure radar echoes never go in. In dense smoke nearly every bin is Type I, and the SLAM runs on radar
+//! (the SLAM weights radar points lower: `slam::icp`).
 
 use mpr::RadarScan;
 
@@ -119,6 +123,8 @@ pub struct Fusion {
     /// Per LiDAR bin: its radar range is an echo spread to a bearing where
     /// it may not hold ([`spread_sides`]).
     pub radar_unsure: Vec<bool>,
+    /// Per LiDAR bin: its radar range is its echo's own bearing.
+    pub radar_centre: Vec<bool>,
     /// Per radar beam: the sides its echo holds on (scratch).
     beam_sides: Vec<u8>,
     /// The scan for obstacle avoidance and hazard detection.
@@ -231,9 +237,10 @@ fn centre_holds(radar: &RadarScan, i: usize, flags: u8) -> bool {
 }
 
 /// Bins the radar scan into the LiDAR scan's bins, in the LiDAR frame;
-/// `sides` (from [`spread_sides`]) says where each echo holds, and
+/// `sides` (from [`spread_sides`]) says where each echo holds,
 /// `unsure[b]` is set where bin b's range is an echo spread to a bearing
-/// where it may not hold.
+/// where it may not hold, and `centre[b]` where bin b holds its echo's
+/// own bearing (not a copy spread over the beam width).
 pub fn bin_radar(
     radar: &RadarScan,
     cfg: &FusionConfig,
@@ -241,10 +248,13 @@ pub fn bin_radar(
     sides: &[u8],
     out: &mut Scan2d,
     unsure: &mut Vec<bool>,
+    centre_bin: &mut Vec<bool>,
 ) {
     out.reset(bins);
     unsure.clear();
     unsure.resize(bins, false);
+    centre_bin.clear();
+    centre_bin.resize(bins, false);
     let yaw = cfg.radar_yaw_deg.to_radians();
     let half = cfg.radar_beam_half_width_deg.to_radians();
     let step = std::f32::consts::TAU / bins as f32;
@@ -268,6 +278,7 @@ pub fn bin_radar(
                     std::cmp::Ordering::Equal => !centre_ok,
                     std::cmp::Ordering::Greater => flags & UPPER_OK == 0,
                 };
+                centre_bin[b] = k == 0;
                 out.range[b] = d;
                 out.point[b] = [d * c.cos(), d * c.sin(), cfg.radar_z_m];
                 out.no_return[b] = false;
@@ -286,6 +297,7 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
         &out.beam_sides,
         &mut out.radar,
         &mut out.radar_unsure,
+        &mut out.radar_centre,
     );
     out.obstacle.clear();
     out.slam.clear();
@@ -320,11 +332,14 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
             (false, false) if lr < rr - cfg.type_i_margin_m => {
                 out.stats.type_i += 1;
                 out.obstacle.push(radar_pt);
+                if !unsure && out.radar_centre[b] {
+                    out.slam.push(radar_pt);
+                }
             }
             (true, false) => {
                 out.stats.type_ii += 1;
                 out.obstacle.push(radar_pt);
-                if !unsure {
+                if !unsure && out.radar_centre[b] {
                     out.slam.push(radar_pt);
                 }
             }
@@ -393,7 +408,7 @@ mod tests {
         };
         let (mut sides, mut out, mut unsure) = (Vec::new(), Scan2d::default(), Vec::new());
         spread_sides(&r, &cfg, &mut sides);
-        bin_radar(&r, &cfg, 720, &sides, &mut out, &mut unsure);
+        bin_radar(&r, &cfg, 720, &sides, &mut out, &mut unsure, &mut Vec::new());
         (out, unsure)
     }
 
@@ -523,7 +538,8 @@ mod tests {
         );
         assert_eq!((f.stats.type_i, f.stats.type_ii, f.stats.fused), (1, 1, 1));
         assert_eq!(f.obstacle.len(), 3);
-        assert_eq!(f.slam.len(), 2, "Type I bins are left out of the SLAM scan");
+        assert_eq!(f.slam.len(), 3, "Type I and II bins give the SLAM radar points");
+        assert_eq!(f.slam.iter().filter(|p| p.origin == Origin::Radar).count(), 2);
         let radar_pts = f
             .obstacle
             .iter()

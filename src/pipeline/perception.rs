@@ -22,6 +22,7 @@ use super::flashover::{Assessment, FlashoverMonitor};
 use super::fusion::{FusedPoint, Fusion, FusionStats, Origin, fuse, lidar_only};
 use super::hotspot::{Clusterer, Hotspot, detect};
 use super::lrr::laser_radar_ratio;
+use super::slam::{PointKind as SlamKind, ScanPoint as SlamPoint};
 use super::temperature_mapping::{Projector, Tempered, temper};
 use super::virtual_scan::{Scan2d, virtual_scan, virtual_scan_moving};
 use crate::config::PerceptionConfig;
@@ -208,6 +209,41 @@ impl Perception {
     /// The LiDAR's pose in the map frame for a robot pose.
     pub fn lidar_pose(&self, robot: &Pose) -> Pose {
         robot.compose(&Pose::from_mount(self.cfg.lidar_mount))
+    }
+
+    /// The last step's SLAM scan in the robot's frame: fusion's SLAM scan
+    /// (as few radar points as possible; unsure radar echoes left out)
+    /// when radar was fused, the LiDAR's virtual scan otherwise.
+    pub fn slam_scan(&self, out: &mut Vec<SlamPoint>) {
+        out.clear();
+        let mount = Pose::from_mount(self.cfg.lidar_mount);
+        let (s, c) = mount.yaw.sin_cos();
+        let mut push = |x: f32, y: f32, kind: SlamKind| {
+            let (x, y) = (x as f64, y as f64);
+            out.push(SlamPoint {
+                x: (mount.x + c * x - s * y) as f32,
+                y: (mount.y + s * x + c * y) as f32,
+                kind,
+            });
+        };
+        if self.out.radar_fused && !self.lidar_only {
+            for p in &self.fusion.slam {
+                let kind = match p.origin {
+                    Origin::Lidar => SlamKind::Lidar,
+                    Origin::Fused => SlamKind::Fused,
+                    Origin::Radar => SlamKind::Radar,
+                    Origin::RadarUnsure => continue,
+                };
+                push(p.x, p.y, kind);
+            }
+        } else {
+            for b in 0..self.scan.len() {
+                if !self.scan.no_return[b] {
+                    let p = self.scan.point[b];
+                    push(p[0], p[1], SlamKind::Lidar);
+                }
+            }
+        }
     }
 
     /// Runs one rotation.

@@ -1,6 +1,6 @@
 //! The daemon's long-running sensor and pipeline tasks, each supervised
 //! (`crate::supervisor`): the drivers' glue (lidar, radar, thermal) and the
-//! perception stage. The pure algorithms they run live in
+//! perception and SLAM stages. The pure algorithms they run live in
 //! `crate::pipeline`; what they share — waiting while disabled, watching a
 //! sensor's silence — lives here and in [`TaskCtx`](crate::supervisor::TaskCtx).
 
@@ -8,6 +8,7 @@ pub mod lidar;
 pub mod perception;
 pub mod radar;
 mod silence;
+pub mod slam;
 pub mod thermal;
 
 pub use silence::{Silence, SilenceWatch};

@@ -47,6 +47,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
     let mut perception = Perception::new(&effective(&ctx)?);
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
+    let mut slam_points = Vec::new();
     loop {
         let item = tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -87,12 +88,14 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             .as_ref()
             .and_then(|h| h.at(mid_ns))
             .or(*ctx.hub.pose.borrow());
-        let motion = |then_ns: i64| {
-            history
-                .as_ref()
-                .map(|h| h.motion(then_ns, mid_ns))
-                .unwrap_or_default()
-        };
+        // Motion over a fraction of a second (de-skew, the radar's and
+        // the camera's times) from the odometry when it is fresh: it is
+        // smooth where the SLAM's estimate jitters by a match, and a
+        // compensation built on the SLAM's own estimate would feed its
+        // errors back into the next scan.
+        let odometry = ctx.hub.odometry.lock().ok().filter(|o| o.at(mid_ns, 500_000_000).is_some());
+        let motion_source = odometry.as_ref().map(|o| &o.history).or(history.as_deref());
+        let motion = |then_ns: i64| motion_source.map(|h| h.motion(then_ns, mid_ns)).unwrap_or_default();
         let flashover_c = cfg.flashover.flashover_c;
         let radar_input = radar.as_deref().map(|r| RadarInput {
             scan: r,
@@ -103,7 +106,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             motion: motion(f.host_ns),
         });
         // The robot's motion across the rotation (10 Hz), for de-skewing.
-        let sweep = history.as_ref().and_then(|h| {
+        let sweep = motion_source.and_then(|h| {
             let mid = h.at(mid_ns)?;
             Some(SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
                 h.at(host_ns + (t_us * 1e3) as i64)
@@ -111,6 +114,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                     .unwrap_or_default()
             }))
         });
+        drop(odometry);
         drop(history);
         let bins = perception.config().virtual_scan.bins;
         // A rotation is milliseconds of CPU work: off the async workers,
@@ -167,6 +171,14 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             },
             msg,
         );
+        if ctx.config().slam.enabled {
+            perception.slam_scan(&mut slam_points);
+            ctx.hub.slam_scans.send(crate::hub::SlamScan {
+                host_ns: mid_ns,
+                device_s: rotation.stamp.device_us_past_hour as f64 * 1e-6 + rotation_ns as f64 * 0.5e-9,
+                points: std::mem::take(&mut slam_points),
+            });
+        }
     }
 }
 

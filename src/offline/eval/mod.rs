@@ -13,6 +13,7 @@
 //! come from the scenario (as `extrinsics_from_sim = true`), the robot's
 //! pose is the simulator's truth: eval scores perception, not odometry.
 
+mod slam;
 mod truth;
 
 use std::collections::BTreeMap;
@@ -53,6 +54,12 @@ pub struct EvalOptions {
     /// rotation (x, y, z in the LiDAR frame, m; `temperature` in °C), for
     /// `hazardd hotspots`.
     pub export_tempered: Option<std::path::PathBuf>,
+    /// Place perception with the simulator's true pose (`--pose truth`)
+    /// instead of the SLAM's estimate; the SLAM is not run.
+    pub pose_truth: bool,
+    /// Give the SLAM the simulator's noisy odometry (off: it predicts at
+    /// constant velocity).
+    pub odometry: bool,
 }
 
 impl EvalOptions {
@@ -66,6 +73,8 @@ impl EvalOptions {
             match_radius_m: 0.7,
             explain: false,
             export_tempered: None,
+            pose_truth: false,
+            odometry: true,
         }
     }
 }
@@ -183,6 +192,10 @@ pub struct EvalOut {
     /// Flashover scores, for scenarios with doors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flashover: Option<FlashoverScore>,
+    /// The SLAM's trajectory error (absent with `--pose truth` or
+    /// `[slam] enabled = false`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slam: Option<slam::SlamScore>,
     /// Every false hotspot, with `--explain`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub false_hotspots: Option<Vec<FalseHotspot>>,
@@ -281,14 +294,24 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         warning_delay_s: None,
         sqme: Vec::new(),
     };
+    let mut slam = (cfg.slam.enabled && !o.pose_truth).then(|| slam::EvalSlam::new(s, cfg.slam, o.seed, o.odometry));
     for_each_rotation(s, o.seed, o.duration_s, lidar_cfg.decoder_config(), |r| {
         rotations += 1;
         let t0 = r.stamp.device_us_past_hour as f64 * 1e-6;
         let (t_mid, t_done) = (t0 + period_s / 2.0, t0 + period_s);
-        let robot = pose_at(s, t_mid);
-        let sweep = SweepMotion::new((period_s * 1e6) as f32, |t_us| {
-            pose_at(s, t0 + t_us as f64 * 1e-6).relative_to(&robot)
-        });
+        // Where perception believes the robot is: the SLAM's estimate, or
+        // the truth with `--pose truth`; its motion between two instants
+        // (de-skew, the radar's and the camera's times) from the odometry
+        // when there is some, as in the daemon.
+        if let Some(e) = slam.as_mut() {
+            e.advance(t_mid);
+        }
+        let robot = slam.as_ref().map_or_else(|| pose_at(s, t_mid), |e| e.pose_at(t_mid));
+        let motion = |then: f64| match &slam {
+            Some(e) => e.motion(then, t_mid),
+            None => pose_at(s, then).relative_to(&robot),
+        };
+        let sweep = SweepMotion::new((period_s * 1e6) as f32, |t_us| motion(t0 + t_us as f64 * 1e-6));
         // The latest complete sweep when the rotation completes (sweep k
         // ends at (k + 1) / rate), taken mid-sweep.
         let radar = ((t_done * rate).floor() as usize)
@@ -297,7 +320,7 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
             .and_then(|k| scans.get(k).map(|sc| (k, sc)))
             .map(|(k, scan)| RadarInput {
                 scan,
-                motion: pose_at(s, (k as f64 + 0.5) / rate).relative_to(&robot),
+                motion: motion((k as f64 + 0.5) / rate),
             });
         // The latest frame, exposed at k / rate.
         let fk = (t_done * th.rate_hz).floor() as u64;
@@ -306,14 +329,16 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         let frame = use_frame.then(|| frames.get(fk));
         with_frame += usize::from(frame.is_some());
         let rotation = Arc::new(r.clone());
-        let lidar_pose = robot.compose(&lidar_mount.pose());
+        // The scoring's own geometry is the truth's.
+        let truth_robot = pose_at(s, t_mid);
+        let lidar_pose = truth_robot.compose(&lidar_mount.pose());
         let out = perception.step(&PerceptionInput {
             rotation: &rotation,
             sweep: Some(&sweep),
             radar,
             thermal: frame.map(|frame| ThermalInput {
                 frame,
-                motion: pose_at(s, ft).relative_to(&robot),
+                motion: motion(ft),
             }),
             robot: Some(robot),
         });
@@ -339,6 +364,9 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
             }
         }
         let out = out.clone();
+        if let Some(e) = slam.as_mut() {
+            e.step(&perception, t_mid);
+        }
         let vscan = perception.scan();
         let fog = fog_bins(&scene, vscan, &lidar_pose, lidar_mount.z);
         fog_points += fog.len() as u64;
@@ -360,7 +388,7 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
                 export_error.get_or_insert(e);
             }
         }
-        let (eye, _) = sensor_pose(&robot, &th.mount);
+        let (eye, _) = sensor_pose(&truth_robot, &th.mount);
         let view = View {
             scene: &scene,
             eye,
@@ -462,6 +490,7 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         hotspot_threshold_c: threshold_c,
         rotations,
         rotations_with_frame: with_frame,
+        slam: slam.as_ref().map(slam::EvalSlam::score),
         hotspots: HotspotScore {
             precision: if det > 0 { tp as f64 / det as f64 } else { 1.0 },
             recall: if seen > 0 {

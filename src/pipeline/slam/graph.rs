@@ -124,6 +124,15 @@ impl PoseGraph {
             .sum()
     }
 
+    /// Removes the robust edges whose √(eᵀΩe) exceeds `k`; how many.
+    pub fn drop_outliers(&mut self, k: f64) -> usize {
+        let before = self.edges.len();
+        let nodes = &self.nodes;
+        self.edges
+            .retain(|e| !e.robust || quad(&edge_error(&nodes[e.i], &nodes[e.j], &e.z), &e.info).sqrt() <= k);
+        before - self.edges.len()
+    }
+
     /// Levenberg-Marquardt over at most `iterations` steps. Node 0 stays.
     pub fn optimize(&mut self, iterations: usize) -> OptimizeReport {
         let n = self.nodes.len();

@@ -49,6 +49,17 @@ pub struct LoopClosureConfig {
     pub step_range_m: f64,
     /// Optimize the graph after this many new loop closures.
     pub optimize_every: usize,
+    /// A submap that gained a loop closure is not searched again for this
+    /// many graph nodes (its constraint already holds the graph there).
+    pub cooldown_nodes: usize,
+    /// Submaps searched per search at most, nearest first.
+    pub max_submaps_per_search: usize,
+    /// After an optimization, a loop closure whose residual exceeds this
+    /// many of its standard deviations is dropped.
+    pub outlier_sigma: f64,
+    /// Search grids kept (one per recently searched submap; each costs
+    /// its area / resolution² × (levels + 1) bytes).
+    pub grid_cache: usize,
 }
 
 impl Default for LoopClosureConfig {
@@ -61,11 +72,15 @@ impl Default for LoopClosureConfig {
             window_deg: 25.0,
             resolution_m: 0.1,
             levels: 6,
-            min_score: 0.6,
+            min_score: 0.65,
             min_icp_ratio: 0.6,
-            max_points: 200,
+            max_points: 120,
             step_range_m: 10.0,
-            optimize_every: 1,
+            optimize_every: 4,
+            cooldown_nodes: 10,
+            max_submaps_per_search: 8,
+            outlier_sigma: 25.0,
+            grid_cache: 128,
         }
     }
 }

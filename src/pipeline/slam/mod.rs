@@ -81,6 +81,9 @@ pub struct LocalSearchConfig {
     pub max_points: usize,
     /// The angular step moves a point this far away by one cell, metres.
     pub step_range_m: f64,
+    /// The search grid is rebuilt after this many insertions into its
+    /// submap.
+    pub rebuild_every: usize,
 }
 
 impl Default for LocalSearchConfig {
@@ -93,6 +96,7 @@ impl Default for LocalSearchConfig {
             min_score: 0.3,
             max_points: 150,
             step_range_m: 8.0,
+            rebuild_every: 3,
         }
     }
 }
@@ -104,6 +108,10 @@ pub struct SlamConfig {
     /// Run the SLAM (off: hazards are placed with the simulator's truth,
     /// and without a simulator have no map position).
     pub enabled: bool,
+    /// The robot's pose when the SLAM starts, [x m, y m, yaw degrees]:
+    /// the map frame's placement (the simulator uses the scenario's start
+    /// pose instead).
+    pub initial_pose: [f64; 3],
     /// Submap cell side, metres.
     pub cell_m: f64,
     /// Side of the buckets the matcher searches, metres (at least
@@ -153,6 +161,7 @@ impl Default for SlamConfig {
     fn default() -> Self {
         SlamConfig {
             enabled: true,
+            initial_pose: [0.0; 3],
             cell_m: 0.05,
             bucket_m: 0.5,
             submap_length_m: 10.0,
@@ -278,6 +287,8 @@ pub struct SlamStats {
     pub rejected_ratio: u64,
     /// Loop-closure constraints added.
     pub loop_closures: u64,
+    /// Loop closures dropped as outliers after an optimization.
+    pub loop_closures_dropped: u64,
     /// Graph optimizations run.
     pub optimizations: u64,
     /// Submaps so far.
@@ -317,6 +328,10 @@ pub struct Slam {
     submaps: Vec<Submap>,
     /// Graph node of each submap.
     submap_node: Vec<usize>,
+    /// The node of each submap's latest loop closure.
+    last_loop: Vec<Option<usize>>,
+    /// Loop-closure candidates of a search: (distance, submap).
+    near: Vec<(f64, usize)>,
     /// Indices of the active submaps, oldest first.
     active: Vec<usize>,
     graph: PoseGraph,
@@ -347,6 +362,8 @@ impl Slam {
             kf: Kalman::new(start),
             submaps: Vec::new(),
             submap_node: Vec::new(),
+            last_loop: Vec::new(),
+            near: Vec::new(),
             active: Vec::new(),
             graph: PoseGraph::new(1.0),
             last_node: None,
@@ -500,7 +517,13 @@ impl Slam {
             // nearest minimum when the prediction is off by more than its
             // association radius (a fast turn without odometry).
             let sm = &self.submaps[target];
-            if self.local_grid.as_ref().is_none_or(|(k, g)| *k != target || g.version != sm.version) {
+            // Rebuilt when the target changes and every few insertions: the
+            // newest scans add little to what a search needs.
+            if self
+                .local_grid
+                .as_ref()
+                .is_none_or(|(k, g)| *k != target || sm.version >= g.version + ls.rebuild_every.max(1) as u64)
+            {
                 self.local_grid = Some((target, SearchGrid::build(sm, ls.resolution_m, ls.levels)));
             }
             let stride = (self.filtered.len() / ls.max_points.max(1)).max(1);
@@ -627,6 +650,7 @@ impl Slam {
         let node = self.graph.add_node(pose);
         self.submaps.push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
         self.submap_node.push(node);
+        self.last_loop.push(None);
         self.active.push(self.submaps.len() - 1);
         self.stats.submaps = self.submaps.len();
     }
@@ -641,21 +665,28 @@ impl Slam {
         if self.prepared.len() != self.filtered.len() {
             self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
         }
-        for k in 0..self.submaps.len() {
-            let sm = &self.submaps[k];
-            if !sm.finished || sm.is_empty() {
+        // The nearest finished submaps first, a few per search.
+        self.near.clear();
+        for (k, sm) in self.submaps.iter().enumerate() {
+            if !sm.finished || sm.is_empty() || self.last_loop[k].is_some_and(|n| node < n + lc.cooldown_nodes) {
                 continue;
             }
             let d = ((sm.pose.x - pose.x).powi(2) + (sm.pose.y - pose.y).powi(2)).sqrt();
-            if d > lc.search_radius_m {
-                continue;
+            if d <= lc.search_radius_m {
+                self.near.push((d, k));
             }
+        }
+        self.near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.near.truncate(lc.max_submaps_per_search.max(1));
+        for i in 0..self.near.len() {
+            let k = self.near[i].1;
+            let sm = &self.submaps[k];
             let grid_at = match self.grids.iter().position(|(i, g)| *i == k && g.version == sm.version) {
                 Some(g) => g,
                 None => {
                     let g = SearchGrid::build(sm, lc.resolution_m, lc.levels);
                     // A small cache: revisits search the same few submaps.
-                    if self.grids.len() >= 64 {
+                    if self.grids.len() >= lc.grid_cache.max(1) {
                         self.grids.remove(0);
                     }
                     self.grids.push((k, g));
@@ -683,6 +714,7 @@ impl Slam {
             });
             self.stats.loop_closures += 1;
             self.loops_pending += 1;
+            self.last_loop[k] = Some(node);
         }
     }
 
@@ -691,6 +723,13 @@ impl Slam {
         let Some(node) = self.last_node else { return };
         let before = self.graph.nodes[node];
         self.graph.optimize(20);
+        // A loop closure the rest of the graph disagrees with is dropped
+        // and the graph solved again without it.
+        let dropped = self.graph.drop_outliers(self.cfg.loop_closure.outlier_sigma);
+        if dropped > 0 {
+            self.stats.loop_closures_dropped += dropped as u64;
+            self.graph.optimize(20);
+        }
         self.stats.optimizations += 1;
         self.graph_version += 1;
         for (k, sm) in self.submaps.iter_mut().enumerate() {
@@ -707,3 +746,4 @@ impl Slam {
 fn diag_info(t: f64, r: f64) -> [[f64; 3]; 3] {
     [[t, 0.0, 0.0], [0.0, t, 0.0], [0.0, 0.0, r]]
 }
+
