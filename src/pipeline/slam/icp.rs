@@ -264,6 +264,13 @@ pub fn register(
         if matched < 6 {
             return None;
         }
+        // A direction the geometry does not constrain (a corridor's
+        // axis) gets a tiny stiffness: the step stays put along it and the
+        // covariance says it is unknown, rather than the match failing.
+        let eps = 1e-6 * (h[0][0] + h[1][1] + h[2][2]) / 3.0;
+        for (k, row) in h.iter_mut().enumerate() {
+            row[k] += eps;
+        }
         let Some(hi) = invert3(&h) else { return None };
         let d = [
             -(hi[0][0] * g[0] + hi[0][1] * g[1] + hi[0][2] * g[2]),
@@ -325,4 +332,110 @@ pub fn invert3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
             (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv,
         ],
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::Pose;
+
+    /// Points every 2 cm along the segment a–b, seen from `robot`.
+    fn segment(robot: &Pose, a: [f64; 2], b: [f64; 2], out: &mut Vec<ScanPoint>) {
+        let n = ((b[0] - a[0]).hypot(b[1] - a[1]) / 0.02) as usize;
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            let q = robot.inverse_apply([a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]);
+            out.push(ScanPoint {
+                x: q[0] as f32,
+                y: q[1] as f32,
+                kind: PointKind::Lidar,
+            });
+        }
+    }
+
+    fn room(robot: &Pose) -> Vec<ScanPoint> {
+        let mut v = Vec::new();
+        for (a, b) in [
+            ([-2.0, -1.5], [3.0, -1.5]),
+            ([3.0, -1.5], [3.0, 2.0]),
+            ([3.0, 2.0], [0.5, 2.5]),
+            ([0.5, 2.5], [-2.0, 2.0]),
+            ([-2.0, 2.0], [-2.0, -1.5]),
+        ] {
+            segment(robot, a, b, &mut v);
+        }
+        // Beam order, as a scanner gives them.
+        v.sort_by(|p, q| p.y.atan2(p.x).total_cmp(&q.y.atan2(q.x)));
+        v
+    }
+
+    fn map_of(scan: &[ScanPoint], at: &Pose) -> Submap {
+        let mut m = Submap::new(Pose::default(), 0.05, 0.5);
+        m.insert(at, scan);
+        m.index();
+        m
+    }
+
+    #[test]
+    fn a_known_transform_is_recovered() {
+        let origin = Pose::default();
+        let map = map_of(&room(&origin), &origin);
+        let truth = Pose::new(0.3, -0.2, 0.12);
+        let mut scan = PreparedScan::default();
+        scan.prepare(&room(&truth), 2);
+        // Started 15 cm and 3° off.
+        let guess = Pose::new(0.42, -0.1, 0.12 + 3f64.to_radians());
+        let m = register(&scan, &map, &guess, &IcpConfig::default()).expect("matches");
+        assert!((m.pose.x - truth.x).abs() < 0.01 && (m.pose.y - truth.y).abs() < 0.01, "{m:?}");
+        assert!(wrap_angle(m.pose.yaw - truth.yaw).abs() < 0.3f64.to_radians(), "{m:?}");
+        assert!(m.ratio > 0.9, "{m:?}");
+        assert!(m.covariance[0][0] > 0.0 && m.covariance[2][2] > 0.0);
+    }
+
+    #[test]
+    fn the_two_faces_of_a_thin_wall_are_not_confused() {
+        // A 10 cm wall, x = 1.0 (its left face) to 1.1 (its right face),
+        // mapped from both sides; each side with a floor-plan corner, so
+        // that the pose is constrained along the wall too.
+        let (left, right) = (Pose::new(0.0, 0.0, 0.0), Pose::new(2.1, 0.0, std::f64::consts::PI));
+        let mut map = Submap::new(Pose::default(), 0.05, 0.5);
+        let mut l = Vec::new();
+        segment(&left, [-1.0, -1.5], [1.0, -1.5], &mut l);
+        segment(&left, [1.0, -1.5], [1.0, 1.5], &mut l);
+        let mut r = Vec::new();
+        segment(&right, [1.1, -1.5], [1.1, 1.5], &mut r);
+        segment(&right, [1.1, 1.5], [3.0, 1.5], &mut r);
+        map.insert(&left, &l);
+        map.insert(&right, &r);
+        map.index();
+        // The left face again from the left, the guess 8 cm too far right:
+        // its points land 2 cm from the right face, 8 cm from their own.
+        // (Without the viewing-direction rule this snaps to the right face.)
+        let mut scan = PreparedScan::default();
+        scan.prepare(&l, 2);
+        let guess = Pose::new(0.08, 0.0, 0.0);
+        let m = register(&scan, &map, &guess, &IcpConfig::default()).expect("matches");
+        assert!(m.pose.x.abs() < 0.01, "snapped to the wrong face: {m:?}");
+    }
+
+    #[test]
+    fn a_corridor_is_uncertain_along_its_axis() {
+        let origin = Pose::default();
+        let mut v = Vec::new();
+        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
+        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
+        let map = map_of(&v, &origin);
+        let mut scan = PreparedScan::default();
+        scan.prepare(&v, 2);
+        let m = register(&scan, &map, &Pose::new(0.0, 0.05, 0.0), &IcpConfig::default()).expect("matches");
+        assert!(m.pose.y.abs() < 0.01, "{m:?}");
+        assert!(m.covariance[0][0] > 100.0 * m.covariance[1][1], "{m:?}");
+    }
+
+    #[test]
+    fn radar_points_weigh_less_than_lidar_points() {
+        let cfg = IcpConfig::default();
+        assert!(case_weight(PointKind::Radar, &cfg) < case_weight(PointKind::Lidar, &cfg));
+        assert_eq!(case_weight(PointKind::Fused, &cfg), case_weight(PointKind::Lidar, &cfg));
+    }
 }
