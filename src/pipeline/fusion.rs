@@ -458,8 +458,10 @@ mod tests {
         assert!(sides.iter().all(|&f| f == LOWER_OK | UPPER_OK));
     }
 
-    /// Unsure radar points stay obstacles but leave the SLAM scan; radar
-    /// points carry the beam's top as their height.
+    /// Unsure radar points stay obstacles but leave the SLAM scan, which
+    /// takes one point per radar beam (its centre, not the copies spread
+    /// over the beam's width); radar points carry the beam's top as their
+    /// height.
     #[test]
     fn unsure_radar_points_are_obstacles_only() {
         let mut l = Scan2d::default();
@@ -477,7 +479,12 @@ mod tests {
             .count();
         assert!(unsure > 0, "{:?}", f.obstacle);
         assert!(f.slam.iter().all(|p| p.origin != Origin::RadarUnsure));
-        assert_eq!(f.obstacle.len(), f.slam.len() + unsure);
+        let sure_centres = (0..720)
+            .filter(|&b| !f.radar.no_return[b] && f.radar_centre[b] && !f.radar_unsure[b])
+            .count();
+        assert!(sure_centres > 0 && sure_centres < beams.len() + 1);
+        assert_eq!(f.slam.len(), sure_centres);
+        assert!(f.obstacle.len() > f.slam.len() + unsure);
         let cfg = FusionConfig::default();
         for p in &f.obstacle {
             let top = cfg.radar_z_m
