@@ -769,6 +769,14 @@ fn render(problems: &[Problem]) -> String {
         .join("\n")
 }
 
+impl Config {
+    /// Whether the SLAM runs (and owns the pose): it needs perception's
+    /// fused scans.
+    pub fn slam_running(&self) -> bool {
+        self.slam.enabled && self.perception.enabled
+    }
+}
+
 /// The documented default configuration, printed by `hazardd default-config`.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 /// The embedded demo configuration (no hardware needed).

@@ -35,6 +35,9 @@ pub const RESTART_ONLY: &[&str] = &[
     "thermal.address",
     "radar.baud",
     "radar.max_frame_bytes",
+    "slam.initial_pose",
+    "slam.cell_m",
+    "slam.bucket_m",
 ];
 
 /// Whether a dotted key (or a key below it) is restart-only.

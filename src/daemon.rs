@@ -163,7 +163,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     sup.spawn("slam", ComponentKind::Task, move |ctx| {
         let rx = slam_rx.clone();
         async move {
-            if !ctx.wait_enabled(|c| c.slam.enabled && c.perception.enabled).await {
+            if !ctx.wait_enabled(|c| c.slam_running()).await {
                 return Ok(());
             }
             crate::tasks::slam::run(ctx, rx).await

@@ -270,12 +270,19 @@ mod tests {
         let mut far = PoseHistory::new(i64::MAX);
         far.push(0, pose(0.0, 0.0, 0.0));
         far.push(EXTRAPOLATE_NS * 2, pose(1.0, 0.0, 0.0));
-        assert_eq!(far.at(EXTRAPOLATE_NS * 3), Some(pose(1.0, 0.0, 0.0)), "held");
+        assert_eq!(
+            far.at(EXTRAPOLATE_NS * 3),
+            Some(pose(1.0, 0.0, 0.0)),
+            "held"
+        );
         let mut near = PoseHistory::new(i64::MAX);
         near.push(0, pose(0.0, 0.0, 0.0));
         near.push(100_000_000, pose(0.1, 0.0, 0.0));
         let p = near.at(10_000_000_000).unwrap();
-        assert!((p.x - 0.35).abs() < 1e-9, "at most EXTRAPOLATE_NS ahead: {p:?}");
+        assert!(
+            (p.x - 0.35).abs() < 1e-9,
+            "at most EXTRAPOLATE_NS ahead: {p:?}"
+        );
         // Facing +y, the robot a metre to its right was 1 m further on x.
         let mut h = PoseHistory::new(1_000);
         h.push(0, pose(1.0, 0.0, 0.0));

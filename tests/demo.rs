@@ -312,3 +312,70 @@ impl IntoHazard for ServerMsg {
         }
     }
 }
+
+/// With the SLAM on (the default) the pose on the feed's `pose` topic is
+/// the SLAM's, on the simulated sensors and the simulator's noisy
+/// odometry, and it follows the simulated robot round its circle.
+#[tokio::test]
+async fn the_slam_pose_on_the_feed_follows_the_simulated_robot() {
+    use hazardd::feed::protocol::{ClientMsg, Topic};
+    let _one = ONE_DAEMON.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+    let sc_path = dir.path().join("workshop.toml");
+    std::fs::write(&sc_path, &scenario).unwrap();
+    let line = format!("scenario = \"{}\"", sc_path.display());
+    let cfg =
+        demo_config(dir.path(), &sc_path).replace(&line, &format!("{line}\npose = \"odometry\""));
+    let d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.client().await;
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Pose],
+        since_seq: None,
+    })
+    .await
+    .unwrap();
+    let s = hazardd::sim::scenario::Scenario::load(&sc_path).unwrap();
+    // The true path, densely (the pose message carries no simulator time).
+    let path: Vec<hazardd::pose::Pose> = (0..3000)
+        .map(|k| hazardd::sim::sensors::pose_at(&s, k as f64 * 0.01))
+        .collect();
+    let (mut n, mut worst, mut first, mut travelled) = (0, 0.0f64, None, 0.0f64);
+    let deadline = std::time::Instant::now() + Duration::from_secs(25);
+    while std::time::Instant::now() < deadline && n < 80 {
+        let ServerMsg::Pose {
+            x,
+            y,
+            source,
+            match_ratio,
+            ..
+        } = wait_for(&mut c, Duration::from_secs(5), |m| {
+            matches!(m, ServerMsg::Pose { .. })
+        })
+        .await
+        else {
+            unreachable!()
+        };
+        assert_eq!(source, "slam");
+        assert!(match_ratio.is_some());
+        let off = path
+            .iter()
+            .map(|p| (p.x - x).hypot(p.y - y))
+            .fold(f64::INFINITY, f64::min);
+        worst = worst.max(off);
+        let start = *first.get_or_insert((x, y));
+        travelled = travelled.max((x - start.0).hypot(y - start.1));
+        n += 1;
+    }
+    assert!(n >= 20, "{n} poses");
+    assert!(
+        travelled > 1.0,
+        "the pose moves with the robot: {travelled} m"
+    );
+    assert!(
+        worst < 0.3,
+        "the pose stays on the robot's path: {worst} m off"
+    );
+}

@@ -65,7 +65,10 @@ fn report(name: &str, a: &SlamArgs) -> SlamReport {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "release only: cargo test --release --test slam_benchmark")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test slam_benchmark"
+)]
 fn intel_keyframes_with_raw_odometry() {
     let (Some(log), Some(rel)) = (
         support::real_file("slam/intel_lab_2000/intel_keyframes_odom.derived.clf"),
@@ -82,7 +85,10 @@ fn intel_keyframes_with_raw_odometry() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "release only: cargo test --release --test slam_benchmark")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test slam_benchmark"
+)]
 fn mit_killian_with_sequential_edges_as_odometry() {
     let (Some(log), Some(rel)) = (
         support::real_file("slam/mit_killian_2002/killian.g2o.zip"),
@@ -98,7 +104,10 @@ fn mit_killian_with_sequential_edges_as_odometry() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "release only: cargo test --release --test slam_benchmark")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test slam_benchmark"
+)]
 fn freiburg_079_without_odometry() {
     let (Some(log), Some(rel)) = (
         support::real_file("slam/freiburg_079/freiburg-079-corrected.log.gz"),
@@ -137,7 +146,10 @@ fn zero_fields(text: &str, tag: &str, fields: impl Fn(usize) -> std::ops::Range<
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "release only: cargo test --release --test slam_benchmark")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test slam_benchmark"
+)]
 fn killian_reference_poses_are_never_read() {
     let Some(log) = support::real_file("slam/mit_killian_2002/killian.g2o.zip") else {
         return;
@@ -152,7 +164,10 @@ fn killian_reference_poses_are_never_read() {
     assert_ne!(text, zeroed);
     let a = parse_g2o(&text, true).expect("parses");
     let b = parse_g2o(&zeroed, true).expect("parses");
-    assert_eq!(a, b, "the parsed scans and odometry do not depend on the reference poses");
+    assert_eq!(
+        a, b,
+        "the parsed scans and odometry do not depend on the reference poses"
+    );
     let (ta, _, _) = run_scans(&a[..400], SlamConfig::default());
     let (tb, _, _) = run_scans(&b[..400], SlamConfig::default());
     assert_eq!(ta, tb);
@@ -175,7 +190,10 @@ fn fr079_estimates_are_never_read_without_odometry() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "release only: cargo test --release --test slam_benchmark")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test slam_benchmark"
+)]
 fn static_vlp16_captures_do_not_drift() {
     use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
     use vlp16::pcap::CaptureReader;
@@ -223,7 +241,11 @@ fn static_vlp16_captures_do_not_drift() {
             let p = slam.step(k as f64 * 0.1, s, None).pose;
             worst = worst.max(p.x.hypot(p.y));
         }
-        eprintln!("{rel}: {} rotations, largest drift {:.4} m", scans.len(), worst);
+        eprintln!(
+            "{rel}: {} rotations, largest drift {:.4} m",
+            scans.len(),
+            worst
+        );
         assert!(worst < 0.02, "{rel}: drifted {worst} m");
     }
 }

@@ -52,6 +52,10 @@ pub struct FusionConfig {
     /// differs by more than this over `radar_beam_half_width_deg`
     /// ([`spread_sides`]); 0 turns the rule off.
     pub radar_spread_max_m: f32,
+    /// The radar's detection range, metres: within it, a LiDAR echo the
+    /// radar does not see at all is left out of the SLAM scan (in smoke it
+    /// is the aerosol, and it moves with the robot).
+    pub radar_max_range_m: f32,
 }
 
 impl Default for FusionConfig {
@@ -65,6 +69,7 @@ impl Default for FusionConfig {
             radar_z_m: -0.15,
             radar_spread_max_m: 0.3,
             radar_vertical_half_width_deg: 3.0,
+            radar_max_range_m: 15.0,
         }
     }
 }
@@ -348,10 +353,12 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
                 out.obstacle.push(lidar_pt(Origin::Fused));
                 out.slam.push(lidar_pt(Origin::Fused));
             }
-            (false, _) => {
+            (false, radar_silent) => {
                 out.stats.lidar_only += 1;
                 out.obstacle.push(lidar_pt(Origin::Lidar));
-                out.slam.push(lidar_pt(Origin::Lidar));
+                if !(radar_silent && lr < cfg.radar_max_range_m) {
+                    out.slam.push(lidar_pt(Origin::Lidar));
+                }
             }
             (true, true) => {}
         }
@@ -408,7 +415,15 @@ mod tests {
         };
         let (mut sides, mut out, mut unsure) = (Vec::new(), Scan2d::default(), Vec::new());
         spread_sides(&r, &cfg, &mut sides);
-        bin_radar(&r, &cfg, 720, &sides, &mut out, &mut unsure, &mut Vec::new());
+        bin_radar(
+            &r,
+            &cfg,
+            720,
+            &sides,
+            &mut out,
+            &mut unsure,
+            &mut Vec::new(),
+        );
         (out, unsure)
     }
 
@@ -545,8 +560,15 @@ mod tests {
         );
         assert_eq!((f.stats.type_i, f.stats.type_ii, f.stats.fused), (1, 1, 1));
         assert_eq!(f.obstacle.len(), 3);
-        assert_eq!(f.slam.len(), 3, "Type I and II bins give the SLAM radar points");
-        assert_eq!(f.slam.iter().filter(|p| p.origin == Origin::Radar).count(), 2);
+        assert_eq!(
+            f.slam.len(),
+            3,
+            "Type I and II bins give the SLAM radar points"
+        );
+        assert_eq!(
+            f.slam.iter().filter(|p| p.origin == Origin::Radar).count(),
+            2
+        );
         let radar_pts = f
             .obstacle
             .iter()

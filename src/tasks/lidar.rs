@@ -398,11 +398,17 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
             // With the SLAM on, the simulator gives it odometry (when
             // `[sim] pose = "odometry"`) and nothing else: the SLAM owns
             // the pose. Off, the simulator's pose is the daemon's.
-            match (ctx.config().slam.enabled, sim_cfg.pose) {
-                (true, crate::config::SimPose::Odometry) => ctx.hub.push_odometry(odom, host_ns, "sim"),
+            match (ctx.config().slam_running(), sim_cfg.pose) {
+                (true, crate::config::SimPose::Odometry) => {
+                    ctx.hub.push_odometry(odom, host_ns, "sim")
+                }
                 (true, crate::config::SimPose::Truth) => {}
-                (false, crate::config::SimPose::Truth) => ctx.hub.set_pose_from(truth, host_ns, "sim_truth"),
-                (false, crate::config::SimPose::Odometry) => ctx.hub.set_pose_from(odom, host_ns, "sim_odometry"),
+                (false, crate::config::SimPose::Truth) => {
+                    ctx.hub.set_pose_from(truth, host_ns, "sim_truth")
+                }
+                (false, crate::config::SimPose::Odometry) => {
+                    ctx.hub.set_pose_from(odom, host_ns, "sim_odometry")
+                }
             }
             if sim_cfg.gas_hz > 0.0 && t >= next_gas && !gas.species.is_empty() {
                 next_gas += 1.0 / sim_cfg.gas_hz;

@@ -93,9 +93,18 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         // smooth where the SLAM's estimate jitters by a match, and a
         // compensation built on the SLAM's own estimate would feed its
         // errors back into the next scan.
-        let odometry = ctx.hub.odometry.lock().ok().filter(|o| o.at(mid_ns, 500_000_000).is_some());
+        let odometry = ctx
+            .hub
+            .odometry
+            .lock()
+            .ok()
+            .filter(|o| o.at(mid_ns, 500_000_000).is_some());
         let motion_source = odometry.as_ref().map(|o| &o.history).or(history.as_deref());
-        let motion = |then_ns: i64| motion_source.map(|h| h.motion(then_ns, mid_ns)).unwrap_or_default();
+        let motion = |then_ns: i64| {
+            motion_source
+                .map(|h| h.motion(then_ns, mid_ns))
+                .unwrap_or_default()
+        };
         let flashover_c = cfg.flashover.flashover_c;
         let radar_input = radar.as_deref().map(|r| RadarInput {
             scan: r,
@@ -175,7 +184,8 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             perception.slam_scan(&mut slam_points);
             ctx.hub.slam_scans.send(crate::hub::SlamScan {
                 host_ns: mid_ns,
-                device_s: rotation.stamp.device_us_past_hour as f64 * 1e-6 + rotation_ns as f64 * 0.5e-9,
+                device_s: rotation.stamp.device_us_past_hour as f64 * 1e-6
+                    + rotation_ns as f64 * 0.5e-9,
                 points: std::mem::take(&mut slam_points),
             });
         }

@@ -25,11 +25,13 @@ use crate::supervisor::TaskCtx;
 /// filter predicts at constant velocity instead.
 const ODOMETRY_FRESH_NS: i64 = 500_000_000;
 
-fn start_pose(ctx: &TaskCtx, first: &SlamScan) -> anyhow::Result<Pose> {
+/// The start pose: on the simulator the scenario's at `device_s` (the
+/// first scan's time).
+fn start_pose(ctx: &TaskCtx, device_s: f64) -> anyhow::Result<Pose> {
     let c = ctx.config();
     if c.lidar.source == crate::config::LidarSource::Sim {
         let s = crate::sim::scenario::Scenario::load(&c.sim.scenario)?;
-        return Ok(crate::sim::sensors::pose_at(&s, first.device_s));
+        return Ok(crate::sim::sensors::pose_at(&s, device_s));
     }
     let [x, y, yaw_deg] = c.slam.initial_pose;
     Ok(Pose::new(x, y, yaw_deg.to_radians()))
@@ -40,6 +42,10 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
     let mut rx = rx.lock().await;
     let mut loaded: SlamConfig = ctx.config().slam;
     let mut slam: Option<Slam> = None;
+    // Until the first scan, the robot is where the map frame starts: a
+    // reading that arrives first (gas, Wi-Fi) is placed there.
+    ctx.hub
+        .set_pose_from(start_pose(&ctx, 0.0)?, vlp16::source::now_ns(), "slam");
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
     let mut ms_ema = 0.0f64;
@@ -64,7 +70,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
         let Some(scan) = item else { return Ok(()) };
         let slam = match &mut slam {
             Some(s) => s,
-            None => slam.insert(Slam::new(loaded, start_pose(&ctx, &scan)?)),
+            None => slam.insert(Slam::new(loaded, start_pose(&ctx, scan.device_s)?)),
         };
         let odom = ctx
             .hub
@@ -74,9 +80,14 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
             .and_then(|o| o.at(scan.host_ns, ODOMETRY_FRESH_NS).map(|p| (p, o.source)));
         let t0 = Instant::now();
         let t_s = scan.host_ns as f64 * 1e-9;
-        let out = crate::hub::blocking(|| slam.step(t_s, &scan.points, odom.as_ref().map(|(p, _)| p)));
+        let out =
+            crate::hub::blocking(|| slam.step(t_s, &scan.points, odom.as_ref().map(|(p, _)| p)));
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        ms_ema = if ms_ema == 0.0 { ms } else { 0.9 * ms_ema + 0.1 * ms };
+        ms_ema = if ms_ema == 0.0 {
+            ms
+        } else {
+            0.9 * ms_ema + 0.1 * ms
+        };
         ctx.hub.set_pose_from(out.pose, scan.host_ns, "slam");
         let st = slam.stats();
         let msg = ServerMsg::Pose {
@@ -93,9 +104,15 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
         let odometry = odom.map_or("none (constant velocity)", |(_, s)| s);
         let text = format!(
             "pose source: slam; odometry: {odometry}; match {:.2} (rms {:.3} m); rejected {} of {}; loop closures {}; submaps {}; {ms_ema:.2} ms per scan",
-            st.match_ratio, st.match_rms_m, st.rejected_matches, st.scans, st.loop_closures, st.submaps,
+            st.match_ratio,
+            st.match_rms_m,
+            st.rejected_matches,
+            st.scans,
+            st.loop_closures,
+            st.submaps,
         );
         let lost = st.scans > 10 && !out.matched && st.match_ratio < loaded.min_match_ratio;
-        ctx.health.set(if lost { State::Degraded } else { State::Ok }, text);
+        ctx.health
+            .set(if lost { State::Degraded } else { State::Ok }, text);
     }
 }

@@ -294,7 +294,8 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         warning_delay_s: None,
         sqme: Vec::new(),
     };
-    let mut slam = (cfg.slam.enabled && !o.pose_truth).then(|| slam::EvalSlam::new(s, cfg.slam, o.seed, o.odometry));
+    let mut slam = (cfg.slam.enabled && !o.pose_truth)
+        .then(|| slam::EvalSlam::new(s, cfg.slam, o.seed, o.odometry));
     for_each_rotation(s, o.seed, o.duration_s, lidar_cfg.decoder_config(), |r| {
         rotations += 1;
         let t0 = r.stamp.device_us_past_hour as f64 * 1e-6;
@@ -306,12 +307,16 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         if let Some(e) = slam.as_mut() {
             e.advance(t_mid);
         }
-        let robot = slam.as_ref().map_or_else(|| pose_at(s, t_mid), |e| e.pose_at(t_mid));
+        let robot = slam
+            .as_ref()
+            .map_or_else(|| pose_at(s, t_mid), |e| e.pose_at(t_mid));
         let motion = |then: f64| match &slam {
             Some(e) => e.motion(then, t_mid),
             None => pose_at(s, then).relative_to(&robot),
         };
-        let sweep = SweepMotion::new((period_s * 1e6) as f32, |t_us| motion(t0 + t_us as f64 * 1e-6));
+        let sweep = SweepMotion::new((period_s * 1e6) as f32, |t_us| {
+            motion(t0 + t_us as f64 * 1e-6)
+        });
         // The latest complete sweep when the rotation completes (sweep k
         // ends at (k + 1) / rate), taken mid-sweep.
         let radar = ((t_done * rate).floor() as usize)

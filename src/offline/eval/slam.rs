@@ -98,7 +98,11 @@ impl<'a> EvalSlam<'a> {
     /// odometry (smooth over a second) when there is some, else from the
     /// estimates.
     pub fn motion(&self, then: f64, now: f64) -> Pose {
-        let h = if self.odometry.is_some() { &self.odometry_history } else { &self.history };
+        let h = if self.odometry.is_some() {
+            &self.odometry_history
+        } else {
+            &self.history
+        };
         h.motion(ns(then), ns(now))
     }
 

@@ -230,7 +230,10 @@ mod tests {
 
     #[test]
     fn between_scans_the_pose_is_interpolated() {
-        let t = [(0.0, Pose::new(0.0, 0.0, 0.0)), (2.0, Pose::new(2.0, 0.0, 0.2))];
+        let t = [
+            (0.0, Pose::new(0.0, 0.0, 0.0)),
+            (2.0, Pose::new(2.0, 0.0, 0.2)),
+        ];
         let tr = Trajectory::new(&t);
         let (p, exact) = tr.at(1.0).expect("inside");
         assert!(!exact);

@@ -100,7 +100,8 @@ pub fn read_log(path: &Path) -> anyhow::Result<String> {
         let pick = (0..zip.len()).find(|&i| {
             zip.by_index(i).is_ok_and(|f| {
                 let n = f.name().to_ascii_lowercase();
-                !n.starts_with("__macosx") && (n.ends_with(".g2o") || n.ends_with(".clf") || n.ends_with(".log"))
+                !n.starts_with("__macosx")
+                    && (n.ends_with(".g2o") || n.ends_with(".clf") || n.ends_with(".log"))
             })
         });
         let Some(i) = pick else {
@@ -110,7 +111,8 @@ pub fn read_log(path: &Path) -> anyhow::Result<String> {
             .read_to_string(&mut text)
             .with_context(|| format!("{}: the log inside is not text", path.display()))?;
     } else {
-        text = String::from_utf8(bytes).with_context(|| format!("{}: not a text file", path.display()))?;
+        text = String::from_utf8(bytes)
+            .with_context(|| format!("{}: not a text file", path.display()))?;
     }
     Ok(text)
 }
@@ -183,7 +185,10 @@ pub fn run(args: &SlamArgs, mut cfg: SlamConfig) -> anyhow::Result<SlamReport> {
     }
     .with_context(|| format!("{}", args.log.display()))?;
     if scans.is_empty() {
-        bail!("{}: no laser scans (FLASER or ROBOTLASER1 lines)", args.log.display());
+        bail!(
+            "{}: no laser scans (FLASER or ROBOTLASER1 lines)",
+            args.log.display()
+        );
     }
     let (mut traj, slam, secs) = run_scans(&scans, cfg);
     traj.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -193,7 +198,8 @@ pub fn run(args: &SlamArgs, mut cfg: SlamConfig) -> anyhow::Result<SlamReport> {
     let metric = match &args.relations {
         None => None,
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             let rel = parse_relations(&text, -args.time_offset_s)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
             Some(evaluate(&Trajectory::new(&traj), &rel))

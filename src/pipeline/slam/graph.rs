@@ -14,9 +14,10 @@
 //! one is down-weighted, not obeyed). The normal equations are sparse
 //! (3×3 blocks where nodes share a constraint) and solved by faer's sparse
 //! Cholesky with a fill-reducing ordering, its symbolic factorisation
-//! reused over the iterations. faer was picked over nalgebra-sparse's
-//! `CscCholesky`, which has no fill-reducing ordering: loop closures on a
-//! chain of thousands of poses fill its factor (`benches/slam.rs`).
+//! reused over the iterations. faer was picked for its fill-reducing
+//! ordering (nalgebra-sparse's `CscCholesky` has none, and loop closures
+//! on a chain of thousands of poses fill a factor in natural order); its
+//! cost on a 4000-node graph is in `benches/slam.rs`.
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -119,7 +120,11 @@ impl PoseGraph {
             .iter()
             .map(|e| {
                 let chi2 = quad(&edge_error(&nodes[e.i], &nodes[e.j], &e.z), &e.info);
-                if e.robust { huber_cost(chi2, self.huber) } else { chi2 }
+                if e.robust {
+                    huber_cost(chi2, self.huber)
+                } else {
+                    chi2
+                }
             })
             .sum()
     }
@@ -128,8 +133,9 @@ impl PoseGraph {
     pub fn drop_outliers(&mut self, k: f64) -> usize {
         let before = self.edges.len();
         let nodes = &self.nodes;
-        self.edges
-            .retain(|e| !e.robust || quad(&edge_error(&nodes[e.i], &nodes[e.j], &e.z), &e.info).sqrt() <= k);
+        self.edges.retain(|e| {
+            !e.robust || quad(&edge_error(&nodes[e.i], &nodes[e.j], &e.z), &e.info).sqrt() <= k
+        });
         before - self.edges.len()
     }
 
@@ -162,10 +168,15 @@ impl PoseGraph {
                 }
             }
             for (k, d) in diag.iter().enumerate() {
-                let extra = if k < 3 { 1e12 } else { lambda * d.max(1e-9) + 1e-9 };
+                let extra = if k < 3 {
+                    1e12
+                } else {
+                    lambda * d.max(1e-9) + 1e-9
+                };
                 self.triplets.push(Triplet::new(k, k, extra));
             }
-            let Ok(h) = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &self.triplets) else {
+            let Ok(h) = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &self.triplets)
+            else {
                 break;
             };
             let sym = match &symbolic {
@@ -212,6 +223,8 @@ impl PoseGraph {
     }
 
     /// Fills the lower triangle of JᵀWJ into `triplets` and JᵀWe into `b`.
+    // Index loops: the 3×3 block products read as their formulas.
+    #[allow(clippy::needless_range_loop)]
     fn linearise(&mut self, b: &mut [f64]) {
         self.triplets.clear();
         b.iter_mut().for_each(|v| *v = 0.0);

@@ -233,14 +233,19 @@ pub fn register(
             });
             let Some(m) = hit else { continue };
             matched += 1;
-            let w_case =
-                case_weight(p.kind, cfg) * (cfg.weight_radar + (1.0 - cfg.weight_radar) * m.lidar_share as f64);
+            let w_case = case_weight(p.kind, cfg)
+                * (cfg.weight_radar + (1.0 - cfg.weight_radar) * m.lidar_share as f64);
             // d(q)/d(yaw) = (-(qy - ty), qx - tx).
             let (jx, jy) = (-(qy - local.y), qx - local.x);
             let (ex, ey) = (qx - m.x as f64, qy - m.y as f64);
             let mut add = |j: [f64; 3], e: f64| {
                 let ae = e.abs();
-                let w = w_case * if ae <= cfg.huber_m { 1.0 } else { cfg.huber_m / ae };
+                let w = w_case
+                    * if ae <= cfg.huber_m {
+                        1.0
+                    } else {
+                        cfg.huber_m / ae
+                    };
                 for a in 0..3 {
                     g[a] += w * j[a] * e;
                     for b in 0..3 {
@@ -271,7 +276,7 @@ pub fn register(
         for (k, row) in h.iter_mut().enumerate() {
             row[k] += eps;
         }
-        let Some(hi) = invert3(&h) else { return None };
+        let hi = invert3(&h)?;
         let d = [
             -(hi[0][0] * g[0] + hi[0][1] * g[1] + hi[0][2] * g[2]),
             -(hi[1][0] * g[0] + hi[1][1] * g[1] + hi[1][2] * g[2]),
@@ -281,8 +286,8 @@ pub fn register(
         // the step adds to each component.
         local = Pose::new(local.x + d[0], local.y + d[1], wrap_angle(local.yaw + d[2]));
         let dof = (sum_w.max(1e-9) * (matched as f64 - 3.0).max(1.0) / matched as f64).max(1e-9);
-        let sigma2 = (sum_wr2 / dof).max(1e-4)
-            * (matched as f64 / cfg.independent_points.max(1.0)).max(1.0);
+        let sigma2 =
+            (sum_wr2 / dof).max(1e-4) * (matched as f64 / cfg.independent_points.max(1.0)).max(1.0);
         let mut cov = hi;
         for row in &mut cov {
             for v in row.iter_mut() {
@@ -386,8 +391,14 @@ mod tests {
         // Started 15 cm and 3° off.
         let guess = Pose::new(0.42, -0.1, 0.12 + 3f64.to_radians());
         let m = register(&scan, &map, &guess, &IcpConfig::default()).expect("matches");
-        assert!((m.pose.x - truth.x).abs() < 0.01 && (m.pose.y - truth.y).abs() < 0.01, "{m:?}");
-        assert!(wrap_angle(m.pose.yaw - truth.yaw).abs() < 0.3f64.to_radians(), "{m:?}");
+        assert!(
+            (m.pose.x - truth.x).abs() < 0.01 && (m.pose.y - truth.y).abs() < 0.01,
+            "{m:?}"
+        );
+        assert!(
+            wrap_angle(m.pose.yaw - truth.yaw).abs() < 0.3f64.to_radians(),
+            "{m:?}"
+        );
         assert!(m.ratio > 0.9, "{m:?}");
         assert!(m.covariance[0][0] > 0.0 && m.covariance[2][2] > 0.0);
     }
@@ -397,7 +408,10 @@ mod tests {
         // A 10 cm wall, x = 1.0 (its left face) to 1.1 (its right face),
         // mapped from both sides; each side with a floor-plan corner, so
         // that the pose is constrained along the wall too.
-        let (left, right) = (Pose::new(0.0, 0.0, 0.0), Pose::new(2.1, 0.0, std::f64::consts::PI));
+        let (left, right) = (
+            Pose::new(0.0, 0.0, 0.0),
+            Pose::new(2.1, 0.0, std::f64::consts::PI),
+        );
         let mut map = Submap::new(Pose::default(), 0.05, 0.5);
         let mut l = Vec::new();
         segment(&left, [-1.0, -1.5], [1.0, -1.5], &mut l);
@@ -427,7 +441,13 @@ mod tests {
         let map = map_of(&v, &origin);
         let mut scan = PreparedScan::default();
         scan.prepare(&v, 2);
-        let m = register(&scan, &map, &Pose::new(0.0, 0.05, 0.0), &IcpConfig::default()).expect("matches");
+        let m = register(
+            &scan,
+            &map,
+            &Pose::new(0.0, 0.05, 0.0),
+            &IcpConfig::default(),
+        )
+        .expect("matches");
         assert!(m.pose.y.abs() < 0.01, "{m:?}");
         assert!(m.covariance[0][0] > 100.0 * m.covariance[1][1], "{m:?}");
     }
@@ -436,6 +456,9 @@ mod tests {
     fn radar_points_weigh_less_than_lidar_points() {
         let cfg = IcpConfig::default();
         assert!(case_weight(PointKind::Radar, &cfg) < case_weight(PointKind::Lidar, &cfg));
-        assert_eq!(case_weight(PointKind::Fused, &cfg), case_weight(PointKind::Lidar, &cfg));
+        assert_eq!(
+            case_weight(PointKind::Fused, &cfg),
+            case_weight(PointKind::Lidar, &cfg)
+        );
     }
 }

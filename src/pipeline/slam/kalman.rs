@@ -100,7 +100,14 @@ impl Kalman {
         let p = correction.compose(&self.pose());
         let (s, c) = correction.yaw.sin_cos();
         let (vx, vy) = (self.x[3], self.x[4]);
-        self.x = Vector6::new(p.x, p.y, wrap_angle(p.yaw), c * vx - s * vy, s * vx + c * vy, self.x[5]);
+        self.x = Vector6::new(
+            p.x,
+            p.y,
+            wrap_angle(p.yaw),
+            c * vx - s * vy,
+            s * vx + c * vy,
+            self.x[5],
+        );
     }
 
     /// Prediction over `dt_s` with the odometry increment `odom` (the
@@ -116,8 +123,12 @@ impl Kalman {
             f[(i, i)] = 0.0;
         }
         let trans = (odom.x * odom.x + odom.y * odom.y).sqrt();
-        let st = cfg.odom_trans_per_m * trans + cfg.odom_trans_per_rad * odom.yaw.abs() + cfg.odom_floor_m;
-        let sr = cfg.odom_rot_per_rad * odom.yaw.abs() + cfg.odom_rot_per_m * trans + 10.0 * cfg.odom_floor_m.to_radians();
+        let st = cfg.odom_trans_per_m * trans
+            + cfg.odom_trans_per_rad * odom.yaw.abs()
+            + cfg.odom_floor_m;
+        let sr = cfg.odom_rot_per_rad * odom.yaw.abs()
+            + cfg.odom_rot_per_m * trans
+            + 10.0 * cfg.odom_floor_m.to_radians();
         // Odometry noise in the robot frame, rotated into the map frame.
         let rot = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
         let q_robot = Matrix3::from_diagonal(&Vector3::new(st * st, st * st, sr * sr));
@@ -127,7 +138,8 @@ impl Kalman {
         let dt = dt_s.max(1e-3);
         // Velocities are re-derived from the increment; their variance is
         // the increment's over dt².
-        q.fixed_view_mut::<3, 3>(3, 3).copy_from(&(q_pose / (dt * dt)));
+        q.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(q_pose / (dt * dt)));
         self.p = f * self.p * f.transpose() + q;
         self.x = Vector6::new(
             new.x,
@@ -166,24 +178,37 @@ impl Kalman {
     /// The Mahalanobis distance² of a measurement, without taking it.
     pub fn innovation_chi2(&self, z: &Pose, r: &Matrix3<f64>) -> f64 {
         let (y, s) = self.innovation(z, r);
-        s.try_inverse().map_or(f64::INFINITY, |si| (y.transpose() * si * y)[(0, 0)])
+        s.try_inverse()
+            .map_or(f64::INFINITY, |si| (y.transpose() * si * y)[(0, 0)])
     }
 
     fn innovation(&self, z: &Pose, r: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
-        let y = Vector3::new(z.x - self.x[0], z.y - self.x[1], wrap_angle(z.yaw - self.x[2]));
+        let y = Vector3::new(
+            z.x - self.x[0],
+            z.y - self.x[1],
+            wrap_angle(z.yaw - self.x[2]),
+        );
         let s = self.p.fixed_view::<3, 3>(0, 0).into_owned() + r;
         (y, s)
     }
 
     /// Takes the registered pose `z` with covariance `r`, unless its
     /// innovation fails the gate.
-    pub fn update(&mut self, z: &Pose, r: &Matrix3<f64>, cfg: &KalmanConfig) -> Result<f64, Rejected> {
+    pub fn update(
+        &mut self,
+        z: &Pose,
+        r: &Matrix3<f64>,
+        cfg: &KalmanConfig,
+    ) -> Result<f64, Rejected> {
         let (y, s) = self.innovation(z, r);
         let Some(si) = s.try_inverse() else {
-            return Err(Rejected { chi2: f64::INFINITY });
+            return Err(Rejected {
+                chi2: f64::INFINITY,
+            });
         };
         let chi2 = (y.transpose() * si * y)[(0, 0)];
-        if !(chi2 <= cfg.gate_chi2) {
+        // NaN fails the gate too.
+        if chi2.is_nan() || chi2 > cfg.gate_chi2 {
             return Err(Rejected { chi2 });
         }
         let h = Matrix3x6::<f64>::identity();
@@ -233,7 +258,10 @@ mod tests {
         let mut kf = Kalman::new(Pose::new(1.0, 1.0, std::f64::consts::FRAC_PI_2));
         kf.predict_odometry(0.5, &Pose::new(1.0, 0.0, 0.0), &cfg);
         let p = kf.pose();
-        assert!((p.x - 1.0).abs() < 1e-9 && (p.y - 2.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x - 1.0).abs() < 1e-9 && (p.y - 2.0).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!((kf.velocity()[1] - 2.0).abs() < 1e-9);
     }
 

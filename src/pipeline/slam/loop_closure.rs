@@ -201,7 +201,9 @@ impl SearchGrid {
             .min(cfg.step_range_m)
             .max(self.res);
         // The angle that moves the farthest point by one cell.
-        let dtheta = (1.0 - self.res * self.res / (2.0 * max_r * max_r)).clamp(-1.0, 1.0).acos();
+        let dtheta = (1.0 - self.res * self.res / (2.0 * max_r * max_r))
+            .clamp(-1.0, 1.0)
+            .acos();
         let n_theta = (cfg.window_deg.to_radians() / dtheta).ceil() as i64;
         let n_lin = (cfg.window_m / self.res).ceil() as i64;
         let top = 1i64 << depth;
@@ -317,7 +319,9 @@ impl SearchGrid {
         };
         let mut sum = 0u32;
         for cell in &scratch.cells[a..b] {
-            if let (Some(x), Some(y)) = (clamp(cell[0] + c.ox, self.w), clamp(cell[1] + c.oy, self.h)) {
+            if let (Some(x), Some(y)) =
+                (clamp(cell[0] + c.ox, self.w), clamp(cell[1] + c.oy, self.h))
+            {
                 sum += grid[y * self.w + x] as u32;
             }
         }
@@ -392,7 +396,10 @@ mod tests {
             .search(&pts, &guess, &cfg, &mut scratch)
             .expect("found");
         assert!(score > 0.8, "{score}");
-        assert!((p.x - truth.x).abs() < 0.06 && (p.y - truth.y).abs() < 0.06, "{p:?}");
+        assert!(
+            (p.x - truth.x).abs() < 0.06 && (p.y - truth.y).abs() < 0.06,
+            "{p:?}"
+        );
         assert!(wrap_angle(p.yaw - truth.yaw).abs() < 0.02, "{p:?}");
     }
 
@@ -405,8 +412,9 @@ mod tests {
         let grid = SearchGrid::build(&m, 0.05, 6);
         // A scan of a different place: one long straight wall far away.
         let pts: Vec<[f64; 2]> = (0..100).map(|k| [8.0, -5.0 + 0.1 * k as f64]).collect();
-        assert!(grid
-            .search(&pts, &Pose::default(), &cfg, &mut SearchScratch::default())
-            .is_none());
+        assert!(
+            grid.search(&pts, &Pose::default(), &cfg, &mut SearchScratch::default())
+                .is_none()
+        );
     }
 }

@@ -172,10 +172,12 @@ impl Default for SlamConfig {
             node_min_travel_m: 0.1,
             node_min_turn_deg: 3.0,
             normal_half_window: 2,
-            constraint_trans_info: 1.0 / (0.02 * 0.02),
-            constraint_rot_info: 1.0 / (0.5f64.to_radians().powi(2)),
-            sequence_trans_info: 1.0 / (0.05 * 0.05),
-            sequence_rot_info: 1.0 / (1f64.to_radians().powi(2)),
+            // σ 2 cm and 0.5°.
+            constraint_trans_info: 2500.0,
+            constraint_rot_info: 13131.0,
+            // σ 5 cm and 1°.
+            sequence_trans_info: 400.0,
+            sequence_rot_info: 3283.0,
             max_unmatched_scans: 5,
             local_search: LocalSearchConfig::default(),
             icp: IcpConfig::default(),
@@ -202,7 +204,10 @@ impl SlamConfig {
             ("slam.sequence_trans_info", self.sequence_trans_info),
             ("slam.sequence_rot_info", self.sequence_rot_info),
             ("slam.kalman.gate_chi2", self.kalman.gate_chi2),
-            ("slam.loop_closure.resolution_m", self.loop_closure.resolution_m),
+            (
+                "slam.loop_closure.resolution_m",
+                self.loop_closure.resolution_m,
+            ),
         ];
         for (k, v) in pos {
             if !(v.is_finite() && v > 0.0) {
@@ -213,16 +218,25 @@ impl SlamConfig {
             ("slam.min_range_m", self.min_range_m),
             ("slam.node_min_travel_m", self.node_min_travel_m),
             ("slam.node_min_turn_deg", self.node_min_turn_deg),
-            ("slam.loop_closure.search_radius_m", self.loop_closure.search_radius_m),
+            (
+                "slam.loop_closure.search_radius_m",
+                self.loop_closure.search_radius_m,
+            ),
             ("slam.loop_closure.window_m", self.loop_closure.window_m),
             ("slam.loop_closure.window_deg", self.loop_closure.window_deg),
             ("slam.kalman.odom_trans_per_m", self.kalman.odom_trans_per_m),
             ("slam.kalman.odom_rot_per_rad", self.kalman.odom_rot_per_rad),
             ("slam.kalman.odom_rot_per_m", self.kalman.odom_rot_per_m),
-            ("slam.kalman.odom_trans_per_rad", self.kalman.odom_trans_per_rad),
+            (
+                "slam.kalman.odom_trans_per_rad",
+                self.kalman.odom_trans_per_rad,
+            ),
             ("slam.kalman.odom_floor_m", self.kalman.odom_floor_m),
             ("slam.kalman.accel_mps2", self.kalman.accel_mps2),
-            ("slam.kalman.angular_accel_radps2", self.kalman.angular_accel_radps2),
+            (
+                "slam.kalman.angular_accel_radps2",
+                self.kalman.angular_accel_radps2,
+            ),
             ("slam.icp.weight_lidar", self.icp.weight_lidar),
             ("slam.icp.weight_radar", self.icp.weight_radar),
         ];
@@ -234,7 +248,10 @@ impl SlamConfig {
         if self.bucket_m < self.icp.max_distance_m {
             out.push((
                 "slam.bucket_m",
-                format!("must be at least slam.icp.max_distance_m ({})", self.icp.max_distance_m),
+                format!(
+                    "must be at least slam.icp.max_distance_m ({})",
+                    self.icp.max_distance_m
+                ),
             ));
         }
         if self.max_range_m <= self.min_range_m {
@@ -247,7 +264,10 @@ impl SlamConfig {
             out.push(("slam.loop_closure.min_score", "must be within 0..=1".into()));
         }
         if !(0.0..=1.0).contains(&self.loop_closure.min_icp_ratio) {
-            out.push(("slam.loop_closure.min_icp_ratio", "must be within 0..=1".into()));
+            out.push((
+                "slam.loop_closure.min_icp_ratio",
+                "must be within 0..=1".into(),
+            ));
         }
         if self.loop_closure.levels > 12 {
             out.push(("slam.loop_closure.levels", "must be at most 12".into()));
@@ -267,7 +287,11 @@ impl SlamConfig {
         if p.is_empty() {
             return Ok(());
         }
-        Err(p.iter().map(|(k, m)| format!("{k} {m}")).collect::<Vec<_>>().join("; "))
+        Err(p
+            .iter()
+            .map(|(k, m)| format!("{k} {m}"))
+            .collect::<Vec<_>>()
+            .join("; "))
     }
 }
 
@@ -467,7 +491,8 @@ impl Slam {
         if self.submaps.is_empty() {
             matched = true;
         } else if self.filtered.len() >= self.cfg.min_points {
-            self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
+            self.prepared
+                .prepare(&self.filtered, self.cfg.normal_half_window);
             matched = self.measure();
         } else {
             self.stats.rejected_matches += 1;
@@ -519,17 +544,19 @@ impl Slam {
             let sm = &self.submaps[target];
             // Rebuilt when the target changes and every few insertions: the
             // newest scans add little to what a search needs.
-            if self
-                .local_grid
-                .as_ref()
-                .is_none_or(|(k, g)| *k != target || sm.version >= g.version + ls.rebuild_every.max(1) as u64)
-            {
+            if self.local_grid.as_ref().is_none_or(|(k, g)| {
+                *k != target || sm.version >= g.version + ls.rebuild_every.max(1) as u64
+            }) {
                 self.local_grid = Some((target, SearchGrid::build(sm, ls.resolution_m, ls.levels)));
             }
             let stride = (self.filtered.len() / ls.max_points.max(1)).max(1);
             self.decimated.clear();
-            self.decimated
-                .extend(self.filtered.iter().step_by(stride).map(|p| [p.x as f64, p.y as f64]));
+            self.decimated.extend(
+                self.filtered
+                    .iter()
+                    .step_by(stride)
+                    .map(|p| [p.x as f64, p.y as f64]),
+            );
             let window = LoopClosureConfig {
                 window_m: ls.window_m,
                 window_deg: ls.window_deg,
@@ -539,12 +566,19 @@ impl Slam {
             };
             if let Some((_, g)) = &self.local_grid {
                 let local = initial.relative_to(&sm.pose);
-                if let Some((found, _)) = g.search(&self.decimated, &local, &window, &mut self.scratch) {
+                if let Some((found, _)) =
+                    g.search(&self.decimated, &local, &window, &mut self.scratch)
+                {
                     initial = sm.pose.compose(&found);
                 }
             }
         }
-        let Some(m) = register(&self.prepared, &self.submaps[target], &initial, &self.cfg.icp) else {
+        let Some(m) = register(
+            &self.prepared,
+            &self.submaps[target],
+            &initial,
+            &self.cfg.icp,
+        ) else {
             self.stats.match_ratio = 0.0;
             self.stats.rejected_matches += 1;
             self.stats.rejected_ratio += 1;
@@ -580,13 +614,21 @@ impl Slam {
                     && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians()))
         {
             if let Some(n) = self.last_node {
-                self.scans.push(ScanRecord { t_s, node: n, rel: pose.relative_to(&self.graph.nodes[n]) });
+                self.scans.push(ScanRecord {
+                    t_s,
+                    node: n,
+                    rel: pose.relative_to(&self.graph.nodes[n]),
+                });
             }
             return false;
         }
         if self.filtered.len() < self.cfg.min_points && !first {
             if let Some(n) = self.last_node {
-                self.scans.push(ScanRecord { t_s, node: n, rel: pose.relative_to(&self.graph.nodes[n]) });
+                self.scans.push(ScanRecord {
+                    t_s,
+                    node: n,
+                    rel: pose.relative_to(&self.graph.nodes[n]),
+                });
             }
             return false;
         }
@@ -648,7 +690,8 @@ impl Slam {
 
     fn start_submap(&mut self, pose: Pose) {
         let node = self.graph.add_node(pose);
-        self.submaps.push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
+        self.submaps
+            .push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
         self.submap_node.push(node);
         self.last_loop.push(None);
         self.active.push(self.submaps.len() - 1);
@@ -661,14 +704,23 @@ impl Slam {
         let lc = self.cfg.loop_closure;
         let stride = (self.filtered.len() / lc.max_points.max(1)).max(1);
         self.decimated.clear();
-        self.decimated.extend(self.filtered.iter().step_by(stride).map(|p| [p.x as f64, p.y as f64]));
+        self.decimated.extend(
+            self.filtered
+                .iter()
+                .step_by(stride)
+                .map(|p| [p.x as f64, p.y as f64]),
+        );
         if self.prepared.len() != self.filtered.len() {
-            self.prepared.prepare(&self.filtered, self.cfg.normal_half_window);
+            self.prepared
+                .prepare(&self.filtered, self.cfg.normal_half_window);
         }
         // The nearest finished submaps first, a few per search.
         self.near.clear();
         for (k, sm) in self.submaps.iter().enumerate() {
-            if !sm.finished || sm.is_empty() || self.last_loop[k].is_some_and(|n| node < n + lc.cooldown_nodes) {
+            if !sm.finished
+                || sm.is_empty()
+                || self.last_loop[k].is_some_and(|n| node < n + lc.cooldown_nodes)
+            {
                 continue;
             }
             let d = ((sm.pose.x - pose.x).powi(2) + (sm.pose.y - pose.y).powi(2)).sqrt();
@@ -681,7 +733,11 @@ impl Slam {
         for i in 0..self.near.len() {
             let k = self.near[i].1;
             let sm = &self.submaps[k];
-            let grid_at = match self.grids.iter().position(|(i, g)| *i == k && g.version == sm.version) {
+            let grid_at = match self
+                .grids
+                .iter()
+                .position(|(i, g)| *i == k && g.version == sm.version)
+            {
                 Some(g) => g,
                 None => {
                     let g = SearchGrid::build(sm, lc.resolution_m, lc.levels);
@@ -694,7 +750,10 @@ impl Slam {
                 }
             };
             let initial = pose.relative_to(&sm.pose);
-            let Some((found, _score)) = self.grids[grid_at].1.search(&self.decimated, &initial, &lc, &mut self.scratch)
+            let Some((found, _score)) =
+                self.grids[grid_at]
+                    .1
+                    .search(&self.decimated, &initial, &lc, &mut self.scratch)
             else {
                 continue;
             };
@@ -725,7 +784,9 @@ impl Slam {
         self.graph.optimize(20);
         // A loop closure the rest of the graph disagrees with is dropped
         // and the graph solved again without it.
-        let dropped = self.graph.drop_outliers(self.cfg.loop_closure.outlier_sigma);
+        let dropped = self
+            .graph
+            .drop_outliers(self.cfg.loop_closure.outlier_sigma);
         if dropped > 0 {
             self.stats.loop_closures_dropped += dropped as u64;
             self.graph.optimize(20);
@@ -747,7 +808,6 @@ fn diag_info(t: f64, r: f64) -> [[f64; 3]; 3] {
     [[t, 0.0, 0.0], [0.0, t, 0.0], [0.0, 0.0, r]]
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -759,7 +819,12 @@ mod tests {
     fn ring() -> Vec<Seg> {
         let mut w: Vec<Seg> = Vec::new();
         let sq = |a: f64, b: f64| -> [Seg; 4] {
-            [([a, a], [b, a]), ([b, a], [b, b]), ([b, b], [a, b]), ([a, b], [a, a])]
+            [
+                ([a, a], [b, a]),
+                ([b, a], [b, b]),
+                ([b, b], [a, b]),
+                ([a, b], [a, a]),
+            ]
         };
         w.extend(sq(0.0, 12.0));
         w.extend(sq(3.0, 9.0));
@@ -767,11 +832,12 @@ mod tests {
             let t = k as f64 * 2.0;
             // Pillars of 0.3 m against the outer walls.
             for (cx, cy) in [(t, 0.15), (t, 11.85), (0.15, t), (11.85, t)] {
-                w.extend(
-                    sq(0.0, 0.3)
-                        .iter()
-                        .map(|(a, b)| ([a[0] + cx - 0.15, a[1] + cy - 0.15], [b[0] + cx - 0.15, b[1] + cy - 0.15])),
-                );
+                w.extend(sq(0.0, 0.3).iter().map(|(a, b)| {
+                    (
+                        [a[0] + cx - 0.15, a[1] + cy - 0.15],
+                        [b[0] + cx - 0.15, b[1] + cy - 0.15],
+                    )
+                }));
             }
         }
         w
@@ -780,7 +846,8 @@ mod tests {
     fn cast(walls: &[Seg], robot: &Pose, beams: usize) -> Vec<ScanPoint> {
         let mut out = Vec::new();
         for k in 0..beams {
-            let a = robot.yaw - std::f64::consts::PI + k as f64 * std::f64::consts::TAU / beams as f64;
+            let a =
+                robot.yaw - std::f64::consts::PI + k as f64 * std::f64::consts::TAU / beams as f64;
             let (dx, dy) = (a.cos(), a.sin());
             let mut best = 15.0f64;
             for (p, q) in walls {
@@ -810,7 +877,14 @@ mod tests {
 
     /// The robot's true poses round the ring's centre line, every 0.2 m.
     fn lap() -> Vec<Pose> {
-        let corners: [[f64; 2]; 6] = [[1.5, 1.5], [10.5, 1.5], [10.5, 10.5], [1.5, 10.5], [1.5, 1.5], [10.5, 1.5]];
+        let corners: [[f64; 2]; 6] = [
+            [1.5, 1.5],
+            [10.5, 1.5],
+            [10.5, 10.5],
+            [1.5, 10.5],
+            [1.5, 1.5],
+            [10.5, 1.5],
+        ];
         let mut out = Vec::new();
         for w in corners.windows(2) {
             let (a, b) = (w[0], w[1]);
@@ -818,7 +892,11 @@ mod tests {
             let n = ((b[0] - a[0]).hypot(b[1] - a[1]) / 0.2) as usize;
             for k in 0..n {
                 let t = k as f64 / n as f64;
-                out.push(Pose::new(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, yaw));
+                out.push(Pose::new(
+                    a[0] + (b[0] - a[0]) * t,
+                    a[1] + (b[1] - a[1]) * t,
+                    yaw,
+                ));
             }
         }
         out
@@ -838,7 +916,11 @@ mod tests {
         for (k, p) in truth.iter().enumerate() {
             if k > 0 {
                 let d = p.relative_to(&truth[k - 1]);
-                odom = odom.compose(&Pose::new(d.x, d.y + 0.01 * d.x, d.yaw * 1.02 + 0.004 * d.x));
+                odom = odom.compose(&Pose::new(
+                    d.x,
+                    d.y + 0.01 * d.x,
+                    d.yaw * 1.02 + 0.004 * d.x,
+                ));
             }
             slam.step(k as f64 * 0.5, &cast(&walls, p, 360), Some(&odom));
         }
@@ -857,9 +939,14 @@ mod tests {
         let (err, odom_err, st) = run(true);
         assert!(odom_err > 0.5, "the odometry drifts: {odom_err}");
         assert!(st.loop_closures > 0, "{st:?}");
-        assert!(err < 0.05, "loop closed to {err} m (odometry {odom_err} m), {st:?}");
+        assert!(
+            err < 0.05,
+            "loop closed to {err} m (odometry {odom_err} m), {st:?}"
+        );
         let (sm_err, _, sm) = run(false);
-        eprintln!("end error: odometry {odom_err:.3} m, scan matching alone {sm_err:.3} m, with loop closure {err:.3} m");
+        eprintln!(
+            "end error: odometry {odom_err:.3} m, scan matching alone {sm_err:.3} m, with loop closure {err:.3} m"
+        );
         assert_eq!(sm.loop_closures, 0);
         assert!(err < sm_err, "loop closure must beat scan matching alone");
     }
