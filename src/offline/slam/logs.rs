@@ -45,6 +45,23 @@ fn num<T: std::str::FromStr>(tok: Option<&str>, line: usize, what: &str) -> Resu
     })
 }
 
+/// A reading count (1..=10 000) and that many ranges.
+fn read_ranges<'a>(
+    tok: &mut impl Iterator<Item = &'a str>,
+    line: usize,
+) -> Result<Vec<f32>, ParseError> {
+    let n: usize = num(tok.next(), line, "the number of readings")?;
+    if n == 0 || n > 10_000 {
+        return Err(ParseError {
+            line,
+            what: format!("{n} readings"),
+        });
+    }
+    (0..n)
+        .map(|_| num::<f32>(tok.next(), line, "a range"))
+        .collect()
+}
+
 /// The SICK "no return" codes (81.83, 81.91) and anything beyond the
 /// scanner's range: not obstacles.
 const CARMEN_MAX_RANGE: f32 = 80.0;
@@ -60,17 +77,8 @@ pub fn parse_carmen(text: &str, odometry: bool) -> Result<Vec<LogScan>, ParseErr
         if tok.next() != Some("FLASER") {
             continue;
         }
-        let n: usize = num(tok.next(), line, "the number of readings")?;
-        if n == 0 || n > 10_000 {
-            return Err(ParseError {
-                line,
-                what: format!("{n} readings"),
-            });
-        }
-        let mut ranges = Vec::with_capacity(n);
-        for _ in 0..n {
-            ranges.push(num::<f32>(tok.next(), line, "a range")?);
-        }
+        let ranges = read_ranges(&mut tok, line)?;
+        let n = ranges.len();
         // The first pose triple is an estimate: skipped unread.
         for _ in 0..3 {
             tok.next().ok_or_else(|| ParseError {
@@ -121,17 +129,7 @@ pub fn parse_g2o(text: &str, odometry: bool) -> Result<Vec<LogScan>, ParseError>
                 let max_range: f32 = num(tok.next(), line, "max_range")?;
                 let _accuracy = tok.next();
                 let _remission_mode = tok.next();
-                let n: usize = num(tok.next(), line, "the number of readings")?;
-                if n == 0 || n > 10_000 {
-                    return Err(ParseError {
-                        line,
-                        what: format!("{n} readings"),
-                    });
-                }
-                let mut ranges = Vec::with_capacity(n);
-                for _ in 0..n {
-                    ranges.push(num::<f32>(tok.next(), line, "a range")?);
-                }
+                let ranges = read_ranges(&mut tok, line)?;
                 let m: usize = num(tok.next(), line, "the number of remissions")?;
                 // Remissions, then the laser pose, the robot pose (the
                 // reference: skipped unread), tv, rv, forward and side

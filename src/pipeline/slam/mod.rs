@@ -172,12 +172,12 @@ impl Default for SlamConfig {
             node_min_travel_m: 0.1,
             node_min_turn_deg: 3.0,
             normal_half_window: 2,
-            // σ 2 cm and 0.5°.
+            // σ 2 cm and 0.5° (1/σ², as config/default.toml prints them).
             constraint_trans_info: 2500.0,
-            constraint_rot_info: 13131.0,
+            constraint_rot_info: 13131.225400046977,
             // σ 5 cm and 1°.
-            sequence_trans_info: 400.0,
-            sequence_rot_info: 3283.0,
+            sequence_trans_info: 399.99999999999994,
+            sequence_rot_info: 3282.806350011744,
             max_unmatched_scans: 5,
             local_search: LocalSearchConfig::default(),
             icp: IcpConfig::default(),
@@ -608,21 +608,11 @@ impl Slam {
         let rel = pose.relative_to(&self.last_node_pose);
         let travel = (rel.x * rel.x + rel.y * rel.y).sqrt();
         let first = self.last_node.is_none();
-        if !first
-            && (!insert
-                || (travel < self.cfg.node_min_travel_m
-                    && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians()))
-        {
-            if let Some(n) = self.last_node {
-                self.scans.push(ScanRecord {
-                    t_s,
-                    node: n,
-                    rel: pose.relative_to(&self.graph.nodes[n]),
-                });
-            }
-            return false;
-        }
-        if self.filtered.len() < self.cfg.min_points && !first {
+        let too_little = travel < self.cfg.node_min_travel_m
+            && rel.yaw.abs() < self.cfg.node_min_turn_deg.to_radians();
+        let skip = !insert || too_little || self.filtered.len() < self.cfg.min_points;
+        if !first && skip {
+            // Recorded relative to the last node: it moves with the graph.
             if let Some(n) = self.last_node {
                 self.scans.push(ScanRecord {
                     t_s,
