@@ -549,14 +549,7 @@ impl Slam {
             }) {
                 self.local_grid = Some((target, SearchGrid::build(sm, ls.resolution_m, ls.levels)));
             }
-            let stride = (self.filtered.len() / ls.max_points.max(1)).max(1);
-            self.decimated.clear();
-            self.decimated.extend(
-                self.filtered
-                    .iter()
-                    .step_by(stride)
-                    .map(|p| [p.x as f64, p.y as f64]),
-            );
+            decimate(&self.filtered, ls.max_points, &mut self.decimated);
             let window = LoopClosureConfig {
                 window_m: ls.window_m,
                 window_deg: ls.window_deg,
@@ -692,14 +685,7 @@ impl Slam {
         let Some(node) = self.last_node else { return };
         let pose = self.graph.nodes[node];
         let lc = self.cfg.loop_closure;
-        let stride = (self.filtered.len() / lc.max_points.max(1)).max(1);
-        self.decimated.clear();
-        self.decimated.extend(
-            self.filtered
-                .iter()
-                .step_by(stride)
-                .map(|p| [p.x as f64, p.y as f64]),
-        );
+        decimate(&self.filtered, lc.max_points, &mut self.decimated);
         if self.prepared.len() != self.filtered.len() {
             self.prepared
                 .prepare(&self.filtered, self.cfg.normal_half_window);
@@ -792,6 +778,17 @@ impl Slam {
         self.kf.correct(&correction);
         self.last_node_pose = after;
     }
+}
+
+/// About `max_points` of `scan`, evenly spaced, as the searches take them.
+fn decimate(scan: &[ScanPoint], max_points: usize, out: &mut Vec<[f64; 2]>) {
+    let stride = (scan.len() / max_points.max(1)).max(1);
+    out.clear();
+    out.extend(
+        scan.iter()
+            .step_by(stride)
+            .map(|p| [p.x as f64, p.y as f64]),
+    );
 }
 
 fn diag_info(t: f64, r: f64) -> [[f64; 3]; 3] {
