@@ -8,7 +8,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::slam::graph::{Edge, PoseGraph};
 use hazardd::pipeline::slam::icp::{IcpConfig, PreparedScan, register};
-use hazardd::pipeline::slam::loop_closure::{LoopClosureConfig, SearchGrid, SearchScratch};
+use hazardd::pipeline::slam::loop_closure::{LoopClosureConfig, Prior, SearchGrid, SearchScratch};
 use hazardd::pipeline::slam::{PointKind, ScanPoint, Slam, SlamConfig};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
 use hazardd::pose::Pose;
@@ -82,7 +82,18 @@ fn bench(c: &mut Criterion) {
     let local = guess.relative_to(&target.pose);
     let mut scratch = SearchScratch::default();
     g.bench_function("local_search_150_points", |b| {
-        b.iter(|| grid.search(black_box(&pts), &local, &window, &mut scratch))
+        b.iter(|| {
+            grid.search(
+                black_box(&pts),
+                &local,
+                &window,
+                Prior {
+                    per_m: ls.translation_cost_per_m,
+                    per_rad: ls.rotation_cost_per_rad,
+                },
+                &mut scratch,
+            )
+        })
     });
     g.bench_function("local_search_grid_build", |b| {
         b.iter(|| SearchGrid::build(black_box(target), ls.resolution_m, ls.levels))

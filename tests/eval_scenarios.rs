@@ -86,8 +86,7 @@ fn the_slam_in_the_foggy_workshop() {
         truth.hotspots.recall
     );
     assert!(truth.slam.is_none());
-    // Measured 0.056 m (the issue asks for 0.05: not met yet, see its note).
-    assert!(f.ate_rmse_m < 0.07, "{f:?}");
+    assert!(f.ate_rmse_m < 0.05, "{f:?}");
     assert!(
         l.ate_rmse_m > 5.0 * f.ate_rmse_m,
         "LiDAR-only must be worse in the fog: {l:?}"
@@ -102,6 +101,36 @@ fn the_slam_in_the_foggy_workshop() {
         "{:?}",
         fused.hotspots
     );
+}
+
+/// The SLAM on every shipped floor plan (seed 1), fog included: it stays
+/// on the map, and the hotspots placed with its pose stay precise and
+/// complete.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test eval_scenarios"
+)]
+fn the_slam_holds_on_every_scenario() {
+    for path in scenarios() {
+        let mut s = Scenario::load(&path).unwrap();
+        s.sensors.thermal.width /= 2;
+        s.sensors.thermal.height /= 2;
+        let o = EvalOptions::new(1, s.duration_s);
+        let e = hazardd::offline::eval::eval(&s, &Config::default(), &o).unwrap();
+        let slam = e.slam.clone().expect("the SLAM ran");
+        let h = &e.hotspots;
+        eprintln!(
+            "{}: ATE {:.3} m (max {:.3}), {} loop closures; hotspots with the SLAM pose P {:.3} R {:.2}",
+            e.scenario, slam.ate_rmse_m, slam.ate_max_m, slam.loop_closures, h.precision, h.recall
+        );
+        assert!(slam.ate_rmse_m < 0.3, "{}: {slam:?}", e.scenario);
+        assert!(
+            h.precision >= 0.95 && h.recall >= 0.95,
+            "{}: {h:?}",
+            e.scenario
+        );
+    }
 }
 
 #[test]

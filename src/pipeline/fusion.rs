@@ -56,6 +56,10 @@ pub struct FusionConfig {
     /// radar does not see at all is left out of the SLAM scan (in smoke it
     /// is the aerosol, and it moves with the robot).
     pub radar_max_range_m: f32,
+    /// A LiDAR point goes into the SLAM scan only when at least this many
+    /// returns make its surface ([`Scan2d::support`]); otherwise the bin is
+    /// treated as Type I for SLAM (the radar point at a beam centre).
+    pub slam_min_support: u8,
 }
 
 impl Default for FusionConfig {
@@ -70,6 +74,7 @@ impl Default for FusionConfig {
             radar_spread_max_m: 0.3,
             radar_vertical_half_width_deg: 3.0,
             radar_max_range_m: 15.0,
+            slam_min_support: 4,
         }
     }
 }
@@ -333,31 +338,44 @@ pub fn fuse(lidar: &Scan2d, radar: &RadarScan, cfg: &FusionConfig, out: &mut Fus
                 Origin::Radar
             },
         };
+        // At grazing incidence the radar's wide beam returns the wall's
+        // near edge, short of the wall at the bin's bearing, and an aerosol
+        // echo just in front of the wall falls within the margin: a
+        // `Fused` point that is smoke, and moves with the robot. One laser's
+        // return alone is not taken as a surface for SLAM.
+        let surface = lidar.support.get(b).copied().unwrap_or(u8::MAX) >= cfg.slam_min_support;
+        let radar_for_slam = !unsure && out.radar_centre[b];
         match (lidar.no_return[b], out.radar.no_return[b]) {
             (false, false) if lr < rr - cfg.type_i_margin_m => {
                 out.stats.type_i += 1;
                 out.obstacle.push(radar_pt);
-                if !unsure && out.radar_centre[b] {
+                if radar_for_slam {
                     out.slam.push(radar_pt);
                 }
             }
             (true, false) => {
                 out.stats.type_ii += 1;
                 out.obstacle.push(radar_pt);
-                if !unsure && out.radar_centre[b] {
+                if radar_for_slam {
                     out.slam.push(radar_pt);
                 }
             }
             (false, false) if (lr - rr).abs() <= cfg.type_i_margin_m => {
                 out.stats.fused += 1;
                 out.obstacle.push(lidar_pt(Origin::Fused));
-                out.slam.push(lidar_pt(Origin::Fused));
+                if surface {
+                    out.slam.push(lidar_pt(Origin::Fused));
+                } else if radar_for_slam {
+                    out.slam.push(radar_pt);
+                }
             }
             (false, radar_silent) => {
                 out.stats.lidar_only += 1;
                 out.obstacle.push(lidar_pt(Origin::Lidar));
-                if !(radar_silent && lr < cfg.radar_max_range_m) {
+                if surface && !(radar_silent && lr < cfg.radar_max_range_m) {
                     out.slam.push(lidar_pt(Origin::Lidar));
+                } else if !surface && !radar_silent && radar_for_slam {
+                    out.slam.push(radar_pt);
                 }
             }
             (true, true) => {}
@@ -584,5 +602,39 @@ mod tests {
             (o.x - 3.0 * 2f32.cos()).abs() < 1e-6,
             "the LiDAR point is kept"
         );
+    }
+
+    /// An aerosol echo a little in front of a wall that the radar's wide
+    /// beam sees at its near edge: within the margin, so the obstacle scan
+    /// keeps it as `Fused`; but only one laser returned from there, so the
+    /// SLAM scan takes the radar's point instead. The wall's bin, hit by
+    /// many lasers, keeps its LiDAR point in both.
+    #[test]
+    fn a_lone_echo_within_the_margin_stays_out_of_the_slam_scan() {
+        let mut l = Scan2d::default();
+        l.reset(360);
+        let cfg = FusionConfig {
+            radar_x_m: 0.0,
+            radar_z_m: 0.0,
+            radar_beam_half_width_deg: 0.1,
+            ..Default::default()
+        };
+        let (echo, wall) = (l.bin_of(0.5), l.bin_of(-0.5));
+        for (b, support) in [(echo, 1), (wall, 12)] {
+            let a = l.angle(b);
+            l.range[b] = 2.8;
+            l.point[b] = [2.8 * a.cos(), 2.8 * a.sin(), 0.0];
+            l.no_return[b] = false;
+            l.support[b] = support;
+        }
+        let r = radar_at(&[(l.angle(echo), 3.0), (l.angle(wall), 2.85)]);
+        let mut f = Fusion::default();
+        fuse(&l, &r, &cfg, &mut f);
+        assert_eq!(f.stats.fused, 2);
+        assert!(f.obstacle.iter().all(|p| p.origin == Origin::Fused));
+        let kinds: Vec<_> = f.slam.iter().map(|p| (p.origin, p.y > 0.0)).collect();
+        assert_eq!(kinds.len(), 2, "{kinds:?}");
+        assert!(kinds.contains(&(Origin::Radar, true)), "{kinds:?}");
+        assert!(kinds.contains(&(Origin::Fused, false)), "{kinds:?}");
     }
 }

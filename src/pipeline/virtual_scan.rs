@@ -23,6 +23,9 @@ pub struct VirtualScanConfig {
     /// Returns up to this far behind a bin's nearest belong to its surface
     /// (for the height the surface reaches, [`Scan2d::top_z`]).
     pub surface_depth_m: f32,
+    /// Returns within this of a bin's nearest (in plan range) are the same
+    /// surface seen by another laser or firing ([`Scan2d::support`]).
+    pub surface_tolerance_m: f32,
 }
 
 impl Default for VirtualScanConfig {
@@ -33,6 +36,7 @@ impl Default for VirtualScanConfig {
             bins: 720,
             min_range_m: 0.3,
             surface_depth_m: 0.3,
+            surface_tolerance_m: 0.05,
         }
     }
 }
@@ -52,6 +56,11 @@ pub struct Scan2d {
     /// what the LiDAR saw (its top laser still hit it) or is unknown
     /// (radar).
     pub top_z: Vec<f32>,
+    /// Returns (any laser, any height) within `surface_tolerance_m` of the
+    /// bin's nearest, itself included: a wall or a post is hit by several
+    /// lasers at one plan range, an aerosol echo by one. `u8::MAX` where it
+    /// is not counted (a radar scan, a scan built by hand).
+    pub support: Vec<u8>,
 }
 
 impl Scan2d {
@@ -81,6 +90,8 @@ impl Scan2d {
         self.no_return.resize(bins, true);
         self.top_z.clear();
         self.top_z.resize(bins, f32::INFINITY);
+        self.support.clear();
+        self.support.resize(bins, u8::MAX);
     }
 
     /// The bin of an angle.
@@ -153,6 +164,7 @@ pub fn virtual_scan_moving(
     for b in 0..out.len() {
         if !out.no_return[b] {
             out.top_z[b] = f32::NEG_INFINITY;
+            out.support[b] = 0;
         }
     }
     let top_ring = (LASERS - 1) as u8;
@@ -160,8 +172,15 @@ pub fn virtual_scan_moving(
         let Some((_, d2, b)) = place(c, out) else {
             continue;
         };
-        if out.no_return[b] || d2.sqrt() > out.range[b] + cfg.surface_depth_m {
+        let d = d2.sqrt();
+        if out.no_return[b] || d > out.range[b] + cfg.surface_depth_m {
             continue;
+        }
+        // Beyond the paper: the support of the bin's surface, so that the
+        // SLAM scan can tell a surface from an aerosol echo that happens to
+        // lie within the fusion margin of the radar's range ([`super::fusion`]).
+        if d <= out.range[b] + cfg.surface_tolerance_m {
+            out.support[b] = out.support[b].saturating_add(1);
         }
         out.top_z[b] = if c.ring >= top_ring {
             f32::INFINITY
@@ -211,6 +230,10 @@ range_noise_m = 0.0
         );
         let wall = out.bin_of(std::f32::consts::FRAC_PI_2);
         assert!(out.top_z[wall].is_infinite(), "{}", out.top_z[wall]);
+        // A wall 5 m away, floor to ceiling: every laser of the bin's
+        // firings returns from it.
+        assert!(out.support[wall] >= 16, "{}", out.support[wall]);
+        assert!(out.support[desk] >= 4, "{}", out.support[desk]);
     }
 
     /// A robot turning on the spot at 90 °/s sweeps a wall 9° across one

@@ -21,14 +21,16 @@
 //!   the LiDAR's, the radar only confirms it.
 //!
 //! The error is point-to-line where the scan gives a line (the normal from
-//! the point's scan neighbours) and point-to-point elsewhere, with a Huber
+//! the point's scan neighbours), else where the map does (the cell's
+//! surface normal, [`super::submap::MapPoint::normal`]: a sparse radar
+//! point on a wall), and point-to-point elsewhere, with a Huber
 //! weight. The covariance of the result is σ²·H⁻¹ (H the weighted
 //! Gauss-Newton matrix, σ² the weighted residual variance): it grows where
 //! the geometry constrains the pose poorly (a corridor along its axis).
 
 use crate::pose::{Pose, wrap_angle};
 
-use super::submap::{Submap, VIEW_SECTORS};
+use super::submap::{Scatter, Submap, VIEW_SECTORS};
 use super::{PointKind, ScanPoint};
 
 /// Registration settings (`[slam.icp]`).
@@ -56,6 +58,13 @@ pub struct IcpConfig {
     /// number of independent ones: the covariance is scaled by
     /// N / `independent_points` (when N is larger).
     pub independent_points: f64,
+    /// A direction of the pose (x, y, and yaw times `lever_m`) whose
+    /// information is below this share of the best-constrained one is
+    /// degenerate: the match keeps the prediction's value along it
+    /// ([`remap_degenerate`]). 0 turns the rule off.
+    pub degenerate_ratio: f64,
+    /// Lever arm that makes yaw comparable with translation, metres.
+    pub lever_m: f64,
 }
 
 impl Default for IcpConfig {
@@ -69,6 +78,8 @@ impl Default for IcpConfig {
             weight_radar: 0.3,
             converged_m: 1e-4,
             independent_points: 20.0,
+            degenerate_ratio: 0.05,
+            lever_m: 2.0,
         }
     }
 }
@@ -88,6 +99,51 @@ pub struct Match {
     pub rms_m: f64,
     /// Iterations run.
     pub iterations: usize,
+    /// The weighted Gauss-Newton matrix of the last iteration (before any
+    /// regularisation): the information the scan holds about (x, y, yaw).
+    pub information: [[f64; 3]; 3],
+}
+
+/// The match's pose with its components along degenerate directions
+/// replaced by the prediction's (the "solution remapping" of Zhang, Kaess
+/// and Singh, ICRA 2016). Beyond the paper: in a featureless corridor the
+/// scan says nothing about the position along the axis, and what ICP
+/// returns there is where it started (the correlative search's pick) plus
+/// the pull of a few stray points; the Kalman filter would take that as a
+/// measurement, the next scans would be inserted where it put them, and
+/// the estimate would slide. Along such directions the odometry (or the
+/// motion model) alone moves the pose.
+pub fn remap_degenerate(m: &Match, prediction: &Pose, cfg: &IcpConfig) -> Pose {
+    if cfg.degenerate_ratio <= 0.0 {
+        return m.pose;
+    }
+    let l = cfg.lever_m.max(1e-3);
+    // Scaled coordinates u = (x, y, l·yaw): H_u = T H T, T = diag(1, 1, 1/l).
+    let t = [1.0, 1.0, 1.0 / l];
+    let h = nalgebra::Matrix3::from_fn(|i, j| m.information[i][j] * t[i] * t[j]);
+    let eig = nalgebra::SymmetricEigen::new(h);
+    let top = eig.eigenvalues.max();
+    // NaN (a broken match) keeps the prediction too.
+    if top.is_nan() || top <= 0.0 {
+        return *prediction;
+    }
+    let d = nalgebra::Vector3::new(
+        m.pose.x - prediction.x,
+        m.pose.y - prediction.y,
+        wrap_angle(m.pose.yaw - prediction.yaw) * l,
+    );
+    let mut kept = nalgebra::Vector3::zeros();
+    for k in 0..3 {
+        if eig.eigenvalues[k] >= cfg.degenerate_ratio * top {
+            let v = eig.eigenvectors.column(k);
+            kept += v * v.dot(&d);
+        }
+    }
+    Pose::new(
+        prediction.x + kept[0],
+        prediction.y + kept[1],
+        wrap_angle(prediction.yaw + kept[2] / l),
+    )
 }
 
 /// A scan ready for registration: its points with their beam angles and
@@ -120,7 +176,7 @@ impl PreparedScan {
             let r = ((p.x * p.x + p.y * p.y) as f64).sqrt();
             // Neighbours further than this are another surface.
             let gap = 0.1 + 0.05 * r;
-            let (mut sx, mut sy, mut sxx, mut sxy, mut syy, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            let mut sc = Scatter::default();
             let lo = i.saturating_sub(half_window);
             let hi = (i + half_window).min(n - 1);
             for q in &scan[lo..=hi] {
@@ -128,38 +184,9 @@ impl PreparedScan {
                 if dx * dx + dy * dy > gap * gap * (half_window as f64).powi(2) {
                     continue;
                 }
-                sx += dx;
-                sy += dy;
-                sxx += dx * dx;
-                sxy += dx * dy;
-                syy += dy * dy;
-                k += 1.0;
+                sc.add(dx, dy);
             }
-            if k < 3.0 {
-                self.normal.push(None);
-                continue;
-            }
-            let (mx, my) = (sx / k, sy / k);
-            let (cxx, cxy, cyy) = (sxx / k - mx * mx, sxy / k - mx * my, syy / k - my * my);
-            // Eigen-decomposition of the 2×2 scatter.
-            let tr = cxx + cyy;
-            let det = cxx * cyy - cxy * cxy;
-            let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
-            let (l_small, l_big) = (tr / 2.0 - disc, tr / 2.0 + disc);
-            if l_big <= 0.0 || l_small > 0.05 * l_big {
-                self.normal.push(None);
-                continue;
-            }
-            // Eigenvector of l_small.
-            let (nx, ny) = if cxy.abs() > 1e-12 {
-                (l_small - cyy, cxy)
-            } else if cxx < cyy {
-                (1.0, 0.0)
-            } else {
-                (0.0, 1.0)
-            };
-            let norm = (nx * nx + ny * ny).sqrt();
-            self.normal.push(Some([nx / norm, ny / norm]));
+            self.normal.push(sc.line_normal(0.05));
         }
     }
 
@@ -255,12 +282,17 @@ pub fn register(
                 sum_wr2 += w * e * e;
                 sum_w += w;
             };
-            match scan.normal[i] {
-                Some([nx0, ny0]) => {
+            let map_normal =
+                (m.normal != [0.0; 2]).then(|| [m.normal[0] as f64, m.normal[1] as f64]);
+            match (scan.normal[i], map_normal) {
+                (Some([nx0, ny0]), _) => {
                     let (nx, ny) = (c * nx0 - s * ny0, s * nx0 + c * ny0);
                     add([nx, ny, nx * jx + ny * jy], nx * ex + ny * ey);
                 }
-                None => {
+                (None, Some([nx, ny])) => {
+                    add([nx, ny, nx * jx + ny * jy], nx * ex + ny * ey);
+                }
+                (None, None) => {
                     add([1.0, 0.0, jx], ex);
                     add([0.0, 1.0, jy], ey);
                 }
@@ -272,6 +304,7 @@ pub fn register(
         // A direction the geometry does not constrain (a corridor's
         // axis) gets a tiny stiffness: the step stays put along it and the
         // covariance says it is unknown, rather than the match failing.
+        let information = h;
         let eps = 1e-6 * (h[0][0] + h[1][1] + h[2][2]) / 3.0;
         for (k, row) in h.iter_mut().enumerate() {
             row[k] += eps;
@@ -301,6 +334,7 @@ pub fn register(
             ratio: matched as f64 / scan.len().max(1) as f64,
             rms_m: (sum_wr2 / sum_w.max(1e-12)).sqrt(),
             iterations: it + 1,
+            information,
         });
         let moved = (d[0] * d[0] + d[1] * d[1]).sqrt().max(d[2].abs());
         if moved < cfg.converged_m && f >= 1.0 {
@@ -450,6 +484,78 @@ mod tests {
         .expect("matches");
         assert!(m.pose.y.abs() < 0.01, "{m:?}");
         assert!(m.covariance[0][0] > 100.0 * m.covariance[1][1], "{m:?}");
+    }
+
+    /// Radar points every 80 cm along a corridor's walls have no scan
+    /// neighbours to make a line with; matched point-to-point against the
+    /// wall's cells they would pin the position along the axis to a cell.
+    /// With the map's surface normals they say nothing about it.
+    #[test]
+    fn sparse_points_on_a_wall_take_the_maps_normal() {
+        let origin = Pose::default();
+        let mut v = Vec::new();
+        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
+        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
+        let map = map_of(&v, &origin);
+        let sparse: Vec<ScanPoint> = v
+            .iter()
+            .step_by(40)
+            .map(|p| ScanPoint {
+                kind: PointKind::Radar,
+                ..*p
+            })
+            .collect();
+        let mut scan = PreparedScan::default();
+        scan.prepare(&sparse, 2);
+        assert!(
+            scan.normal.iter().all(Option::is_none),
+            "too sparse for lines"
+        );
+        let m = register(
+            &scan,
+            &map,
+            &Pose::new(0.0, 0.03, 0.0),
+            &IcpConfig::default(),
+        )
+        .expect("matches");
+        assert!(m.pose.y.abs() < 0.01, "{m:?}");
+        assert!(
+            m.information[0][0] < 1e-3 * m.information[1][1],
+            "no information along the axis: {m:?}"
+        );
+    }
+
+    /// In a corridor, whatever ICP returns along the axis is replaced by
+    /// the prediction; across it, the match stands.
+    #[test]
+    fn a_degenerate_direction_keeps_the_prediction() {
+        let origin = Pose::default();
+        let mut v = Vec::new();
+        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
+        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
+        let map = map_of(&v, &origin);
+        let mut scan = PreparedScan::default();
+        scan.prepare(&v, 2);
+        let cfg = IcpConfig::default();
+        let mut m = register(&scan, &map, &Pose::new(0.0, 0.04, 0.0), &cfg).expect("matches");
+        // As if the search had started it 20 cm along the axis.
+        m.pose.x += 0.2;
+        let prediction = Pose::new(0.05, 0.04, 0.0);
+        let z = remap_degenerate(&m, &prediction, &cfg);
+        assert!((z.x - prediction.x).abs() < 1e-3, "{z:?}");
+        assert!(z.y.abs() < 0.01, "the measured offset across stands: {z:?}");
+        assert!(z.yaw.abs() < 1e-3, "{z:?}");
+        // A room constrains every direction: nothing is replaced.
+        let room_map = map_of(&room(&origin), &origin);
+        let mut room_scan = PreparedScan::default();
+        room_scan.prepare(&room(&origin), 2);
+        let r =
+            register(&room_scan, &room_map, &Pose::new(0.03, 0.02, 0.01), &cfg).expect("matches");
+        let z = remap_degenerate(&r, &Pose::new(0.03, 0.02, 0.01), &cfg);
+        assert!(
+            (z.x - r.pose.x).abs() < 1e-9 && (z.y - r.pose.y).abs() < 1e-9,
+            "{z:?} {r:?}"
+        );
     }
 
     #[test]

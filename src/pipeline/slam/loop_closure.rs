@@ -85,6 +85,33 @@ impl Default for LoopClosureConfig {
     }
 }
 
+/// A preference for poses near the initial guess: a candidate's score is
+/// multiplied by exp(−((Δt·`per_m`)² + (Δθ·`per_rad`)²)), as Cartographer's
+/// real-time correlative matcher does. Where the geometry leaves a
+/// direction free (a featureless corridor along its axis) every offset
+/// scores alike and the bare search would take whichever it met first, up
+/// to the window's edge; with the prior the guess keeps that direction.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Prior {
+    /// Cost per metre of offset.
+    pub per_m: f64,
+    /// Cost per radian of offset.
+    pub per_rad: f64,
+}
+
+impl Prior {
+    /// No preference: the loop-closure search, which must find the pose
+    /// anywhere in its window.
+    pub const NONE: Prior = Prior {
+        per_m: 0.0,
+        per_rad: 0.0,
+    };
+
+    fn factor(&self, dt_m: f64, dyaw: f64) -> f64 {
+        (-((dt_m * self.per_m).powi(2) + (dyaw * self.per_rad).powi(2))).exp()
+    }
+}
+
 /// The multi-resolution grid of one submap (its frame).
 #[derive(Debug, Clone)]
 pub struct SearchGrid {
@@ -182,12 +209,13 @@ impl SearchGrid {
 
     /// The best pose (submap frame) of `points` (robot frame) within the
     /// window around `initial` (submap frame), with its mean score 0..1,
-    /// if any scores at least `min_score`.
+    /// if any scores at least `min_score` (scores weighted by `prior`).
     pub fn search(
         &self,
         points: &[[f64; 2]],
         initial: &Pose,
         cfg: &LoopClosureConfig,
+        prior: Prior,
         scratch: &mut SearchScratch,
     ) -> Option<(Pose, f64)> {
         if points.is_empty() {
@@ -222,7 +250,9 @@ impl SearchGrid {
                     ((y - self.origin[1]) / self.res).floor() as i64,
                 ]);
             }
-            scratch.rotated.push((yaw, start, scratch.cells.len()));
+            scratch
+                .rotated
+                .push((yaw, a as f64 * dtheta, start, scratch.cells.len()));
         }
         for (ai, _) in scratch.rotated.iter().enumerate() {
             let mut ox = -n_lin;
@@ -242,7 +272,7 @@ impl SearchGrid {
         }
         let mut cands = std::mem::take(&mut scratch.candidates);
         for c in &mut cands {
-            c.score = self.score(depth, scratch, c);
+            c.score = self.score(depth, scratch, c, &prior);
         }
         cands.sort_by(|a, b| b.score.total_cmp(&a.score));
         let mut best = Candidate {
@@ -252,13 +282,13 @@ impl SearchGrid {
             score: cfg.min_score,
         };
         let mut found = false;
-        self.branch(depth, &cands, scratch, &mut best, &mut found, n_lin);
+        self.branch(depth, &cands, scratch, &prior, &mut best, &mut found, n_lin);
         scratch.candidates = cands;
         scratch.cells.clear();
         if !found {
             return None;
         }
-        let (yaw, _, _) = scratch.rotated[best.angle];
+        let (yaw, _, _, _) = scratch.rotated[best.angle];
         Some((
             Pose::new(
                 initial.x + best.ox as f64 * self.res,
@@ -269,11 +299,13 @@ impl SearchGrid {
         ))
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn branch(
         &self,
         level: usize,
         cands: &[Candidate],
         scratch: &SearchScratch,
+        prior: &Prior,
         best: &mut Candidate,
         found: &mut bool,
         n_lin: i64,
@@ -296,20 +328,25 @@ impl SearchGrid {
                     continue;
                 }
                 let mut k = Candidate { ox, oy, ..*c };
-                k.score = self.score(level - 1, scratch, &k);
+                k.score = self.score(level - 1, scratch, &k, prior);
                 kids.push(k);
             }
             kids.sort_by(|a, b| b.score.total_cmp(&a.score));
-            self.branch(level - 1, &kids, scratch, best, found, n_lin);
+            self.branch(level - 1, &kids, scratch, prior, best, found, n_lin);
         }
     }
 
-    fn score(&self, level: usize, scratch: &SearchScratch, c: &Candidate) -> f64 {
-        let (_, a, b) = scratch.rotated[c.angle];
+    /// The mean grid value of candidate `c` at `level`, times the prior's
+    /// factor at the block's offset nearest the guess: at a coarse level
+    /// both are upper bounds over the block, so the search stays exact.
+    fn score(&self, level: usize, scratch: &SearchScratch, c: &Candidate, prior: &Prior) -> f64 {
+        let (_, dyaw, a, b) = scratch.rotated[c.angle];
         let grid = &self.levels[level];
         // A block starting left of (or below) the grid still covers its
         // first cells: the block at 0 bounds it.
         let reach = 1i64 << level;
+        let nearest = |o: i64| 0i64.clamp(o, o + reach - 1) as f64;
+        let factor = prior.factor(nearest(c.ox).hypot(nearest(c.oy)) * self.res, dyaw);
         let clamp = |v: i64, n: usize| -> Option<usize> {
             if v >= n as i64 || v <= -reach {
                 None
@@ -325,7 +362,7 @@ impl SearchGrid {
                 sum += grid[y * self.w + x] as u32;
             }
         }
-        sum as f64 / (255.0 * (b - a) as f64)
+        factor * sum as f64 / (255.0 * (b - a) as f64)
     }
 }
 
@@ -341,7 +378,8 @@ struct Candidate {
 #[derive(Debug, Default)]
 pub struct SearchScratch {
     cells: Vec<[i64; 2]>,
-    rotated: Vec<(f64, usize, usize)>,
+    /// Per angle: its yaw, its offset from the guess, and its cells.
+    rotated: Vec<(f64, f64, usize, usize)>,
     candidates: Vec<Candidate>,
 }
 
@@ -393,7 +431,7 @@ mod tests {
         let guess = Pose::new(-0.9, 0.9, 0.2 - 15f64.to_radians());
         let mut scratch = SearchScratch::default();
         let (p, score) = grid
-            .search(&pts, &guess, &cfg, &mut scratch)
+            .search(&pts, &guess, &cfg, Prior::NONE, &mut scratch)
             .expect("found");
         assert!(score > 0.8, "{score}");
         assert!(
@@ -401,6 +439,54 @@ mod tests {
             "{p:?}"
         );
         assert!(wrap_angle(p.yaw - truth.yaw).abs() < 0.02, "{p:?}");
+    }
+
+    /// A corridor scores the same all along its axis; the prior keeps the
+    /// guess there, and still finds the offset across it.
+    #[test]
+    fn the_prior_keeps_the_guess_along_a_corridor() {
+        let wall = |y: f64, robot: &Pose| -> Vec<ScanPoint> {
+            (0..400)
+                .map(|k| {
+                    let q = robot.inverse_apply([-10.0 + 0.05 * k as f64, y]);
+                    ScanPoint {
+                        x: q[0] as f32,
+                        y: q[1] as f32,
+                        kind: PointKind::Lidar,
+                    }
+                })
+                .collect()
+        };
+        let mut m = Submap::new(Pose::default(), 0.05, 0.3);
+        let mut v = wall(-1.0, &Pose::default());
+        v.extend(wall(1.0, &Pose::default()));
+        m.insert(&Pose::default(), &v);
+        m.index();
+        let grid = SearchGrid::build(&m, 0.05, 4);
+        let truth = Pose::new(0.0, 0.1, 0.0);
+        let mut s = wall(-1.0, &truth);
+        s.extend(wall(1.0, &truth));
+        let pts: Vec<[f64; 2]> = s
+            .iter()
+            .filter(|p| p.x.abs() < 4.0)
+            .map(|p| [p.x as f64, p.y as f64])
+            .collect();
+        let cfg = LoopClosureConfig {
+            window_m: 0.3,
+            window_deg: 5.0,
+            min_score: 0.3,
+            ..LoopClosureConfig::default()
+        };
+        let guess = Pose::new(0.02, 0.0, 0.0);
+        let prior = Prior {
+            per_m: 1.0,
+            per_rad: 0.0,
+        };
+        let (p, _) = grid
+            .search(&pts, &guess, &cfg, prior, &mut SearchScratch::default())
+            .expect("found");
+        assert!((p.x - guess.x).abs() < 0.026, "{p:?}");
+        assert!((p.y - truth.y).abs() < 0.026, "{p:?}");
     }
 
     #[test]
@@ -413,8 +499,14 @@ mod tests {
         // A scan of a different place: one long straight wall far away.
         let pts: Vec<[f64; 2]> = (0..100).map(|k| [8.0, -5.0 + 0.1 * k as f64]).collect();
         assert!(
-            grid.search(&pts, &Pose::default(), &cfg, &mut SearchScratch::default())
-                .is_none()
+            grid.search(
+                &pts,
+                &Pose::default(),
+                &cfg,
+                Prior::NONE,
+                &mut SearchScratch::default()
+            )
+            .is_none()
         );
     }
 }

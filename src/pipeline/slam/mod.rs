@@ -32,9 +32,9 @@ use nalgebra::Matrix3;
 use crate::pose::Pose;
 
 use self::graph::{Edge, PoseGraph};
-use self::icp::{IcpConfig, PreparedScan, register};
+use self::icp::{IcpConfig, PreparedScan, register, remap_degenerate};
 use self::kalman::{Kalman, KalmanConfig};
-use self::loop_closure::{LoopClosureConfig, SearchGrid, SearchScratch};
+use self::loop_closure::{LoopClosureConfig, Prior, SearchGrid, SearchScratch};
 use self::submap::Submap;
 
 /// The fusion case of a scan point ([`crate::pipeline::fusion::Origin`]),
@@ -84,6 +84,13 @@ pub struct LocalSearchConfig {
     /// The search grid is rebuilt after this many insertions into its
     /// submap.
     pub rebuild_every: usize,
+    /// Prior on the offset from the prediction: a candidate's score is
+    /// multiplied by exp(−((Δt·`translation_cost_per_m`)² + (Δθ·
+    /// `rotation_cost_per_rad`)²)), so a direction the scan leaves free
+    /// keeps the prediction ([`loop_closure::Prior`]).
+    pub translation_cost_per_m: f64,
+    /// See `translation_cost_per_m`, per radian.
+    pub rotation_cost_per_rad: f64,
 }
 
 impl Default for LocalSearchConfig {
@@ -97,6 +104,8 @@ impl Default for LocalSearchConfig {
             max_points: 150,
             step_range_m: 8.0,
             rebuild_every: 3,
+            translation_cost_per_m: 1.0,
+            rotation_cost_per_rad: 0.0,
         }
     }
 }
@@ -199,6 +208,7 @@ impl SlamConfig {
             ("slam.icp.max_distance_m", self.icp.max_distance_m),
             ("slam.icp.min_distance_m", self.icp.min_distance_m),
             ("slam.icp.huber_m", self.icp.huber_m),
+            ("slam.icp.lever_m", self.icp.lever_m),
             ("slam.constraint_trans_info", self.constraint_trans_info),
             ("slam.constraint_rot_info", self.constraint_rot_info),
             ("slam.sequence_trans_info", self.sequence_trans_info),
@@ -239,6 +249,14 @@ impl SlamConfig {
             ),
             ("slam.icp.weight_lidar", self.icp.weight_lidar),
             ("slam.icp.weight_radar", self.icp.weight_radar),
+            (
+                "slam.local_search.translation_cost_per_m",
+                self.local_search.translation_cost_per_m,
+            ),
+            (
+                "slam.local_search.rotation_cost_per_rad",
+                self.local_search.rotation_cost_per_rad,
+            ),
         ];
         for (k, v) in non_neg {
             if !(v.is_finite() && v >= 0.0) {
@@ -259,6 +277,9 @@ impl SlamConfig {
         }
         if !(0.0..=1.0).contains(&self.min_match_ratio) {
             out.push(("slam.min_match_ratio", "must be within 0..=1".into()));
+        }
+        if !(0.0..1.0).contains(&self.icp.degenerate_ratio) {
+            out.push(("slam.icp.degenerate_ratio", "must be within 0..1".into()));
         }
         if !(0.0..=1.0).contains(&self.loop_closure.min_score) {
             out.push(("slam.loop_closure.min_score", "must be within 0..=1".into()));
@@ -365,6 +386,8 @@ pub struct Slam {
     scans: Vec<ScanRecord>,
     last_t: Option<f64>,
     last_odom: Option<Pose>,
+    /// This step's prediction came from odometry.
+    odometry_predicted: bool,
     filtered: Vec<ScanPoint>,
     prepared: PreparedScan,
     decimated: Vec<[f64; 2]>,
@@ -395,6 +418,7 @@ impl Slam {
             scans: Vec::new(),
             last_t: None,
             last_odom: None,
+            odometry_predicted: false,
             filtered: Vec::new(),
             prepared: PreparedScan::default(),
             decimated: Vec::new(),
@@ -472,12 +496,14 @@ impl Slam {
             r2.is_finite() && r2 >= rmin * rmin && r2 <= rmax * rmax
         }));
         // Prediction.
+        self.odometry_predicted = false;
         if let Some(t0) = self.last_t {
             let dt = (t_s - t0).max(0.0);
             match (odometry, self.last_odom) {
                 (Some(now), Some(then)) => {
                     let delta = now.relative_to(&then);
                     self.kf.predict_odometry(dt, &delta, &self.cfg.kalman);
+                    self.odometry_predicted = true;
                 }
                 _ => self.kf.predict_constant_velocity(dt, &self.cfg.kalman),
             }
@@ -559,9 +585,16 @@ impl Slam {
             };
             if let Some((_, g)) = &self.local_grid {
                 let local = initial.relative_to(&sm.pose);
-                if let Some((found, _)) =
-                    g.search(&self.decimated, &local, &window, &mut self.scratch)
-                {
+                if let Some((found, _)) = g.search(
+                    &self.decimated,
+                    &local,
+                    &window,
+                    Prior {
+                        per_m: ls.translation_cost_per_m,
+                        per_rad: ls.rotation_cost_per_rad,
+                    },
+                    &mut self.scratch,
+                ) {
                     initial = sm.pose.compose(&found);
                 }
             }
@@ -584,8 +617,16 @@ impl Slam {
             self.stats.rejected_ratio += 1;
             return false;
         }
+        // Only odometry knows the motion along a direction the scan leaves
+        // free; a constant-velocity guess does not (FR079 without odometry
+        // drifts 4.6 m with the remapping, 0.04 m without).
+        let z = if self.odometry_predicted {
+            remap_degenerate(&m, &self.kf.pose(), &self.cfg.icp)
+        } else {
+            m.pose
+        };
         let r = Matrix3::from_fn(|i, j| m.covariance[i][j]);
-        match self.kf.update(&m.pose, &r, &self.cfg.kalman) {
+        match self.kf.update(&z, &r, &self.cfg.kalman) {
             Ok(_) => true,
             Err(_) => {
                 self.stats.rejected_matches += 1;
@@ -726,11 +767,13 @@ impl Slam {
                 }
             };
             let initial = pose.relative_to(&sm.pose);
-            let Some((found, _score)) =
-                self.grids[grid_at]
-                    .1
-                    .search(&self.decimated, &initial, &lc, &mut self.scratch)
-            else {
+            let Some((found, _score)) = self.grids[grid_at].1.search(
+                &self.decimated,
+                &initial,
+                &lc,
+                Prior::NONE,
+                &mut self.scratch,
+            ) else {
                 continue;
             };
             let guess = sm.pose.compose(&found);

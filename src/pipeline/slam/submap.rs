@@ -42,6 +42,12 @@ struct Cell {
     views: u8,
     /// Hits by LiDAR (or fused) points; the rest were radar.
     lidar_hits: u32,
+    /// Its surface normal when last computed ([`MapPoint::normal`]).
+    normal: [f32; 2],
+    /// Hit since the last rebuild (its key is in `Submap::touched`).
+    fresh: bool,
+    /// Its place in the index.
+    slot: u32,
 }
 
 /// One cell as the matcher sees it: the mean of its points, submap frame.
@@ -57,6 +63,98 @@ pub struct MapPoint {
     pub hits: u32,
     /// Share of the hits that were LiDAR or fused points.
     pub lidar_share: f32,
+    /// Unit normal of the surface through the cell and its neighbours
+    /// within [`NORMAL_RADIUS_M`], or [0, 0] where they make no line (a
+    /// corner, a post): lets a scan point that has no normal of its own (a
+    /// sparse radar point) be matched point-to-line. Matched
+    /// point-to-point against a wall's cells, such a point would pretend
+    /// to know its position along the wall.
+    pub normal: [f32; 2],
+}
+
+/// Cells within this of a cell make its surface, metres.
+pub const NORMAL_RADIUS_M: f64 = 0.2;
+
+/// Cells further than this from a surface's first fit are not part of
+/// it, metres.
+const SURFACE_THICKNESS_M: f64 = 0.03;
+
+/// Sums over points' offsets from a reference: Σdx, Σdy, Σdx², Σdxdy,
+/// Σdy² and the count.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Scatter {
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    n: f64,
+    points: usize,
+}
+
+impl Scatter {
+    /// Adds an offset.
+    #[inline]
+    pub fn add(&mut self, dx: f64, dy: f64) {
+        self.add_weighted(dx, dy, 1.0);
+    }
+
+    /// Adds an offset that counts `w` times.
+    #[inline]
+    pub fn add_weighted(&mut self, dx: f64, dy: f64, w: f64) {
+        self.sx += w * dx;
+        self.sy += w * dy;
+        self.sxx += w * dx * dx;
+        self.sxy += w * dx * dy;
+        self.syy += w * dy * dy;
+        self.n += w;
+        self.points += 1;
+    }
+
+    /// Points added.
+    pub fn count(&self) -> usize {
+        self.points
+    }
+
+    /// The weighted mean offset.
+    pub fn mean(&self) -> [f64; 2] {
+        let k = self.n.max(f64::MIN_POSITIVE);
+        [self.sx / k, self.sy / k]
+    }
+
+    /// The unit normal of the line the points make, if the smaller
+    /// eigenvalue of their covariance is at most `flatness` times the
+    /// larger one.
+    pub fn line_normal(&self, flatness: f64) -> Option<[f64; 2]> {
+        if self.points < 3 || self.n <= 0.0 {
+            return None;
+        }
+        let k = self.n;
+        let (mx, my) = (self.sx / k, self.sy / k);
+        let (cxx, cxy, cyy) = (
+            self.sxx / k - mx * mx,
+            self.sxy / k - mx * my,
+            self.syy / k - my * my,
+        );
+        // Eigen-decomposition of the 2×2 covariance.
+        let tr = cxx + cyy;
+        let det = cxx * cyy - cxy * cxy;
+        let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+        let (l_small, l_big) = (tr / 2.0 - disc, tr / 2.0 + disc);
+        if l_big <= 0.0 || l_small > flatness * l_big {
+            return None;
+        }
+        // Eigenvector of l_small.
+        let (nx, ny) = if cxy.abs() > 1e-12 {
+            (l_small - cyy, cxy)
+        } else if cxx < cyy {
+            (1.0, 0.0)
+        } else {
+            (0.0, 1.0)
+        };
+        let norm = (nx * nx + ny * ny).sqrt();
+        Some([nx / norm, ny / norm])
+    }
 }
 
 /// Map points bucketed on a square grid of side `bucket_m`.
@@ -75,6 +173,13 @@ impl BucketIndex {
     /// (submap frame): every point within `bucket_m` of `p`, and some more.
     #[inline]
     pub fn for_each_near(&self, p: [f64; 2], mut f: impl FnMut(&MapPoint)) {
+        self.for_each_near_indexed(p, |_, m| f(m));
+    }
+
+    /// [`BucketIndex::for_each_near`], with each point's place in
+    /// [`BucketIndex::points`].
+    #[inline]
+    pub fn for_each_near_indexed(&self, p: [f64; 2], mut f: impl FnMut(usize, &MapPoint)) {
         if self.points.is_empty() {
             return;
         }
@@ -90,8 +195,8 @@ impl BucketIndex {
             }
             let a = self.start[(row + x0) as usize] as usize;
             let b = self.start[(row + x1 + 1) as usize] as usize;
-            for m in &self.points[a..b] {
-                f(m);
+            for (i, m) in self.points[a..b].iter().enumerate() {
+                f(a + i, m);
             }
         }
     }
@@ -114,6 +219,12 @@ pub struct Submap {
     pub pose: Pose,
     cell_m: f64,
     cells: FxHashMap<(i32, i32), Cell>,
+    /// Cells hit since the last rebuild.
+    touched: Vec<(i32, i32)>,
+    /// Scratch of the normal fit.
+    near: Vec<[f64; 3]>,
+    /// Per index point: its normal must be refitted.
+    stale: Vec<bool>,
     index: BucketIndex,
     dirty: bool,
     /// Scans inserted.
@@ -133,6 +244,9 @@ impl Submap {
             pose,
             cell_m,
             cells: FxHashMap::default(),
+            touched: Vec::new(),
+            near: Vec::new(),
+            stale: Vec::new(),
             index: BucketIndex {
                 bucket_m,
                 ..BucketIndex::default()
@@ -160,6 +274,10 @@ impl Submap {
             );
             let sector = view_sector((ly - local.y).atan2(lx - local.x));
             let cell = self.cells.entry(key).or_default();
+            if !cell.fresh {
+                cell.fresh = true;
+                self.touched.push(key);
+            }
             cell.sum_x += lx;
             cell.sum_y += ly;
             cell.hits += 1;
@@ -247,10 +365,11 @@ impl Submap {
                 views: 0,
                 hits: 0,
                 lidar_share: 0.0,
+                normal: [0.0; 2],
             },
         );
         let mut fill = idx.start.clone();
-        for c in self.cells.values() {
+        for c in self.cells.values_mut() {
             let n = c.hits as f64;
             let slot = &mut fill[flat(bucket_of(c))];
             idx.points[*slot as usize] = MapPoint {
@@ -259,9 +378,84 @@ impl Submap {
                 views: c.views,
                 hits: c.hits,
                 lidar_share: c.lidar_hits as f32 / c.hits as f32,
+                normal: c.normal,
             };
+            c.slot = *slot;
             *slot += 1;
         }
+        // Normals only for the cells hit since the last rebuild and their
+        // neighbours (whose surface those hits change): the rest keep
+        // theirs, so a rebuild costs about the scan's cells, not the
+        // submap's.
+        self.stale.clear();
+        self.stale.resize(idx.points.len(), false);
+        let r2 = NORMAL_RADIUS_M * NORMAL_RADIUS_M;
+        for key in self.touched.drain(..) {
+            let Some(cell) = self.cells.get_mut(&key) else {
+                continue;
+            };
+            cell.fresh = false;
+            let Some(p) = idx.points.get(cell.slot as usize) else {
+                continue;
+            };
+            let (px, py) = (p.x as f64, p.y as f64);
+            let stale = &mut self.stale;
+            idx.for_each_near_indexed([px, py], |i, q| {
+                let (dx, dy) = (q.x as f64 - px, q.y as f64 - py);
+                if dx * dx + dy * dy <= r2 {
+                    stale[i] = true;
+                }
+            });
+        }
+        for i in 0..idx.points.len() {
+            if self.stale[i] {
+                let p = &idx.points[i];
+                idx.points[i].normal =
+                    surface_normal(idx, [p.x as f64, p.y as f64], &mut self.near);
+            }
+        }
+        // The cells keep their normals for the next rebuild.
+        for c in self.cells.values_mut() {
+            if let Some(p) = idx.points.get(c.slot as usize) {
+                c.normal = p.normal;
+            }
+        }
+    }
+}
+
+/// The normal of the surface through `p` from the index's cells within
+/// [`NORMAL_RADIUS_M`], or [0, 0]. Cell means are averages over many scans,
+/// so their surface is much smoother than one scan's. Each cell counts by
+/// its hits, a radar hit a tenth, and the line is fitted twice, the second
+/// time through the cells within [`SURFACE_THICKNESS_M`] of the first fit
+/// only: a wall's well-seen cells make the line, not the stray cells a
+/// noisy radar echo or a lone aerosol echo left in front of it.
+fn surface_normal(idx: &BucketIndex, p: [f64; 2], near: &mut Vec<[f64; 3]>) -> [f32; 2] {
+    let r2 = NORMAL_RADIUS_M * NORMAL_RADIUS_M;
+    near.clear();
+    let mut first = Scatter::default();
+    idx.for_each_near(p, |q| {
+        let (dx, dy) = (q.x as f64 - p[0], q.y as f64 - p[1]);
+        if dx * dx + dy * dy <= r2 {
+            let lidar = q.lidar_share as f64;
+            let w = q.hits as f64 * (lidar + 0.1 * (1.0 - lidar));
+            first.add_weighted(dx, dy, w);
+            near.push([dx, dy, w]);
+        }
+    });
+    let Some(n1) = first.line_normal(0.5) else {
+        return [0.0; 2];
+    };
+    let c = first.mean();
+    let mut second = Scatter::default();
+    for &[dx, dy, w] in near.iter() {
+        if (n1[0] * (dx - c[0]) + n1[1] * (dy - c[1])).abs() <= SURFACE_THICKNESS_M {
+            second.add_weighted(dx, dy, w);
+        }
+    }
+    match second.line_normal(0.05) {
+        Some(n) if second.count() >= 4 => [n[0] as f32, n[1] as f32],
+        _ => [0.0; 2],
     }
 }
 
@@ -277,6 +471,34 @@ mod tests {
                 kind: PointKind::Lidar,
             })
             .collect()
+    }
+
+    /// A wall seen many times, with a few lone echoes a little in front of
+    /// it: its cells' normal is still the wall's.
+    #[test]
+    fn a_walls_normal_ignores_stray_cells_in_front() {
+        let mut m = Submap::new(Pose::default(), 0.05, 0.5);
+        for _ in 0..10 {
+            m.insert(&Pose::default(), &wall(1.0));
+        }
+        let strays: Vec<ScanPoint> = (0..8)
+            .map(|i| ScanPoint {
+                x: 0.88 + 0.02 * (i % 3) as f32,
+                y: -0.2 + 0.05 * i as f32,
+                kind: PointKind::Lidar,
+            })
+            .collect();
+        m.insert(&Pose::default(), &strays);
+        let idx = m.index();
+        let on_wall: Vec<_> = idx
+            .points()
+            .iter()
+            .filter(|p| (p.x - 1.0).abs() < 0.01 && p.y.abs() < 0.5)
+            .collect();
+        assert!(!on_wall.is_empty());
+        for p in on_wall {
+            assert!(p.normal[0].abs() > 0.99, "{p:?}");
+        }
     }
 
     #[test]
