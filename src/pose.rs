@@ -60,6 +60,11 @@ impl Pose {
         )
     }
 
+    /// The parent frame seen from this pose (⊖self).
+    pub fn inverse(&self) -> Pose {
+        Pose::default().relative_to(self)
+    }
+
     /// A point given in this pose's frame, in the parent frame.
     pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw.sin_cos();

@@ -60,6 +60,15 @@ pub struct LoopClosureConfig {
     /// Search grids kept (one per recently searched submap; each costs
     /// its area / resolution² × (levels + 1) bytes).
     pub grid_cache: usize,
+    /// A candidate becomes a loop closure only when a second one against
+    /// the same submap, within `confirm_within_nodes` graph nodes, implies
+    /// the same correction of the graph within `confirm_m` and
+    /// `confirm_deg` ([`consistent`]); 0 m: every candidate is taken.
+    pub confirm_m: f64,
+    /// See `confirm_m`, degrees.
+    pub confirm_deg: f64,
+    /// See `confirm_m`.
+    pub confirm_within_nodes: usize,
 }
 
 impl Default for LoopClosureConfig {
@@ -81,8 +90,29 @@ impl Default for LoopClosureConfig {
             max_submaps_per_search: 8,
             outlier_sigma: 25.0,
             grid_cache: 128,
+            confirm_m: 0.5,
+            confirm_deg: 5.0,
+            confirm_within_nodes: 20,
         }
     }
+}
+
+/// Whether two loop-closure candidates against one submap agree: each
+/// says where its node lies in the submap's frame (`measured`), the graph
+/// says where it lies now (`estimated`). Taking the first measurement and
+/// the graph's motion from the first node to the second predicts the
+/// second measurement; it must agree within `max_m` and `max_rad` (at the
+/// second node, so that a small rotation does not count by the distance
+/// to the submap's origin). Beyond Cartographer, which takes every
+/// candidate above its score: a scan can fit a wrong place of a repetitive
+/// building well (Killian's corridors gave a false closure of metres),
+/// but two scans taken apart rarely fit the same wrong place consistently
+/// with the motion between them; a true closure repeats.
+pub fn consistent(a: (&Pose, &Pose), b: (&Pose, &Pose), max_m: f64, max_rad: f64) -> bool {
+    let motion = b.1.relative_to(a.1);
+    let predicted = a.0.compose(&motion);
+    let d = predicted.relative_to(b.0);
+    d.x.hypot(d.y) <= max_m && wrap_angle(d.yaw).abs() <= max_rad
 }
 
 /// A preference for poses near the initial guess: a candidate's score is
@@ -487,6 +517,23 @@ mod tests {
             .expect("found");
         assert!((p.x - guess.x).abs() < 0.026, "{p:?}");
         assert!((p.y - truth.y).abs() < 0.026, "{p:?}");
+    }
+
+    /// Two candidates of one true closure agree whatever the graph's
+    /// drift; a second one that fits another place does not.
+    #[test]
+    fn candidates_agree_only_when_the_motion_between_them_does() {
+        let (ta, tb) = (Pose::new(8.0, 1.0, 0.3), Pose::new(8.9, 1.4, 0.35));
+        // The graph has drifted 0.4 m and 3° by now, the same for both.
+        let drift = Pose::new(0.4, -0.2, 3f64.to_radians());
+        let (ea, eb) = (drift.compose(&ta), drift.compose(&tb));
+        let (max_m, max_rad) = (0.5, 5f64.to_radians());
+        assert!(consistent((&ta, &ea), (&tb, &eb), max_m, max_rad));
+        // The second scan fits one door further down the corridor.
+        let wrong = tb.compose(&Pose::new(2.0, 0.0, 0.0));
+        assert!(!consistent((&ta, &ea), (&wrong, &eb), max_m, max_rad));
+        let turned = Pose::new(tb.x, tb.y, tb.yaw + 0.2);
+        assert!(!consistent((&ta, &ea), (&turned, &eb), max_m, max_rad));
     }
 
     #[test]

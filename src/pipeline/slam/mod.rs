@@ -34,7 +34,7 @@ use crate::pose::Pose;
 use self::graph::{Edge, PoseGraph};
 use self::icp::{IcpConfig, PreparedScan, register, remap_degenerate};
 use self::kalman::{Kalman, KalmanConfig};
-use self::loop_closure::{LoopClosureConfig, Prior, SearchGrid, SearchScratch};
+use self::loop_closure::{LoopClosureConfig, Prior, SearchGrid, SearchScratch, consistent};
 use self::submap::Submap;
 
 /// The fusion case of a scan point ([`crate::pipeline::fusion::Origin`]),
@@ -234,6 +234,11 @@ impl SlamConfig {
             ),
             ("slam.loop_closure.window_m", self.loop_closure.window_m),
             ("slam.loop_closure.window_deg", self.loop_closure.window_deg),
+            ("slam.loop_closure.confirm_m", self.loop_closure.confirm_m),
+            (
+                "slam.loop_closure.confirm_deg",
+                self.loop_closure.confirm_deg,
+            ),
             ("slam.kalman.odom_trans_per_m", self.kalman.odom_trans_per_m),
             ("slam.kalman.odom_rot_per_rad", self.kalman.odom_rot_per_rad),
             ("slam.kalman.odom_rot_per_m", self.kalman.odom_rot_per_m),
@@ -334,6 +339,9 @@ pub struct SlamStats {
     pub loop_closures: u64,
     /// Loop closures dropped as outliers after an optimization.
     pub loop_closures_dropped: u64,
+    /// Loop-closure candidates held for confirmation (and replaced when
+    /// the next one disagreed).
+    pub loop_candidates_unconfirmed: u64,
     /// Graph optimizations run.
     pub optimizations: u64,
     /// Submaps so far.
@@ -375,6 +383,9 @@ pub struct Slam {
     submap_node: Vec<usize>,
     /// The node of each submap's latest loop closure.
     last_loop: Vec<Option<usize>>,
+    /// Each submap's unconfirmed loop-closure candidate: (node, the node's
+    /// pose in the submap's frame as matched).
+    candidate: Vec<Option<(usize, Pose)>>,
     /// Loop-closure candidates of a search: (distance, submap).
     near: Vec<(f64, usize)>,
     /// Indices of the active submaps, oldest first.
@@ -410,6 +421,7 @@ impl Slam {
             submaps: Vec::new(),
             submap_node: Vec::new(),
             last_loop: Vec::new(),
+            candidate: Vec::new(),
             near: Vec::new(),
             active: Vec::new(),
             graph: PoseGraph::new(1.0),
@@ -718,6 +730,7 @@ impl Slam {
             .push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
         self.submap_node.push(node);
         self.last_loop.push(None);
+        self.candidate.push(None);
         self.active.push(self.submaps.len() - 1);
         self.stats.submaps = self.submaps.len();
     }
@@ -783,11 +796,41 @@ impl Slam {
             if m.ratio < lc.min_icp_ratio {
                 continue;
             }
+            let z = m.pose.relative_to(&sm.pose);
+            let info = diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info);
+            if lc.confirm_m > 0.0 {
+                let origin = self.graph.nodes[self.submap_node[k]];
+                let estimated = |n: usize| self.graph.nodes[n].relative_to(&origin);
+                let confirmed = self.candidate[k].filter(|(n0, z0)| {
+                    node <= n0 + lc.confirm_within_nodes
+                        && consistent(
+                            (z0, &estimated(*n0)),
+                            (&z, &estimated(node)),
+                            lc.confirm_m,
+                            lc.confirm_deg.to_radians(),
+                        )
+                });
+                let Some((n0, z0)) = confirmed else {
+                    self.candidate[k] = Some((node, z));
+                    self.stats.loop_candidates_unconfirmed += 1;
+                    continue;
+                };
+                self.candidate[k] = None;
+                self.graph.add_edge(Edge {
+                    i: self.submap_node[k],
+                    j: n0,
+                    z: z0,
+                    info,
+                    robust: true,
+                });
+                self.stats.loop_closures += 1;
+                self.loops_pending += 1;
+            }
             self.graph.add_edge(Edge {
                 i: self.submap_node[k],
                 j: node,
-                z: m.pose.relative_to(&sm.pose),
-                info: diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info),
+                z,
+                info,
                 robust: true,
             });
             self.stats.loop_closures += 1;
