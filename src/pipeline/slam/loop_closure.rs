@@ -138,6 +138,9 @@ impl Prior {
     };
 
     fn factor(&self, dt_m: f64, dyaw: f64) -> f64 {
+        if self.per_m == 0.0 && self.per_rad == 0.0 {
+            return 1.0;
+        }
         (-((dt_m * self.per_m).powi(2) + (dyaw * self.per_rad).powi(2))).exp()
     }
 }
@@ -376,7 +379,8 @@ impl SearchGrid {
         // first cells: the block at 0 bounds it.
         let reach = 1i64 << level;
         let nearest = |o: i64| 0i64.clamp(o, o + reach - 1) as f64;
-        let factor = prior.factor(nearest(c.ox).hypot(nearest(c.oy)) * self.res, dyaw);
+        let (nx, ny) = (nearest(c.ox), nearest(c.oy));
+        let factor = prior.factor((nx * nx + ny * ny).sqrt() * self.res, dyaw);
         let clamp = |v: i64, n: usize| -> Option<usize> {
             if v >= n as i64 || v <= -reach {
                 None
