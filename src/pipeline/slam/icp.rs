@@ -408,6 +408,17 @@ mod tests {
         v
     }
 
+    /// A featureless corridor 8 m long and 2 m wide, seen from its middle,
+    /// and its submap.
+    fn corridor() -> (Vec<ScanPoint>, Submap) {
+        let origin = Pose::default();
+        let mut v = Vec::new();
+        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
+        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
+        let map = map_of(&v, &origin);
+        (v, map)
+    }
+
     fn map_of(scan: &[ScanPoint], at: &Pose) -> Submap {
         let mut m = Submap::new(Pose::default(), 0.05, 0.5);
         m.insert(at, scan);
@@ -468,11 +479,7 @@ mod tests {
 
     #[test]
     fn a_corridor_is_uncertain_along_its_axis() {
-        let origin = Pose::default();
-        let mut v = Vec::new();
-        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
-        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
-        let map = map_of(&v, &origin);
+        let (v, map) = corridor();
         let mut scan = PreparedScan::default();
         scan.prepare(&v, 2);
         let m = register(
@@ -492,11 +499,7 @@ mod tests {
     /// With the map's surface normals they say nothing about it.
     #[test]
     fn sparse_points_on_a_wall_take_the_maps_normal() {
-        let origin = Pose::default();
-        let mut v = Vec::new();
-        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
-        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
-        let map = map_of(&v, &origin);
+        let (v, map) = corridor();
         let sparse: Vec<ScanPoint> = v
             .iter()
             .step_by(40)
@@ -529,11 +532,7 @@ mod tests {
     /// the prediction; across it, the match stands.
     #[test]
     fn a_degenerate_direction_keeps_the_prediction() {
-        let origin = Pose::default();
-        let mut v = Vec::new();
-        segment(&origin, [-4.0, -1.0], [4.0, -1.0], &mut v);
-        segment(&origin, [-4.0, 1.0], [4.0, 1.0], &mut v);
-        let map = map_of(&v, &origin);
+        let (v, map) = corridor();
         let mut scan = PreparedScan::default();
         scan.prepare(&v, 2);
         let cfg = IcpConfig::default();
@@ -546,6 +545,7 @@ mod tests {
         assert!(z.y.abs() < 0.01, "the measured offset across stands: {z:?}");
         assert!(z.yaw.abs() < 1e-3, "{z:?}");
         // A room constrains every direction: nothing is replaced.
+        let origin = Pose::default();
         let room_map = map_of(&room(&origin), &origin);
         let mut room_scan = PreparedScan::default();
         room_scan.prepare(&room(&origin), 2);
