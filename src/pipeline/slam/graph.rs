@@ -17,7 +17,11 @@
 //! reused over the iterations. faer was picked for its fill-reducing
 //! ordering (nalgebra-sparse's `CscCholesky` has none, and loop closures
 //! on a chain of thousands of poses fill a factor in natural order); its
-//! cost on a 4000-node graph is in `benches/slam.rs`.
+//! cost on a 4000-node graph is in `benches/slam.rs`. Measured on that
+//! graph's normal equations (dim 12 000): faer's numeric factorisation and
+//! solve 3.3–4.7 ms, nalgebra-sparse 0.12's `CscCholesky::refactor` and
+//! solve 9.8–16 ms (its factor holds 305 k non-zeros), so about 3× per
+//! Levenberg–Marquardt iteration.
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
