@@ -14,7 +14,9 @@
 //! available, then radar is used for SLAM"). The paper decides SLAM
 //! suitability with a line segmentation we do not have; we use a simpler
 //! rule, stated here: a bin's LiDAR point is suitable unless the bin is Type
-//! I (an aerosol echo) or Type II (none), and only then does the SLAM scan
+//! I (an aerosol echo) or Type II (none), or fewer than `slam_min_support`
+//! laser returns make its surface (beyond the paper: a lone aerosol echo
+//! within the margin of the radar's range), and only then does the SLAM scan
 //! take the radar point, once per radar beam (at the beam's own bearing:
 //! the copies spread over its width make steps along a wall that would
 //! bias the registration); unsure radar echoes never go in. In dense smoke nearly every bin is Type I, and the SLAM runs on radar

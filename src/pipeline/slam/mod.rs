@@ -797,7 +797,6 @@ impl Slam {
                 continue;
             }
             let z = m.pose.relative_to(&sm.pose);
-            let info = diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info);
             if lc.confirm_m > 0.0 {
                 let origin = self.graph.nodes[self.submap_node[k]];
                 let estimated = |n: usize| self.graph.nodes[n].relative_to(&origin);
@@ -816,27 +815,24 @@ impl Slam {
                     continue;
                 };
                 self.candidate[k] = None;
-                self.graph.add_edge(Edge {
-                    i: self.submap_node[k],
-                    j: n0,
-                    z: z0,
-                    info,
-                    robust: true,
-                });
-                self.stats.loop_closures += 1;
-                self.loops_pending += 1;
+                self.add_loop_closure(k, n0, z0);
             }
-            self.graph.add_edge(Edge {
-                i: self.submap_node[k],
-                j: node,
-                z,
-                info,
-                robust: true,
-            });
-            self.stats.loop_closures += 1;
-            self.loops_pending += 1;
+            self.add_loop_closure(k, node, z);
             self.last_loop[k] = Some(node);
         }
+    }
+
+    /// A robust constraint: graph node `node` lies at `z` in submap `k`.
+    fn add_loop_closure(&mut self, k: usize, node: usize, z: Pose) {
+        self.graph.add_edge(Edge {
+            i: self.submap_node[k],
+            j: node,
+            z,
+            info: diag_info(self.cfg.constraint_trans_info, self.cfg.constraint_rot_info),
+            robust: true,
+        });
+        self.stats.loop_closures += 1;
+        self.loops_pending += 1;
     }
 
     fn optimize(&mut self) {
