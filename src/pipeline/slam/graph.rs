@@ -16,12 +16,12 @@
 //! Cholesky with a fill-reducing ordering, its symbolic factorisation
 //! reused over the iterations. faer was picked for its fill-reducing
 //! ordering (nalgebra-sparse's `CscCholesky` has none, and loop closures
-//! on a chain of thousands of poses fill a factor in natural order); its
-//! cost on a 4000-node graph is in `benches/slam.rs`. Measured on that
-//! graph's normal equations (dim 12 000): faer's numeric factorisation and
-//! solve 3.3–4.7 ms, nalgebra-sparse 0.12's `CscCholesky::refactor` and
-//! solve 9.8–16 ms (its factor holds 305 k non-zeros), so about 3× per
-//! Levenberg–Marquardt iteration.
+//! on a chain of thousands of poses fill a factor in natural order), and
+//! by `cargo bench --bench graph_solvers` on a 4000-node graph's normal
+//! equations (dim 12 000): faer's numeric factorisation and solve
+//! 1.5 ms, nalgebra-sparse 0.12's `CscCholesky::refactor` and solve
+//! 7.2 ms (its factor holds 305 k non-zeros), so about 4.6× per
+//! Levenberg–Marquardt iteration (2026-12-22).
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};

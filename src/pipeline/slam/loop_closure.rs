@@ -204,23 +204,25 @@ impl SearchGrid {
         }
         let mut all = Vec::with_capacity(levels + 1);
         all.push(base);
+        let mut rows = vec![0u8; w * h];
         for k in 1..=levels {
             let prev = &all[k - 1];
             let step = 1usize << (k - 1);
-            let mut next = vec![0u8; w * h];
-            for y in 0..h {
-                for x in 0..w {
-                    let mut m = prev[y * w + x];
-                    if x + step < w {
-                        m = m.max(prev[y * w + x + step]);
+            // Separable: the max over [x, x + step] along each row, then
+            // over [y, y + step] down the columns, as slices the compiler
+            // vectorises (the grid is rebuilt every few scans).
+            for (src, dst) in prev.chunks_exact(w).zip(rows.chunks_exact_mut(w)) {
+                dst.copy_from_slice(src);
+                if step < w {
+                    for (d, &s) in dst[..w - step].iter_mut().zip(&src[step..]) {
+                        *d = (*d).max(s);
                     }
-                    if y + step < h {
-                        m = m.max(prev[(y + step) * w + x]);
-                        if x + step < w {
-                            m = m.max(prev[(y + step) * w + x + step]);
-                        }
-                    }
-                    next[y * w + x] = m;
+                }
+            }
+            let mut next = rows.clone();
+            if step < h {
+                for (d, &s) in next[..(h - step) * w].iter_mut().zip(&rows[step * w..]) {
+                    *d = (*d).max(s);
                 }
             }
             all.push(next);
@@ -268,24 +270,42 @@ impl SearchGrid {
         let n_theta = (cfg.window_deg.to_radians() / dtheta).ceil() as i64;
         let n_lin = (cfg.window_m / self.res).ceil() as i64;
         let top = 1i64 << depth;
+        scratch.cells.clear();
+        scratch.linear.clear();
         scratch.rotated.clear();
         scratch.candidates.clear();
-        // Each angle's scan, discretised relative to the initial position.
+        scratch.n_points = points.len();
+        let (w, h) = (self.w as i64, self.h as i64);
+        // Each angle's scan, discretised relative to the initial position
+        // and sorted once by what every offset in the window makes of a
+        // point: on the grid for all (a linear index: one add and one load
+        // per score), off it for all (dropped: it scores 0 everywhere), or
+        // either (clamped per score).
         for a in -n_theta..=n_theta {
             let yaw = initial.yaw + a as f64 * dtheta;
             let (s, c) = yaw.sin_cos();
-            let start = scratch.cells.len();
+            let (lin, amb) = (scratch.linear.len(), scratch.cells.len());
             for p in points {
                 let x = initial.x + c * p[0] - s * p[1];
                 let y = initial.y + s * p[0] + c * p[1];
-                scratch.cells.push([
+                let cell = [
                     ((x - self.origin[0]) / self.res).floor() as i64,
                     ((y - self.origin[1]) / self.res).floor() as i64,
-                ]);
+                ];
+                let inside = |v: i64, n: i64| v - n_lin >= 0 && v + n_lin < n;
+                let outside = |v: i64, n: i64| v + n_lin <= -top || v - n_lin >= n;
+                if inside(cell[0], w) && inside(cell[1], h) {
+                    scratch.linear.push(cell[1] * w + cell[0]);
+                } else if !(outside(cell[0], w) || outside(cell[1], h)) {
+                    scratch.cells.push(cell);
+                }
             }
-            scratch
-                .rotated
-                .push((yaw, a as f64 * dtheta, start, scratch.cells.len()));
+            scratch.rotated.push(Rotated {
+                yaw,
+                dyaw: a as f64 * dtheta,
+                linear: lin..scratch.linear.len(),
+                clamped: amb..scratch.cells.len(),
+            });
         }
         for (ai, _) in scratch.rotated.iter().enumerate() {
             let mut ox = -n_lin;
@@ -321,7 +341,7 @@ impl SearchGrid {
         if !found {
             return None;
         }
-        let (yaw, _, _, _) = scratch.rotated[best.angle];
+        let yaw = scratch.rotated[best.angle].yaw;
         Some((
             Pose::new(
                 initial.x + best.ox as f64 * self.res,
@@ -373,14 +393,19 @@ impl SearchGrid {
     /// factor at the block's offset nearest the guess: at a coarse level
     /// both are upper bounds over the block, so the search stays exact.
     fn score(&self, level: usize, scratch: &SearchScratch, c: &Candidate, prior: &Prior) -> f64 {
-        let (_, dyaw, a, b) = scratch.rotated[c.angle];
+        let r = &scratch.rotated[c.angle];
         let grid = &self.levels[level];
         // A block starting left of (or below) the grid still covers its
         // first cells: the block at 0 bounds it.
         let reach = 1i64 << level;
         let nearest = |o: i64| 0i64.clamp(o, o + reach - 1) as f64;
         let (nx, ny) = (nearest(c.ox), nearest(c.oy));
-        let factor = prior.factor((nx * nx + ny * ny).sqrt() * self.res, dyaw);
+        let factor = prior.factor((nx * nx + ny * ny).sqrt() * self.res, r.dyaw);
+        let base = c.oy * self.w as i64 + c.ox;
+        let mut sum = 0u32;
+        for &i in &scratch.linear[r.linear.clone()] {
+            sum += grid.get((i + base) as usize).copied().unwrap_or(0) as u32;
+        }
         let clamp = |v: i64, n: usize| -> Option<usize> {
             if v >= n as i64 || v <= -reach {
                 None
@@ -388,15 +413,14 @@ impl SearchGrid {
                 Some(v.max(0) as usize)
             }
         };
-        let mut sum = 0u32;
-        for cell in &scratch.cells[a..b] {
+        for cell in &scratch.cells[r.clamped.clone()] {
             if let (Some(x), Some(y)) =
                 (clamp(cell[0] + c.ox, self.w), clamp(cell[1] + c.oy, self.h))
             {
                 sum += grid[y * self.w + x] as u32;
             }
         }
-        factor * sum as f64 / (255.0 * (b - a) as f64)
+        factor * sum as f64 / (255.0 * scratch.n_points as f64)
     }
 }
 
@@ -408,12 +432,27 @@ struct Candidate {
     score: f64,
 }
 
+/// One angle of a search: its points' cells in `SearchScratch`.
+#[derive(Debug, Clone)]
+struct Rotated {
+    yaw: f64,
+    /// Its offset from the guess's yaw.
+    dyaw: f64,
+    /// Its range in `SearchScratch::linear`.
+    linear: std::ops::Range<usize>,
+    /// Its range in `SearchScratch::cells`.
+    clamped: std::ops::Range<usize>,
+}
+
 /// Buffers a search reuses.
 #[derive(Debug, Default)]
 pub struct SearchScratch {
     cells: Vec<[i64; 2]>,
-    /// Per angle: its yaw, its offset from the guess, and its cells.
-    rotated: Vec<(f64, f64, usize, usize)>,
+    /// Cells on the grid at every offset, as `y * w + x`.
+    linear: Vec<i64>,
+    /// The points each angle places.
+    n_points: usize,
+    rotated: Vec<Rotated>,
     candidates: Vec<Candidate>,
 }
 
