@@ -337,7 +337,6 @@ impl SearchGrid {
         let mut found = false;
         self.branch(depth, &cands, scratch, &prior, &mut best, &mut found, n_lin);
         scratch.candidates = cands;
-        scratch.cells.clear();
         if !found {
             return None;
         }
@@ -598,5 +597,69 @@ mod tests {
             )
             .is_none()
         );
+    }
+
+    /// Branch and bound returns the best of all level-0 candidates, and
+    /// the per-angle sorting of points (always on the grid, always off,
+    /// either) scores each exactly as a plain per-point lookup does, with
+    /// a scan that sticks out of the submap on two sides.
+    #[test]
+    fn the_search_is_exact_with_points_off_the_grid() {
+        let mut m = Submap::new(Pose::default(), 0.05, 0.3);
+        m.insert(&Pose::default(), &room_scan(&Pose::default()));
+        m.index();
+        let cfg = LoopClosureConfig {
+            window_m: 0.5,
+            window_deg: 6.0,
+            ..LoopClosureConfig::default()
+        };
+        let grid = SearchGrid::build(&m, 0.1, 3);
+        let truth = Pose::new(0.3, -0.2, 0.05);
+        let mut pts: Vec<[f64; 2]> = room_scan(&truth)
+            .iter()
+            .step_by(8)
+            .map(|p| [p.x as f64, p.y as f64])
+            .collect();
+        // Beyond the room: off the grid whatever the offset, and at its
+        // edge, where the offset decides.
+        pts.extend((0..20).map(|k| [9.0, -2.0 + 0.2 * k as f64]));
+        pts.extend((0..20).map(|k| [-2.0 + 0.2 * k as f64, 3.3]));
+        let guess = Pose::new(0.1, 0.0, 0.0);
+        let mut scratch = SearchScratch::default();
+        let (_, found) = grid
+            .search(&pts, &guess, &cfg, Prior::NONE, &mut scratch)
+            .expect("found");
+        assert!(!scratch.cells.is_empty(), "no point needed clamping");
+        let n_lin = (cfg.window_m / grid.res).ceil() as i64;
+        let base = &grid.levels[0];
+        let mut best = 0.0f64;
+        for (ai, r) in scratch.rotated.iter().enumerate() {
+            let (s, c) = r.yaw.sin_cos();
+            for ox in -n_lin..=n_lin {
+                for oy in -n_lin..=n_lin {
+                    let cand = Candidate {
+                        angle: ai,
+                        ox,
+                        oy,
+                        score: 0.0,
+                    };
+                    let fast = grid.score(0, &scratch, &cand, &Prior::NONE);
+                    let mut sum = 0u32;
+                    for p in &pts {
+                        let x = guess.x + c * p[0] - s * p[1];
+                        let y = guess.y + s * p[0] + c * p[1];
+                        let cx = ((x - grid.origin[0]) / grid.res).floor() as i64 + ox;
+                        let cy = ((y - grid.origin[1]) / grid.res).floor() as i64 + oy;
+                        if (0..grid.w as i64).contains(&cx) && (0..grid.h as i64).contains(&cy) {
+                            sum += base[cy as usize * grid.w + cx as usize] as u32;
+                        }
+                    }
+                    let plain = sum as f64 / (255.0 * pts.len() as f64);
+                    assert!((fast - plain).abs() < 1e-12, "{fast} vs {plain}");
+                    best = best.max(plain);
+                }
+            }
+        }
+        assert!((found - best).abs() < 1e-12, "{found} vs {best}");
     }
 }
