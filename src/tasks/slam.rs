@@ -103,13 +103,16 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
         ctx.health.data(1);
         let odometry = odom.map_or("none (constant velocity)", |(_, s)| s);
         let text = format!(
-            "pose source: slam; odometry: {odometry}; match {:.2} (rms {:.3} m); rejected {} of {}; loop closures {}; submaps {}; {ms_ema:.2} ms per scan",
+            "pose source: slam; odometry: {odometry}; match {:.2} (rms {:.3} m); rejected {} of {}; loop closures {}; submaps {} ({} trimmed), {} nodes, {:.1} MB; {ms_ema:.2} ms per scan",
             st.match_ratio,
             st.match_rms_m,
             st.rejected_matches,
             st.scans,
             st.loop_closures,
             st.submaps,
+            st.submaps_trimmed,
+            st.nodes,
+            slam.bytes() as f64 / 1e6,
         );
         let lost = st.scans > 10 && !out.matched && st.match_ratio < loaded.min_match_ratio;
         ctx.health

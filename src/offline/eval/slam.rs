@@ -30,6 +30,12 @@ pub struct SlamScore {
     pub ms_per_scan: f64,
     /// Whether the SLAM had odometry.
     pub odometry: bool,
+    /// Submaps at the end.
+    pub submaps: usize,
+    /// Graph nodes at the end.
+    pub nodes: usize,
+    /// Bytes the SLAM holds at the end ([`Slam::bytes`]).
+    pub bytes: usize,
 }
 
 /// The SLAM of one evaluation run.
@@ -134,6 +140,9 @@ impl<'a> EvalSlam<'a> {
             scans: st.scans,
             ms_per_scan: self.secs * 1e3 / self.n.max(1) as f64,
             odometry: self.odometry.is_some(),
+            submaps: st.submaps,
+            nodes: st.nodes,
+            bytes: self.slam.bytes(),
         }
     }
 }

@@ -4,6 +4,7 @@
 use super::icp::IcpConfig;
 use super::kalman::KalmanConfig;
 use super::loop_closure::LoopClosureConfig;
+use super::trim::TrimConfig;
 
 /// `[slam.local_search]`: a branch-and-bound correlative search in a
 /// small window around the prediction, whose best pose starts ICP.
@@ -108,6 +109,8 @@ pub struct SlamConfig {
     pub kalman: KalmanConfig,
     /// Loop closure and the graph.
     pub loop_closure: LoopClosureConfig,
+    /// Trimming submaps newer ones cover (bounds a long mission's graph).
+    pub trim: TrimConfig,
 }
 
 impl Default for SlamConfig {
@@ -136,6 +139,7 @@ impl Default for SlamConfig {
             icp: IcpConfig::default(),
             kalman: KalmanConfig::default(),
             loop_closure: LoopClosureConfig::default(),
+            trim: TrimConfig::default(),
         }
     }
 }
@@ -162,6 +166,7 @@ impl SlamConfig {
                 "slam.loop_closure.resolution_m",
                 self.loop_closure.resolution_m,
             ),
+            ("slam.trim.cell_m", self.trim.cell_m),
         ];
         for (k, v) in pos {
             if !(v.is_finite() && v > 0.0) {
@@ -244,6 +249,9 @@ impl SlamConfig {
         }
         if self.icp.iterations == 0 || self.icp.iterations > 1000 {
             out.push(("slam.icp.iterations", "must be within 1..=1000".into()));
+        }
+        if !(self.trim.covered_ratio > 0.0 && self.trim.covered_ratio <= 1.0) {
+            out.push(("slam.trim.covered_ratio", "must be within (0, 1]".into()));
         }
         if self.cell_m < 0.005 {
             out.push(("slam.cell_m", "must be at least 0.005".into()));

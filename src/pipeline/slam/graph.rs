@@ -68,6 +68,13 @@ pub struct PoseGraph {
     triplets: Vec<Triplet<usize, usize, f64>>,
 }
 
+/// Adds the variances (the inverse of the diagonal information) of `e`.
+fn add_variance(e: &Edge, var: &mut [f64; 3]) {
+    for (d, v) in var.iter_mut().enumerate() {
+        *v += 1.0 / e.info[d][d].max(1e-12);
+    }
+}
+
 fn edge_error(xi: &Pose, xj: &Pose, z: &Pose) -> [f64; 3] {
     let rel = xj.relative_to(xi);
     let e = rel.relative_to(z);
@@ -95,6 +102,14 @@ fn huber_cost(chi2: f64, k: f64) -> f64 {
 }
 
 impl PoseGraph {
+    /// Bytes held by its nodes, edges and solver scratch.
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.nodes.capacity() * size_of::<Pose>()
+            + self.edges.capacity() * size_of::<Edge>()
+            + self.triplets.capacity() * size_of::<Triplet<usize, usize, f64>>()
+    }
+
     /// An empty graph with Huber threshold `huber` on robust edges.
     pub fn new(huber: f64) -> PoseGraph {
         PoseGraph {
@@ -141,6 +156,77 @@ impl PoseGraph {
             !e.robust || quad(&edge_error(&nodes[e.i], &nodes[e.j], &e.z), &e.info).sqrt() <= k
         });
         before - self.edges.len()
+    }
+
+    /// Removes the nodes marked in `remove` and every constraint on them,
+    /// and returns each old node's new index (`None`: removed). A chain
+    /// (`is_chain`: the sequence of scan nodes) that ran through removed
+    /// nodes is bridged by one constraint from the kept node before them
+    /// to the kept node after: the chain's measurements composed, their
+    /// covariances summed (the diagonal, as the chain's are diagonal), so
+    /// what is left stays connected and keeps the odometry's stiffness.
+    pub fn remove_nodes(
+        &mut self,
+        remove: &[bool],
+        is_chain: impl Fn(&Edge) -> bool,
+    ) -> Vec<Option<usize>> {
+        let n = self.nodes.len();
+        let gone = |k: usize| remove.get(k).copied().unwrap_or(false);
+        let mut next: Vec<Option<Edge>> = vec![None; n];
+        for e in self.edges.iter().filter(|e| is_chain(e)) {
+            if e.i < n {
+                next[e.i] = Some(*e);
+            }
+        }
+        let mut bridges = Vec::new();
+        for start in (0..n).filter(|&k| !gone(k)) {
+            let Some(first) = next[start] else { continue };
+            if !gone(first.j) {
+                continue;
+            }
+            let (mut z, mut var, mut at) = (first.z, [0.0; 3], first.j);
+            add_variance(&first, &mut var);
+            while gone(at) {
+                let Some(e) = next[at] else { break };
+                z = z.compose(&e.z);
+                add_variance(&e, &mut var);
+                at = e.j;
+            }
+            if !gone(at) {
+                let mut info = [[0.0; 3]; 3];
+                for d in 0..3 {
+                    info[d][d] = 1.0 / var[d];
+                }
+                bridges.push(Edge {
+                    i: start,
+                    j: at,
+                    z,
+                    info,
+                    robust: false,
+                });
+            }
+        }
+        let mut map = vec![None; n];
+        let mut kept = 0;
+        for (k, m) in map.iter_mut().enumerate() {
+            if !gone(k) {
+                *m = Some(kept);
+                kept += 1;
+            }
+        }
+        let mut k = 0;
+        self.nodes.retain(|_| {
+            k += 1;
+            !gone(k - 1)
+        });
+        self.edges.retain(|e| !gone(e.i) && !gone(e.j));
+        self.edges.extend(bridges);
+        for e in &mut self.edges {
+            // Both ends are kept: the retain above and the bridges' ends.
+            e.i = map[e.i].unwrap_or(e.i);
+            e.j = map[e.j].unwrap_or(e.j);
+        }
+        map
     }
 
     /// Levenberg-Marquardt over at most `iterations` steps. Node 0 stays.
@@ -384,5 +470,60 @@ mod tests {
         g.optimize(5);
         let p = g.nodes[1];
         assert!((p.x - 1.0).abs() < 1e-9 && (p.y - 0.5).abs() < 1e-9 && (p.yaw - 0.3).abs() < 1e-9);
+    }
+
+    /// Removing the middle of a chain bridges it with the composed
+    /// measurement and the summed variances; constraints on removed nodes
+    /// go, the others are renumbered.
+    #[test]
+    fn removing_nodes_bridges_the_chain() {
+        let mut g = PoseGraph::new(1.0);
+        let step = Pose::new(1.0, 0.0, 0.1);
+        let mut p = Pose::default();
+        for _ in 0..5 {
+            g.add_node(p);
+            p = p.compose(&step);
+        }
+        let side = g.add_node(Pose::new(2.0, 3.0, 0.0));
+        for k in 1..5 {
+            g.add_edge(Edge {
+                i: k - 1,
+                j: k,
+                z: step,
+                info: info(100.0, 400.0),
+                robust: false,
+            });
+        }
+        for k in [2, 4] {
+            g.add_edge(Edge {
+                i: side,
+                j: k,
+                z: g.nodes[k].relative_to(&g.nodes[side]),
+                info: info(50.0, 50.0),
+                robust: true,
+            });
+        }
+        let four = g.nodes[4];
+        let mut remove = vec![false; 6];
+        remove[1] = true;
+        remove[2] = true;
+        let map = g.remove_nodes(&remove, |e| !e.robust);
+        assert_eq!(map, vec![Some(0), None, None, Some(1), Some(2), Some(3)]);
+        assert_eq!(g.nodes.len(), 4);
+        assert_eq!(g.nodes[2], four);
+        let bridge = g
+            .edges
+            .iter()
+            .find(|e| e.i == 0 && e.j == 1)
+            .expect("bridged");
+        let three = step.compose(&step).compose(&step);
+        assert!((bridge.z.x - three.x).abs() < 1e-12 && (bridge.z.yaw - three.yaw).abs() < 1e-12);
+        assert!((bridge.info[0][0] - 100.0 / 3.0).abs() < 1e-9);
+        assert!((bridge.info[2][2] - 400.0 / 3.0).abs() < 1e-9);
+        assert_eq!(g.edges.len(), 3, "{:?}", g.edges);
+        assert!(g.edges.iter().any(|e| e.i == 3 && e.j == 2 && e.robust));
+        assert!(g.edges.iter().any(|e| e.i == 1 && e.j == 2 && !e.robust));
+        // Consistent constraints: nothing to correct.
+        assert!(g.cost() < 1e-12, "{}", g.cost());
     }
 }

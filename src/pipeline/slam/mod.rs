@@ -27,6 +27,7 @@ pub mod icp;
 pub mod kalman;
 pub mod loop_closure;
 pub mod submap;
+pub mod trim;
 
 use nalgebra::Matrix3;
 
@@ -37,6 +38,7 @@ use self::icp::{PreparedScan, register, remap_degenerate};
 use self::kalman::Kalman;
 use self::loop_closure::{LoopClosureConfig, Prior, SearchGrid, SearchScratch, consistent};
 use self::submap::Submap;
+use self::trim::Coverage;
 
 pub use self::config::{LocalSearchConfig, SlamConfig};
 
@@ -87,10 +89,14 @@ pub struct SlamStats {
     pub loop_candidates_unconfirmed: u64,
     /// Graph optimizations run.
     pub optimizations: u64,
-    /// Submaps so far.
+    /// Submaps now (trimming removes some).
     pub submaps: usize,
-    /// Graph nodes so far.
+    /// Graph nodes now (trimming removes some).
     pub nodes: usize,
+    /// Submaps trimmed because newer ones cover them.
+    pub submaps_trimmed: u64,
+    /// Graph nodes removed with them.
+    pub nodes_trimmed: u64,
     /// Share of the last scan associated (the match quality), 0..1.
     pub match_ratio: f64,
     /// RMS residual of the last match, metres.
@@ -108,11 +114,12 @@ pub struct SlamOutput {
     pub graph_changed: bool,
 }
 
-/// Where a scan sits in the graph: relative to the node before it.
+/// Where a scan sits in the graph: relative to the node before it, or,
+/// once that node was trimmed, where the graph last had it (map frame).
 #[derive(Debug, Clone, Copy)]
 struct ScanRecord {
     t_s: f64,
-    node: usize,
+    node: Option<usize>,
     rel: Pose,
 }
 
@@ -153,6 +160,9 @@ pub struct Slam {
     local_grid: Option<(usize, SearchGrid)>,
     stats: SlamStats,
     graph_version: u64,
+    next_submap_id: u64,
+    coverage: Coverage,
+    trim_marks: Vec<bool>,
 }
 
 impl Slam {
@@ -185,6 +195,9 @@ impl Slam {
             local_grid: None,
             stats: SlamStats::default(),
             graph_version: 0,
+            next_submap_id: 0,
+            coverage: Coverage::default(),
+            trim_marks: Vec::new(),
         }
     }
 
@@ -219,6 +232,17 @@ impl Slam {
         self.graph_version
     }
 
+    /// Bytes held by the submaps, the graph, the trajectory and the
+    /// search grids: what grows over a mission.
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.submaps.iter().map(Submap::bytes).sum::<usize>()
+            + self.graph.bytes()
+            + self.scans.capacity() * size_of::<ScanRecord>()
+            + self.grids.iter().map(|(_, g)| g.bytes()).sum::<usize>()
+            + self.local_grid.as_ref().map_or(0, |(_, g)| g.bytes())
+    }
+
     /// The current estimate.
     pub fn pose(&self) -> Pose {
         self.kf.pose()
@@ -227,9 +251,10 @@ impl Slam {
     /// The pose of every scan stepped so far, with its time, as the graph
     /// has it now.
     pub fn trajectory(&self) -> impl Iterator<Item = (f64, Pose)> + '_ {
-        self.scans
-            .iter()
-            .map(|s| (s.t_s, self.graph.nodes[s.node].compose(&s.rel)))
+        self.scans.iter().map(|s| match s.node {
+            Some(n) => (s.t_s, self.graph.nodes[n].compose(&s.rel)),
+            None => (s.t_s, s.rel),
+        })
     }
 
     /// Optimizes the graph with everything it has (at the end of a log).
@@ -405,7 +430,7 @@ impl Slam {
             if let Some(n) = self.last_node {
                 self.scans.push(ScanRecord {
                     t_s,
-                    node: n,
+                    node: Some(n),
                     rel: pose.relative_to(&self.graph.nodes[n]),
                 });
             }
@@ -436,6 +461,7 @@ impl Slam {
                 robust: false,
             });
         }
+        let mut finished = false;
         for &a in &self.active {
             let sm = &mut self.submaps[a];
             sm.insert(&pose, &self.filtered);
@@ -452,6 +478,7 @@ impl Slam {
             && self.submaps[oldest].travelled_m >= self.cfg.submap_length_m
         {
             self.submaps[oldest].finished = true;
+            finished = true;
             self.active.remove(0);
             if self.active.is_empty() {
                 self.start_submap(pose);
@@ -461,21 +488,135 @@ impl Slam {
         self.last_node_pose = pose;
         self.scans.push(ScanRecord {
             t_s,
-            node,
+            node: Some(node),
             rel: Pose::default(),
         });
+        if finished {
+            self.trim();
+        }
         true
     }
 
     fn start_submap(&mut self, pose: Pose) {
         let node = self.graph.add_node(pose);
-        self.submaps
-            .push(Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m));
+        let mut sm = Submap::new(pose, self.cfg.cell_m, self.cfg.bucket_m);
+        sm.id = self.next_submap_id;
+        self.next_submap_id += 1;
+        self.submaps.push(sm);
         self.submap_node.push(node);
         self.last_loop.push(None);
         self.candidate.push(None);
         self.active.push(self.submaps.len() - 1);
         self.stats.submaps = self.submaps.len();
+    }
+
+    /// Removes the finished submaps newer ones cover ([`trim`]), the
+    /// nodes that were only in them, and everything that pointed at them.
+    fn trim(&mut self) {
+        let cfg = self.cfg.trim;
+        if !cfg.enabled || self.graph.nodes.len() <= cfg.min_nodes {
+            return;
+        }
+        let n = self.graph.nodes.len();
+        let mut origin_of = vec![None; n];
+        for (k, &node) in self.submap_node.iter().enumerate() {
+            origin_of[node] = Some(k);
+        }
+        // Submaps a loop closure ties: one's origin to a node in the other.
+        let mut inserted_into: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for e in self.graph.edges.iter().filter(|e| !e.robust) {
+            if let Some(k) = origin_of[e.i] {
+                inserted_into[e.j].push(k);
+            }
+        }
+        let mut linked = rustc_hash::FxHashSet::default();
+        for e in self.graph.edges.iter().filter(|e| e.robust) {
+            if let Some(a) = origin_of[e.i] {
+                for &b in &inserted_into[e.j] {
+                    linked.insert((a.min(b), a.max(b)));
+                }
+            }
+        }
+        self.coverage.covered(
+            &self.submaps,
+            &cfg,
+            |a, b| linked.contains(&(a.min(b), a.max(b))),
+            &mut self.trim_marks,
+        );
+        if !self.trim_marks.iter().any(|&t| t) {
+            return;
+        }
+        // A scan node goes when every submap it was inserted into goes.
+        let (mut member, mut kept) = (vec![false; n], vec![false; n]);
+        for e in self.graph.edges.iter().filter(|e| !e.robust) {
+            if let Some(k) = origin_of[e.i] {
+                member[e.j] = true;
+                kept[e.j] |= !self.trim_marks[k];
+            }
+        }
+        let remove: Vec<bool> = (0..n)
+            .map(|k| match origin_of[k] {
+                Some(s) => self.trim_marks[s],
+                None => member[k] && !kept[k] && Some(k) != self.last_node,
+            })
+            .collect();
+        for r in &mut self.scans {
+            if let Some(node) = r.node.filter(|&node| remove[node]) {
+                r.rel = self.graph.nodes[node].compose(&r.rel);
+                r.node = None;
+            }
+        }
+        let map = self
+            .graph
+            .remove_nodes(&remove, |e| !e.robust && origin_of[e.i].is_none());
+        let renumber = |node: usize| map[node];
+        for r in &mut self.scans {
+            r.node = r.node.and_then(renumber);
+        }
+        self.last_node = self.last_node.and_then(renumber);
+        // The submaps and what is kept per submap, in step.
+        let mut sub_map = vec![None; self.submaps.len()];
+        let mut next = 0;
+        for (k, m) in sub_map.iter_mut().enumerate() {
+            if !self.trim_marks[k] {
+                *m = Some(next);
+                next += 1;
+            }
+        }
+        let marks = &self.trim_marks;
+        retain_unmarked(&mut self.submaps, marks);
+        retain_unmarked(&mut self.submap_node, marks);
+        retain_unmarked(&mut self.last_loop, marks);
+        retain_unmarked(&mut self.candidate, marks);
+        for node in &mut self.submap_node {
+            // Origins of kept submaps are kept.
+            *node = map[*node].unwrap_or(*node);
+        }
+        for l in &mut self.last_loop {
+            *l = l.and_then(renumber);
+        }
+        for c in &mut self.candidate {
+            *c = c.and_then(|(node, z)| renumber(node).map(|m| (m, z)));
+        }
+        self.active = self.active.iter().filter_map(|&a| sub_map[a]).collect();
+        self.grids.retain_mut(|(k, _)| match sub_map[*k] {
+            Some(m) => {
+                *k = m;
+                true
+            }
+            None => false,
+        });
+        self.local_grid = self
+            .local_grid
+            .take()
+            .and_then(|(k, g)| sub_map[k].map(|m| (m, g)));
+        let trimmed = self.trim_marks.iter().filter(|&&t| t).count();
+        self.stats.submaps_trimmed += trimmed as u64;
+        self.stats.nodes_trimmed += (n - self.graph.nodes.len()) as u64;
+        self.stats.nodes = self.graph.nodes.len();
+        self.stats.submaps = self.submaps.len();
+        // The set of submaps changed: a map stitched from them re-stitches.
+        self.graph_version += 1;
     }
 
     fn search_loops(&mut self) {
@@ -603,6 +744,15 @@ impl Slam {
         self.kf.correct(&correction);
         self.last_node_pose = after;
     }
+}
+
+/// Keeps the entries of `v` whose mark is false.
+fn retain_unmarked<T>(v: &mut Vec<T>, marks: &[bool]) {
+    let mut k = 0;
+    v.retain(|_| {
+        k += 1;
+        !marks.get(k - 1).copied().unwrap_or(false)
+    });
 }
 
 /// About `max_points` of `scan`, evenly spaced, as the searches take them.
@@ -761,6 +911,56 @@ mod tests {
         );
         assert_eq!(sm.loop_closures, 0);
         assert!(err < sm_err, "loop closure must beat scan matching alone");
+    }
+
+    /// Two and a half laps of the ring: trimmed, the graph keeps about one lap's
+    /// submaps and nodes, where untrimmed it keeps them all, and the
+    /// estimate stays as good; every scan keeps a pose.
+    #[test]
+    fn circling_the_same_ring_keeps_the_graph_bounded() {
+        let walls = ring();
+        let one = lap();
+        let lap_len = one.len() * 4 / 5; // the lap without its second pass
+        let truth: Vec<Pose> = one[..lap_len]
+            .iter()
+            .cycle()
+            .take(2 * lap_len + lap_len / 2)
+            .copied()
+            .collect();
+        let run = |trim: bool| {
+            let cfg = SlamConfig {
+                submap_length_m: 6.0,
+                trim: trim::TrimConfig {
+                    enabled: trim,
+                    min_nodes: 0,
+                    ..trim::TrimConfig::default()
+                },
+                ..SlamConfig::default()
+            };
+            let mut slam = Slam::new(cfg, truth[0]);
+            let mut odom = truth[0];
+            let mut worst = 0.0f64;
+            for (k, p) in truth.iter().enumerate() {
+                if k > 0 {
+                    let d = p.relative_to(&truth[k - 1]);
+                    odom = odom.compose(&Pose::new(d.x, d.y + 0.01 * d.x, d.yaw * 1.02));
+                }
+                let out = slam.step(k as f64 * 0.5, &cast(&walls, p, 180), Some(&odom));
+                worst = worst.max((out.pose.x - p.x).hypot(out.pose.y - p.y));
+            }
+            assert_eq!(slam.trajectory().count(), truth.len());
+            (worst, slam.stats(), slam.bytes())
+        };
+        let (kept_err, kept, kept_bytes) = run(false);
+        let (err, st, bytes) = run(true);
+        eprintln!(
+            "untrimmed: {} submaps, {} nodes, {kept_bytes} B, worst {kept_err:.3} m; trimmed: {} submaps, {} nodes, {bytes} B, worst {err:.3} m",
+            kept.submaps, kept.nodes, st.submaps, st.nodes
+        );
+        assert!(st.submaps_trimmed > 0, "{st:?}");
+        assert!(st.nodes * 2 < kept.nodes, "{st:?} vs {kept:?}");
+        assert!(bytes * 2 < kept_bytes, "{bytes} vs {kept_bytes}");
+        assert!(err < 0.1 && err < kept_err + 0.05, "{err} vs {kept_err}");
     }
 
     #[test]

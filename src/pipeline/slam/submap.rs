@@ -235,6 +235,9 @@ pub struct Submap {
     pub finished: bool,
     /// Counter bumped on every change (stitching and caches compare it).
     pub version: u64,
+    /// Its number in the order submaps were started: stays when older
+    /// ones are trimmed (their place in [`super::Slam::submaps`] does not).
+    pub id: u64,
 }
 
 impl Submap {
@@ -256,6 +259,7 @@ impl Submap {
             travelled_m: 0.0,
             finished: false,
             version: 0,
+            id: 0,
         }
     }
 
@@ -303,6 +307,17 @@ impl Submap {
     /// inserting).
     pub fn built_index(&self) -> &BucketIndex {
         &self.index
+    }
+
+    /// Bytes held (its cells, their index and scratch), for health.
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.cells.capacity() * (size_of::<((i32, i32), Cell)>() + 1)
+            + self.touched.capacity() * size_of::<(i32, i32)>()
+            + self.near.capacity() * size_of::<[f64; 3]>()
+            + self.stale.capacity()
+            + self.index.start.capacity() * size_of::<u32>()
+            + self.index.points.capacity() * size_of::<MapPoint>()
     }
 
     /// Surface cells so far.
