@@ -45,6 +45,8 @@ pub struct Config {
     pub perception: PerceptionConfig,
     /// The 2D SLAM on the fused scan (paper section II-A).
     pub slam: crate::pipeline::slam::SlamConfig,
+    /// The multi-layer hazard map (deliverable section 3.2).
+    pub map: crate::pipeline::map::MapConfig,
 }
 
 /// Where thermal frames come from.

@@ -149,6 +149,33 @@ enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// Run a simulated scenario through the whole pipeline (SLAM included)
+    /// into the multi-layer hazard map and export it: occupancy.pgm +
+    /// occupancy.yaml (ROS map_server), LAYER.npy and LAYER.png per layer,
+    /// map.json.
+    Map {
+        /// The scenario.
+        scenario: PathBuf,
+        /// The daemon config (`[perception]`, `[slam]`, `[map]`; default:
+        /// the built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The directory for the files.
+        #[arg(long)]
+        out: PathBuf,
+        /// The SLAM and the map on the LiDAR-only scan.
+        #[arg(long)]
+        lidar_only: bool,
+        /// The pose the map is built with: `slam` or `truth`.
+        #[arg(long, value_enum, default_value = "slam")]
+        pose: EvalPose,
+        /// Seconds (default: the scenario's).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
     /// The SLAM over a 2D laser log (CARMEN or g2o): TUM trajectory and
     /// the benchmark metric against a relations file.
     Slam(hazardd::offline::slam::SlamArgs),
@@ -537,6 +564,33 @@ fn main() -> ExitCode {
                     odometry: !no_odometry,
                 };
                 hazardd::offline::eval::eval(&s, &cfg, &o)
+            })())
+        }
+        Command::Map {
+            scenario,
+            config,
+            out,
+            lidar_only,
+            pose,
+            duration_s,
+            seed,
+        } => {
+            let cfg = match config.as_deref().map(Config::load) {
+                None => Config::default(),
+                Some(Ok(c)) => c,
+                Some(Err(e)) => {
+                    print_config_error(&e);
+                    return ExitCode::from(2);
+                }
+            };
+            print_json((|| {
+                let (s, seed, duration_s) = scenario_args(&scenario, seed, duration_s)?;
+                let o = hazardd::offline::eval::EvalOptions {
+                    lidar_only,
+                    pose_truth: pose == EvalPose::Truth,
+                    ..hazardd::offline::eval::EvalOptions::new(seed, duration_s)
+                };
+                hazardd::offline::map::run(&s, &cfg, &o, &out)
             })())
         }
         Command::Slam(a) => {

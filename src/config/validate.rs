@@ -175,6 +175,9 @@ impl Config {
         for (key, message) in self.slam.problems() {
             v.check(false, key, &message);
         }
+        for (key, message) in self.map.problems() {
+            v.check(false, key, &message);
+        }
         cross_keys(self, &mut v);
         v.problems
     }

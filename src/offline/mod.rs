@@ -4,6 +4,7 @@ pub mod decode;
 pub mod doors;
 pub mod eval;
 pub mod hotspots;
+pub mod map;
 pub mod radar_dump;
 pub mod slam;
 pub mod thermal_grab;

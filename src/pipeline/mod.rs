@@ -10,6 +10,7 @@ pub mod flashover;
 pub mod fusion;
 pub mod hotspot;
 pub mod lrr;
+pub mod map;
 pub mod perception;
 pub mod polygon;
 pub mod slam;

@@ -201,6 +201,12 @@ impl Perception {
         &self.points
     }
 
+    /// The last fused rotation's laser-radar ratio per bin (NaN where the
+    /// radar saw nothing); stale when the last step fused no radar.
+    pub fn lrr_bins(&self) -> &[f32] {
+        &self.lrr
+    }
+
     /// The last tempered scan S_Temp (x, y, z, kelvin), LiDAR frame.
     pub fn tempered(&self) -> &Tempered {
         &self.tempered

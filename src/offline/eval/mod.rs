@@ -13,6 +13,7 @@
 //! come from the scenario (as `extrinsics_from_sim = true`), the robot's
 //! pose is the simulator's truth: eval scores perception, not odometry.
 
+pub mod mapping;
 mod slam;
 mod truth;
 
@@ -259,6 +260,16 @@ struct Tally {
 
 /// Runs the evaluation of scenario `s` with the daemon config `cfg`.
 pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalOut> {
+    eval_with_map(s, cfg, o, None)
+}
+
+/// [`eval`], building the hazard map into `map` as it goes.
+pub fn eval_with_map(
+    s: &Scenario,
+    cfg: &Config,
+    o: &EvalOptions,
+    mut map: Option<&mut mapping::EvalMap>,
+) -> anyhow::Result<EvalOut> {
     let pcfg = perception_config(s, &cfg.perception);
     let mut perception = Perception::new(&pcfg);
     perception.lidar_only = o.lidar_only;
@@ -371,6 +382,20 @@ pub fn eval(s: &Scenario, cfg: &Config, o: &EvalOptions) -> anyhow::Result<EvalO
         let out = out.clone();
         if let Some(e) = slam.as_mut() {
             e.step(&perception, t_mid);
+        }
+        if let Some(m) = map.as_deref_mut() {
+            // Placed with the SLAM's estimate after this rotation's step.
+            let placed = slam.as_ref().map_or(robot, |e| e.pose_at(t_mid));
+            m.add(
+                s,
+                &perception,
+                &out,
+                slam.as_ref().map(|e| e.slam()),
+                placed,
+                truth_robot,
+                t_mid,
+                threshold_c,
+            );
         }
         let vscan = perception.scan();
         let fog = fog_bins(&scene, vscan, &lidar_pose, lidar_mount.z);

@@ -79,6 +79,11 @@ impl<'a> EvalSlam<'a> {
         }
     }
 
+    /// The SLAM itself (its submaps place the hazard map's).
+    pub fn slam(&self) -> &Slam {
+        &self.slam
+    }
+
     /// The estimated pose at scenario time `t`.
     pub fn pose_at(&self, t: f64) -> Pose {
         self.history.at(ns(t)).unwrap_or_default()

@@ -1,0 +1,122 @@
+//! The hazard map: every layer updated from one VLP-16 rotation of the
+//! simulated workshop (its 720-bin scan ray-cast into occupancy, a
+//! tempered scan of the same points, a smoke beam per bin, the readings),
+//! and re-stitching 100 submaps of 20 m × 20 m at 5 cm cells (issue
+//! targets: under 1 ms and under 50 ms on one core).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hazardd::pipeline::map::grid::Grid;
+use hazardd::pipeline::map::stitch::{Stitched, stitch};
+use hazardd::pipeline::map::{HazardMap, MapConfig, MapScan, MapSubmap, SmokeBeam};
+use hazardd::pipeline::slam::{PointKind, ScanPoint};
+use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
+use hazardd::pose::Pose;
+use hazardd::sim::samples;
+use hazardd::sim::scenario::Scenario;
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    let s = Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let rots = samples::rotations(&s, 1, 2);
+    let mut v = Scan2d::default();
+    virtual_scan(&rots[1], &VirtualScanConfig::default(), &mut v);
+    let n = v.len();
+    let points: Vec<ScanPoint> = (0..n)
+        .filter(|&b| !v.no_return[b])
+        .map(|b| ScanPoint {
+            x: v.point[b][0],
+            y: v.point[b][1],
+            kind: PointKind::Lidar,
+        })
+        .collect();
+    // S_Temp: the same returns at a few hundred kelvin, a hot patch among
+    // them; one smoke beam per bin at the wall's range.
+    let tempered: Vec<[f32; 4]> = (0..n)
+        .filter(|&b| !v.no_return[b])
+        .map(|b| {
+            let p = v.point[b];
+            [p[0], p[1], p[2], if b % 97 < 4 { 500.0 } else { 293.0 }]
+        })
+        .collect();
+    let hot: Vec<usize> = (0..tempered.len())
+        .filter(|&i| tempered[i][3] > 400.0)
+        .collect();
+    let smoke: Vec<SmokeBeam> = (0..n)
+        .filter(|&b| !v.no_return[b])
+        .map(|b| SmokeBeam {
+            bearing: (b as f32 + 0.5) / n as f32 * std::f32::consts::TAU - std::f32::consts::PI,
+            range_m: v.range[b],
+            lrr: 0.8,
+        })
+        .collect();
+    let gas = [("acetone", 12.0f32), ("propanol", 3.0)];
+    let robot = hazardd::sim::sensors::pose_at(&s, 0.1);
+    let scan = MapScan {
+        t_s: 1.0,
+        robot,
+        lidar_mount: s.sensors.lidar.mount.pose(),
+        slam_points: &points,
+        tempered: &tempered,
+        hotspot_points: &hot,
+        hotspot_threshold_k: 373.15,
+        smoke: &smoke,
+        wifi_dbm: Some(-55.0),
+        gas_ppm: &gas,
+    };
+    let mut map = HazardMap::new(MapConfig::default());
+    map.insert(0, Pose::default(), &scan);
+    eprintln!(
+        "one rotation: {} returns, {} tempered, {} smoke beams",
+        points.len(),
+        tempered.len(),
+        smoke.len()
+    );
+    let mut g = c.benchmark_group("map");
+    g.bench_function("update_all_layers_one_rotation", |b| {
+        b.iter(|| map.insert(0, Pose::default(), black_box(&scan)))
+    });
+    // 100 submaps of 400 × 400 cells at 5 cm along a winding route, every
+    // cell observed in occupancy and temperature.
+    let cfg = MapConfig {
+        cell_m: 0.05,
+        ..MapConfig::default()
+    };
+    let layers = HazardMap::new(cfg.clone()).layers().to_vec();
+    let submaps: Vec<MapSubmap> = (0..100)
+        .map(|k| {
+            let mut grid = Grid::new(0.05, layers.len());
+            grid.include([-200, -200], [199, 199]);
+            for l in [0, 1] {
+                let cells = &mut grid.layers[l];
+                for (i, v) in cells.value.iter_mut().enumerate() {
+                    *v = (i % 7) as f32 - 3.0;
+                }
+                cells.count.fill(1);
+                cells.observed = cells.count.len();
+            }
+            let a = k as f64 * 0.3;
+            MapSubmap {
+                id: k,
+                pose: Pose::new(8.0 * (k / 10) as f64, 8.0 * (k % 10) as f64 + a.sin(), a),
+                grid,
+                frozen: false,
+            }
+        })
+        .collect();
+    let mut out = Stitched::default();
+    stitch(&submaps, &layers, 0.05, &mut out);
+    eprintln!(
+        "stitched: {} × {} cells from {} submaps",
+        out.width,
+        out.height,
+        submaps.len()
+    );
+    g.sample_size(10);
+    g.bench_function("restitch_100_submaps_20m_5cm", |b| {
+        b.iter(|| stitch(black_box(&submaps), &layers, 0.05, &mut out))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,159 @@
+//! `hazardd map SCENARIO --out DIR`: the simulated scenario through the
+//! whole pipeline (SLAM included) into the hazard map, exported as
+//! map_server PGM + YAML, one NPY and one PNG per layer, and `map.json`.
+
+pub mod files;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::offline::eval::mapping::EvalMap;
+use crate::offline::eval::{EvalOptions, eval_with_map};
+use crate::pipeline::map::HazardMap;
+use crate::pipeline::map::stitch::Stitched;
+use crate::sim::scenario::Scenario;
+
+/// A layer's entry in `map.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LayerEntry {
+    /// Its name (the files' stem).
+    pub name: String,
+    /// Its unit.
+    pub unit: String,
+}
+
+/// A submap's pose in `map.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SubmapEntry {
+    /// The SLAM submap's id.
+    pub id: u64,
+    /// Map frame, metres.
+    pub x: f64,
+    /// See `x`.
+    pub y: f64,
+    /// Radians.
+    pub yaw: f64,
+    /// The SLAM trimmed it; its pose is the last it had.
+    pub frozen: bool,
+}
+
+/// `map.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct MapJson {
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// The grid's lower-left corner, map frame, metres.
+    pub origin: [f64; 2],
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// The layers.
+    pub layers: Vec<LayerEntry>,
+    /// The submaps and their poses.
+    pub submaps: Vec<SubmapEntry>,
+}
+
+/// What `hazardd map` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct MapOut {
+    /// Cells of the stitched map.
+    pub cells: usize,
+    /// Submaps.
+    pub submaps: usize,
+    /// The layers' names.
+    pub layers: Vec<String>,
+    /// Stitches of the global map (each from the submaps).
+    pub restitches: u64,
+    /// Milliseconds spent in the map (inserting and stitching), not in
+    /// the rest of the pipeline.
+    pub core_ms: f64,
+    /// Of which the last stitch.
+    pub stitch_ms: f64,
+    /// Bytes the submaps hold.
+    pub bytes: usize,
+    /// The SLAM's trajectory error, when it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ate_rmse_m: Option<f64>,
+    /// The directory written.
+    pub out: PathBuf,
+}
+
+/// The `map.json` of a map.
+pub fn map_json(map: &HazardMap, st: &Stitched) -> MapJson {
+    MapJson {
+        cell_m: st.cell_m,
+        origin: st.origin,
+        width: st.width,
+        height: st.height,
+        layers: st
+            .layers
+            .iter()
+            .map(|l| LayerEntry {
+                name: l.name.clone(),
+                unit: l.unit.clone(),
+            })
+            .collect(),
+        submaps: map
+            .submaps()
+            .iter()
+            .map(|s| SubmapEntry {
+                id: s.id,
+                x: s.pose.x,
+                y: s.pose.y,
+                yaw: s.pose.yaw,
+                frozen: s.frozen,
+            })
+            .collect(),
+    }
+}
+
+/// Writes every export of `st` into `dir`.
+pub fn write_all(map: &HazardMap, st: &Stitched, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let write = |name: &str, bytes: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+    };
+    if let Some(occ) = st.layer("occupancy") {
+        write("occupancy.pgm", &files::occupancy_pgm(st, occ))?;
+        write(
+            "occupancy.yaml",
+            files::occupancy_yaml(st, "occupancy.pgm").as_bytes(),
+        )?;
+    }
+    for l in &st.layers {
+        write(&format!("{}.npy", l.name), &files::npy(st, l))?;
+        write(&format!("{}.png", l.name), &files::layer_png(st, l)?)?;
+    }
+    write(
+        "map.json",
+        serde_json::to_string_pretty(&map_json(map, st))?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// Runs `hazardd map`.
+pub fn run(s: &Scenario, cfg: &Config, o: &EvalOptions, dir: &Path) -> anyhow::Result<MapOut> {
+    let mut m = EvalMap::new(s, cfg.map.clone());
+    let ev = eval_with_map(s, cfg, o, Some(&mut m))?;
+    let t0 = Instant::now();
+    m.map.stitched();
+    let stitch_s = t0.elapsed().as_secs_f64();
+    let st = m.map.stitched().cropped();
+    write_all(&m.map, &st, dir)?;
+    Ok(MapOut {
+        cells: st.width * st.height,
+        submaps: m.map.submaps().len(),
+        layers: st.layers.iter().map(|l| l.name.clone()).collect(),
+        restitches: m.map.restitches(),
+        core_ms: (m.insert_s + stitch_s) * 1e3,
+        stitch_ms: stitch_s * 1e3,
+        bytes: m.map.bytes(),
+        ate_rmse_m: ev.slam.as_ref().map(|s| s.ate_rmse_m),
+        out: dir.to_path_buf(),
+    })
+}

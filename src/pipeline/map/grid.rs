@@ -1,0 +1,211 @@
+//! The cells of one submap: a grid in the submap's frame that grows to
+//! hold what is observed (as Cartographer's probability grids do), with
+//! every layer's value, observation count and last-observed time per
+//! cell, so a stale value can be told from a fresh one.
+
+/// One layer's cells, in the grid's row-major order (row 0 at the lowest
+/// y).
+#[derive(Debug, Clone, Default)]
+pub struct LayerCells {
+    /// The value (the layer's unit; see [`super::Layer`]); meaningless
+    /// where `count` is 0.
+    pub value: Vec<f32>,
+    /// Observations, saturating.
+    pub count: Vec<u16>,
+    /// When last observed, seconds on the caller's clock.
+    pub last_s: Vec<f32>,
+    /// Cells with at least one observation (stitching skips a layer
+    /// a submap never observed).
+    pub observed: usize,
+}
+
+impl LayerCells {
+    /// Counts one observation of cell `i` at `t`; its value is the
+    /// caller's to set.
+    #[inline]
+    pub fn observe(&mut self, i: usize, t: f32) -> u16 {
+        if self.count[i] == 0 {
+            self.observed += 1;
+        }
+        self.count[i] = self.count[i].saturating_add(1);
+        self.last_s[i] = t;
+        self.count[i]
+    }
+}
+
+/// A growable grid of `layers` layers, cells of `cell_m`.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    cell_m: f64,
+    /// The cell index (x, y) of cell (0, 0).
+    min: [i32; 2],
+    size: [usize; 2],
+    /// The cells asked for so far (lowest, highest), without the growth
+    /// margin: what the stitched map needs to cover.
+    used: Option<([i32; 2], [i32; 2])>,
+    /// Per layer.
+    pub layers: Vec<LayerCells>,
+}
+
+/// Cells added on each side when the grid grows, so that a robot moving
+/// along one edge does not reallocate every scan.
+const GROW_CELLS: i32 = 32;
+
+impl Grid {
+    /// An empty grid of `layers` layers.
+    pub fn new(cell_m: f64, layers: usize) -> Grid {
+        Grid {
+            cell_m,
+            min: [0, 0],
+            size: [0, 0],
+            used: None,
+            layers: vec![LayerCells::default(); layers],
+        }
+    }
+
+    /// The cell side, metres.
+    pub fn cell_m(&self) -> f64 {
+        self.cell_m
+    }
+
+    /// Width and height in cells.
+    pub fn size(&self) -> [usize; 2] {
+        self.size
+    }
+
+    /// The cell index of cell (0, 0): its lower-left corner is
+    /// `min × cell_m` in the submap frame.
+    pub fn min(&self) -> [i32; 2] {
+        self.min
+    }
+
+    /// The cell index holding `p` (submap frame, metres).
+    #[inline]
+    pub fn cell_of(&self, p: [f64; 2]) -> [i32; 2] {
+        [
+            (p[0] / self.cell_m).floor() as i32,
+            (p[1] / self.cell_m).floor() as i32,
+        ]
+    }
+
+    /// The storage index of cell `c`, if the grid holds it.
+    #[inline]
+    pub fn index(&self, c: [i32; 2]) -> Option<usize> {
+        let x = c[0].checked_sub(self.min[0])?;
+        let y = c[1].checked_sub(self.min[1])?;
+        if x < 0 || y < 0 || x as usize >= self.size[0] || y as usize >= self.size[1] {
+            return None;
+        }
+        Some(y as usize * self.size[0] + x as usize)
+    }
+
+    /// The lowest and highest cell indices asked for by
+    /// [`Grid::include`], if any.
+    pub fn used(&self) -> Option<([i32; 2], [i32; 2])> {
+        self.used
+    }
+
+    /// Grows the grid (keeping every value) so it holds the cells from
+    /// `lo` to `hi` inclusive.
+    pub fn include(&mut self, lo: [i32; 2], hi: [i32; 2]) {
+        self.used = Some(match self.used {
+            None => (lo, hi),
+            Some((a, b)) => (
+                [a[0].min(lo[0]), a[1].min(lo[1])],
+                [b[0].max(hi[0]), b[1].max(hi[1])],
+            ),
+        });
+        let empty = self.size[0] == 0;
+        let max = [
+            self.min[0] + self.size[0] as i32 - 1,
+            self.min[1] + self.size[1] as i32 - 1,
+        ];
+        if !empty
+            && lo[0] >= self.min[0]
+            && lo[1] >= self.min[1]
+            && hi[0] <= max[0]
+            && hi[1] <= max[1]
+        {
+            return;
+        }
+        let (nmin, nmax) = if empty {
+            (
+                [lo[0] - GROW_CELLS, lo[1] - GROW_CELLS],
+                [hi[0] + GROW_CELLS, hi[1] + GROW_CELLS],
+            )
+        } else {
+            let grow = |v: i32, edge: i32, below: bool| {
+                if below && v < edge {
+                    v - GROW_CELLS
+                } else if !below && v > edge {
+                    v + GROW_CELLS
+                } else {
+                    edge
+                }
+            };
+            (
+                [
+                    grow(lo[0], self.min[0], true),
+                    grow(lo[1], self.min[1], true),
+                ],
+                [grow(hi[0], max[0], false), grow(hi[1], max[1], false)],
+            )
+        };
+        let nsize = [
+            (nmax[0] - nmin[0] + 1) as usize,
+            (nmax[1] - nmin[1] + 1) as usize,
+        ];
+        let (ox, oy) = (
+            (self.min[0] - nmin[0]) as usize,
+            (self.min[1] - nmin[1]) as usize,
+        );
+        for l in &mut self.layers {
+            let mut v = vec![0.0f32; nsize[0] * nsize[1]];
+            let mut c = vec![0u16; nsize[0] * nsize[1]];
+            let mut t = vec![0.0f32; nsize[0] * nsize[1]];
+            for row in 0..self.size[1] {
+                let src = row * self.size[0]..(row + 1) * self.size[0];
+                let dst = (row + oy) * nsize[0] + ox;
+                v[dst..dst + self.size[0]].copy_from_slice(&l.value[src.clone()]);
+                c[dst..dst + self.size[0]].copy_from_slice(&l.count[src.clone()]);
+                t[dst..dst + self.size[0]].copy_from_slice(&l.last_s[src]);
+            }
+            l.value = v;
+            l.count = c;
+            l.last_s = t;
+        }
+        self.min = nmin;
+        self.size = nsize;
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.value.capacity() * 4 + l.count.capacity() * 2 + l.last_s.capacity() * 4)
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn growing_keeps_every_value_in_its_cell() {
+        let mut g = Grid::new(0.1, 2);
+        g.include([0, 0], [3, 3]);
+        let i = g.index([2, 3]).expect("held");
+        g.layers[1].value[i] = 7.0;
+        g.layers[1].count[i] = 1;
+        // Beyond the margin on both sides.
+        g.include([-100, -5], [200, 90]);
+        let j = g.index([2, 3]).expect("held");
+        assert_eq!(g.layers[1].value[j], 7.0);
+        assert_eq!(g.layers[1].count[j], 1);
+        assert_eq!(g.layers[1].count.iter().map(|&c| c as u32).sum::<u32>(), 1);
+        assert!(g.index([-100, -5]).is_some() && g.index([200, 90]).is_some());
+        assert!(g.index([-200, 0]).is_none());
+        assert_eq!(g.cell_of([-0.05, 0.25]), [-1, 2]);
+    }
+}

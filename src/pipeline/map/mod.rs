@@ -1,0 +1,480 @@
+//! The GDIM multi-layer hazard map (deliverable section 3.2, built there
+//! on grid_map): multi-modal submaps built along the route, one per SLAM
+//! submap and in its frame, linked by the SLAM's transforms and stitched
+//! into a global map ([`stitch`]) that moves when the graph does.
+//!
+//! Layers (units as exported):
+//! - `occupancy`: log-odds per cell from the SLAM fused scans, free space
+//!   ray-cast from the LiDAR to each return; exported as the probability
+//!   of occupancy, 0..1 (the obstacle map the prediction uses).
+//! - `temperature`: °C of the tempered obstacle scan S_Temp (the paper's
+//!   Fig. 8a), the latest observation per cell.
+//! - `smoke`: the laser-radar ratio (0..1, 1 clear) per bin, placed on
+//!   every cell along its beam up to the radar's range (the aerosol is
+//!   somewhere on the beam), observation-weighted mean.
+//! - `wifi`: dBm at the robot's pose; one layer per configured gas
+//!   species (ppm at the robot's pose); observation-weighted means.
+//! - `hotspot`: beyond the deliverable, the paper's stated future work
+//!   ("integration of the detected hotspot features into a specific map
+//!   layer ... in a probabilistic way in order to cope with measurement
+//!   uncertainties and corresponding misdetections"): log-odds that rise
+//!   on the cells of a detected hotspot's points and fall where the
+//!   tempered scan sees a cell below the hotspot threshold; exported as a
+//!   probability, 0..1.
+//!
+//! Pure: no tokio, no I/O. Buffers are reused across scans.
+
+pub mod grid;
+pub mod stitch;
+
+use crate::pipeline::slam::ScanPoint;
+use crate::pose::Pose;
+
+use self::grid::Grid;
+use self::stitch::{Stitched, stitch};
+
+/// `[map]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// Build the map at all.
+    pub enabled: bool,
+    /// Cell side of every layer, metres.
+    pub cell_m: f64,
+    /// Log-odds added to a cell a return ends in.
+    pub hit_log_odds: f32,
+    /// Log-odds added to a cell a beam crosses (negative).
+    pub miss_log_odds: f32,
+    /// Occupancy log-odds are clamped to ±this per submap, so a cell that
+    /// changes (a door opened) can change back.
+    pub clamp_log_odds: f32,
+    /// Free space is ray-cast at most this far, metres.
+    pub max_ray_m: f64,
+    /// Log-odds a hotspot point adds to its cell.
+    pub hotspot_hit_log_odds: f32,
+    /// Log-odds a tempered point below the hotspot threshold adds
+    /// (negative).
+    pub hotspot_cool_log_odds: f32,
+    /// The gas species with a layer each (ppm).
+    pub gas_species: Vec<String>,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        MapConfig {
+            enabled: true,
+            cell_m: 0.1,
+            hit_log_odds: 0.9,
+            miss_log_odds: -0.4,
+            clamp_log_odds: 5.0,
+            max_ray_m: 20.0,
+            hotspot_hit_log_odds: 0.85,
+            hotspot_cool_log_odds: -0.4,
+            gas_species: vec!["acetone".into(), "propanol".into()],
+        }
+    }
+}
+
+impl MapConfig {
+    /// The values a map cannot be built with, as (key, what is wrong).
+    pub fn problems(&self) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        if !(self.cell_m.is_finite() && self.cell_m >= 0.01) {
+            out.push((
+                "map.cell_m",
+                format!("must be at least 0.01, not {}", self.cell_m),
+            ));
+        }
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        for (key, v) in [
+            ("map.hit_log_odds", self.hit_log_odds as f64),
+            ("map.hotspot_hit_log_odds", self.hotspot_hit_log_odds as f64),
+            ("map.clamp_log_odds", self.clamp_log_odds as f64),
+            ("map.max_ray_m", self.max_ray_m),
+        ] {
+            if !positive(v) {
+                out.push((key, format!("must be positive, not {v}")));
+            }
+        }
+        for (key, v) in [
+            ("map.miss_log_odds", self.miss_log_odds as f64),
+            (
+                "map.hotspot_cool_log_odds",
+                self.hotspot_cool_log_odds as f64,
+            ),
+        ] {
+            if !positive(-v) {
+                out.push((key, format!("must be negative, not {v}")));
+            }
+        }
+        out
+    }
+}
+
+/// How a layer's submaps fuse into the global map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fuse {
+    /// Sum of log-odds, exported as a probability.
+    LogOdds,
+    /// The most recent observation.
+    Latest,
+    /// The observation-weighted mean.
+    Mean,
+}
+
+/// A layer's name, unit and fusion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerInfo {
+    /// `occupancy`, `temperature`, `smoke`, `wifi`, a gas species, or
+    /// `hotspot`.
+    pub name: String,
+    /// Its exported unit.
+    pub unit: String,
+    /// How submaps fuse.
+    pub fuse: Fuse,
+}
+
+/// The fixed layers' places; gas layers follow `WIFI`, then `hotspot`.
+pub const OCCUPANCY: usize = 0;
+/// See [`OCCUPANCY`].
+pub const TEMPERATURE: usize = 1;
+/// See [`OCCUPANCY`].
+pub const SMOKE: usize = 2;
+/// See [`OCCUPANCY`].
+pub const WIFI: usize = 3;
+
+/// One smoke beam: its bearing (LiDAR frame, radians), the radar's range
+/// and the bin's laser-radar ratio.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmokeBeam {
+    /// Radians, LiDAR frame.
+    pub bearing: f32,
+    /// Metres.
+    pub range_m: f32,
+    /// 0..1.
+    pub lrr: f32,
+}
+
+/// What one rotation brings to the map.
+#[derive(Debug, Clone, Copy)]
+pub struct MapScan<'a> {
+    /// Seconds on the caller's clock.
+    pub t_s: f64,
+    /// The robot in the map frame (the SLAM's estimate).
+    pub robot: Pose,
+    /// The LiDAR on the robot.
+    pub lidar_mount: Pose,
+    /// The SLAM fused scan, robot frame.
+    pub slam_points: &'a [ScanPoint],
+    /// S_Temp (x, y, z, K), LiDAR frame; empty without a frame.
+    pub tempered: &'a [[f32; 4]],
+    /// Indices into `tempered` of the detected hotspots' points.
+    pub hotspot_points: &'a [usize],
+    /// The hotspot threshold, K.
+    pub hotspot_threshold_k: f32,
+    /// The smoke beams (empty without radar).
+    pub smoke: &'a [SmokeBeam],
+    /// Wi-Fi level at the robot, dBm.
+    pub wifi_dbm: Option<f32>,
+    /// Gas readings at the robot: (species, ppm).
+    pub gas_ppm: &'a [(&'a str, f32)],
+}
+
+/// The layers of one SLAM submap, in its frame.
+#[derive(Debug, Clone)]
+pub struct MapSubmap {
+    /// The SLAM submap's id ([`crate::pipeline::slam::submap::Submap::id`]).
+    pub id: u64,
+    /// Its pose, as the graph last had it.
+    pub pose: Pose,
+    /// Its cells.
+    pub grid: Grid,
+    /// The SLAM trimmed it: its pose no longer changes.
+    pub frozen: bool,
+}
+
+/// The hazard map.
+#[derive(Debug)]
+pub struct HazardMap {
+    cfg: MapConfig,
+    layers: Vec<LayerInfo>,
+    submaps: Vec<MapSubmap>,
+    stitched: Stitched,
+    stale: bool,
+    restitches: u64,
+    /// Scratch: the cells a ray crosses.
+    ray: Vec<[i32; 2]>,
+}
+
+impl HazardMap {
+    /// An empty map.
+    pub fn new(cfg: MapConfig) -> HazardMap {
+        let mut layers = vec![
+            info("occupancy", "probability", Fuse::LogOdds),
+            info("temperature", "°C", Fuse::Latest),
+            info("smoke", "LRR", Fuse::Mean),
+            info("wifi", "dBm", Fuse::Mean),
+        ];
+        for g in &cfg.gas_species {
+            layers.push(info(g, "ppm", Fuse::Mean));
+        }
+        layers.push(info("hotspot", "probability", Fuse::LogOdds));
+        HazardMap {
+            cfg,
+            layers,
+            submaps: Vec::new(),
+            stitched: Stitched::default(),
+            stale: true,
+            restitches: 0,
+            ray: Vec::new(),
+        }
+    }
+
+    /// The layers, in order.
+    pub fn layers(&self) -> &[LayerInfo] {
+        &self.layers
+    }
+
+    /// The submaps.
+    pub fn submaps(&self) -> &[MapSubmap] {
+        &self.submaps
+    }
+
+    /// Stitches done so far.
+    pub fn restitches(&self) -> u64 {
+        self.restitches
+    }
+
+    /// Cells held over all submaps.
+    pub fn cells(&self) -> usize {
+        self.submaps
+            .iter()
+            .map(|s| s.grid.size()[0] * s.grid.size()[1])
+            .sum()
+    }
+
+    /// Bytes held by the submaps.
+    pub fn bytes(&self) -> usize {
+        self.submaps.iter().map(|s| s.grid.bytes()).sum()
+    }
+
+    /// Updates the submaps' poses from the SLAM's (id, pose); a submap the
+    /// SLAM no longer has (trimmed) keeps its last pose.
+    pub fn sync_poses<'a>(&mut self, slam: impl IntoIterator<Item = (u64, &'a Pose)>) {
+        let mut seen = vec![false; self.submaps.len()];
+        for (id, pose) in slam {
+            if let Some(k) = self.submaps.iter().position(|s| s.id == id) {
+                seen[k] = true;
+                if self.submaps[k].pose != *pose {
+                    self.submaps[k].pose = *pose;
+                    self.stale = true;
+                }
+            }
+        }
+        for (sm, seen) in self.submaps.iter_mut().zip(seen) {
+            sm.frozen |= !seen;
+        }
+    }
+
+    /// Adds one rotation to the submap `id` (the SLAM's newest, at
+    /// `pose`).
+    pub fn insert(&mut self, id: u64, pose: Pose, scan: &MapScan) {
+        let k = match self.submaps.iter().position(|s| s.id == id) {
+            Some(k) => k,
+            None => {
+                self.submaps.push(MapSubmap {
+                    id,
+                    pose,
+                    grid: Grid::new(self.cfg.cell_m, self.layers.len()),
+                    frozen: false,
+                });
+                self.submaps.len() - 1
+            }
+        };
+        self.stale = true;
+        let cfg = &self.cfg;
+        let hot_layer = self.layers.len() - 1;
+        let sm = &mut self.submaps[k];
+        let robot = scan.robot.relative_to(&sm.pose);
+        let lidar = robot.compose(&scan.lidar_mount);
+        let t = scan.t_s as f32;
+        let g = &mut sm.grid;
+        // Occupancy: free along each beam, a hit at its end.
+        let from = [lidar.x, lidar.y];
+        for p in scan.slam_points {
+            let end = robot.apply([p.x as f64, p.y as f64]);
+            let (dx, dy) = (end[0] - from[0], end[1] - from[1]);
+            let len = dx.hypot(dy);
+            let end_free = if len > cfg.max_ray_m {
+                [
+                    from[0] + dx / len * cfg.max_ray_m,
+                    from[1] + dy / len * cfg.max_ray_m,
+                ]
+            } else {
+                end
+            };
+            ray_cells(g, from, end_free, &mut self.ray);
+            grow_for(g, &self.ray);
+            let end_cell = g.cell_of(end);
+            for &c in &self.ray {
+                if c != end_cell {
+                    add_log_odds(g, OCCUPANCY, c, cfg.miss_log_odds, cfg.clamp_log_odds, t);
+                }
+            }
+            if len <= cfg.max_ray_m {
+                g.include(end_cell, end_cell);
+                add_log_odds(
+                    g,
+                    OCCUPANCY,
+                    end_cell,
+                    cfg.hit_log_odds,
+                    cfg.clamp_log_odds,
+                    t,
+                );
+            }
+        }
+        // Temperature and the hotspot layer from S_Temp.
+        let mut hot = scan.hotspot_points.iter().copied().peekable();
+        for (i, q) in scan.tempered.iter().enumerate() {
+            let c = g.cell_of(lidar.apply([q[0] as f64, q[1] as f64]));
+            g.include(c, c);
+            let Some(idx) = g.index(c) else { continue };
+            let l = &mut g.layers[TEMPERATURE];
+            l.value[idx] = q[3] - 273.15;
+            l.observe(idx, t);
+            // Members are ascending (hotspot::Hotspot::members).
+            while hot.peek().is_some_and(|&h| h < i) {
+                hot.next();
+            }
+            let is_hot = hot.peek() == Some(&i);
+            let delta = if is_hot {
+                cfg.hotspot_hit_log_odds
+            } else if q[3] < scan.hotspot_threshold_k {
+                cfg.hotspot_cool_log_odds
+            } else {
+                // Hot but not a hotspot (too small a cluster): no evidence.
+                continue;
+            };
+            add_log_odds(g, hot_layer, c, delta, cfg.clamp_log_odds, t);
+        }
+        // Smoke along each beam.
+        for b in scan.smoke {
+            if !(b.lrr.is_finite() && b.range_m.is_finite() && b.range_m > 0.0) {
+                continue;
+            }
+            let r = (b.range_m as f64).min(cfg.max_ray_m);
+            let (s, c) = (b.bearing as f64).sin_cos();
+            let end = lidar.apply([c * r, s * r]);
+            ray_cells(g, from, end, &mut self.ray);
+            grow_for(g, &self.ray);
+            for &cell in &self.ray {
+                add_mean(g, SMOKE, cell, b.lrr, t);
+            }
+        }
+        // Readings at the robot.
+        let at = g.cell_of([robot.x, robot.y]);
+        g.include(at, at);
+        if let Some(v) = scan.wifi_dbm {
+            add_mean(g, WIFI, at, v, t);
+        }
+        for (species, v) in scan.gas_ppm {
+            if let Some(k) = self.layers.iter().position(|l| l.name == *species) {
+                add_mean(g, k, at, *v, t);
+            }
+        }
+    }
+
+    /// The global map, re-stitched from the submaps if anything changed
+    /// since the last call.
+    pub fn stitched(&mut self) -> &Stitched {
+        if self.stale {
+            stitch(
+                &self.submaps,
+                &self.layers,
+                self.cfg.cell_m,
+                &mut self.stitched,
+            );
+            self.restitches += 1;
+            self.stale = false;
+        }
+        &self.stitched
+    }
+}
+
+fn info(name: &str, unit: &str, fuse: Fuse) -> LayerInfo {
+    LayerInfo {
+        name: name.into(),
+        unit: unit.into(),
+        fuse,
+    }
+}
+
+/// Grows `g` to hold every cell of `cells`.
+fn grow_for(g: &mut Grid, cells: &[[i32; 2]]) {
+    let (Some(a), Some(b)) = (cells.first(), cells.last()) else {
+        return;
+    };
+    g.include(
+        [a[0].min(b[0]), a[1].min(b[1])],
+        [a[0].max(b[0]), a[1].max(b[1])],
+    );
+}
+
+fn add_log_odds(g: &mut Grid, layer: usize, c: [i32; 2], delta: f32, clamp: f32, t: f32) {
+    let Some(i) = g.index(c) else { return };
+    let l = &mut g.layers[layer];
+    l.value[i] = (l.value[i] + delta).clamp(-clamp, clamp);
+    l.observe(i, t);
+}
+
+fn add_mean(g: &mut Grid, layer: usize, c: [i32; 2], v: f32, t: f32) {
+    let Some(i) = g.index(c) else { return };
+    let l = &mut g.layers[layer];
+    let n = l.observe(i, t);
+    l.value[i] += (v - l.value[i]) / n as f32;
+}
+
+/// The cells the segment `a`–`b` (submap frame) crosses, in order, `a`'s
+/// and `b`'s included (Amanatides & Woo's voxel traversal).
+fn ray_cells(g: &Grid, a: [f64; 2], b: [f64; 2], out: &mut Vec<[i32; 2]>) {
+    out.clear();
+    let cell = g.cell_m();
+    let mut c = g.cell_of(a);
+    let end = g.cell_of(b);
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let step = [d[0].signum() as i32, d[1].signum() as i32];
+    let next = |i: usize| {
+        if d[i] == 0.0 {
+            return f64::INFINITY;
+        }
+        let edge = (c[i] + i32::from(step[i] > 0)) as f64 * cell;
+        (edge - a[i]) / d[i]
+    };
+    let mut t_max = [next(0), next(1)];
+    let t_delta = [
+        if d[0] == 0.0 {
+            f64::INFINITY
+        } else {
+            cell / d[0].abs()
+        },
+        if d[1] == 0.0 {
+            f64::INFINITY
+        } else {
+            cell / d[1].abs()
+        },
+    ];
+    let limit = (end[0] - c[0]).unsigned_abs() + (end[1] - c[1]).unsigned_abs() + 1;
+    out.push(c);
+    for _ in 0..limit {
+        if c == end {
+            break;
+        }
+        let i = usize::from(t_max[1] < t_max[0]);
+        c[i] += step[i];
+        t_max[i] += t_delta[i];
+        out.push(c);
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,307 @@
+//! The global map of each layer: the submaps placed at their current
+//! graph poses and fused (deliverable section 3.2: submaps "linked by
+//! SLAM transforms" and stitched into one map). Always from the submaps,
+//! never from an earlier stitched grid, so a loop closure that moves the
+//! submaps moves their cells with them.
+
+use super::grid::Grid;
+use super::{Fuse, LayerInfo, MapSubmap};
+
+/// A stitched layer: per cell of the global grid, row-major, row 0 at
+/// the lowest y.
+#[derive(Debug, Clone, Default)]
+pub struct StitchedLayer {
+    /// Its name (`occupancy`, `temperature`, ...).
+    pub name: String,
+    /// Its unit as exported.
+    pub unit: String,
+    /// The value in `unit`; NaN where no submap observed the cell.
+    pub value: Vec<f32>,
+    /// Observations, summed over submaps; empty when no submap observed
+    /// the layer at all.
+    pub count: Vec<u32>,
+    /// When last observed (the latest over submaps), seconds; NaN where
+    /// never; empty with `count`.
+    pub last_s: Vec<f32>,
+}
+
+/// The global map.
+#[derive(Debug, Clone, Default)]
+pub struct Stitched {
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// The lower-left corner of cell (0, 0), map frame, metres.
+    pub origin: [f64; 2],
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// One per layer, in the map's layer order.
+    pub layers: Vec<StitchedLayer>,
+}
+
+impl Stitched {
+    /// The layer called `name`.
+    pub fn layer(&self, name: &str) -> Option<&StitchedLayer> {
+        self.layers.iter().find(|l| l.name == name)
+    }
+
+    /// The smallest part of the grid holding every observed cell (of any
+    /// layer), as a map of its own: the stitched grid covers the
+    /// submaps' rotated rectangles, whose corners nobody observed.
+    pub fn cropped(&self) -> Stitched {
+        let (mut lo, mut hi) = ([usize::MAX; 2], [0usize; 2]);
+        for l in &self.layers {
+            for (i, v) in l.value.iter().enumerate() {
+                if !v.is_nan() {
+                    let (c, r) = (i % self.width.max(1), i / self.width.max(1));
+                    lo = [lo[0].min(c), lo[1].min(r)];
+                    hi = [hi[0].max(c), hi[1].max(r)];
+                }
+            }
+        }
+        if lo[0] > hi[0] {
+            return self.clone();
+        }
+        let (w, h) = (hi[0] - lo[0] + 1, hi[1] - lo[1] + 1);
+        let rows = |v: &[f32]| -> Vec<f32> {
+            (lo[1]..=hi[1])
+                .flat_map(|r| {
+                    v[r * self.width + lo[0]..r * self.width + lo[0] + w]
+                        .iter()
+                        .copied()
+                })
+                .collect()
+        };
+        Stitched {
+            cell_m: self.cell_m,
+            origin: [
+                self.origin[0] + lo[0] as f64 * self.cell_m,
+                self.origin[1] + lo[1] as f64 * self.cell_m,
+            ],
+            width: w,
+            height: h,
+            layers: self
+                .layers
+                .iter()
+                .map(|l| StitchedLayer {
+                    name: l.name.clone(),
+                    unit: l.unit.clone(),
+                    value: rows(&l.value),
+                    count: if l.count.is_empty() {
+                        Vec::new()
+                    } else {
+                        (lo[1]..=hi[1])
+                            .flat_map(|r| {
+                                l.count[r * self.width + lo[0]..r * self.width + lo[0] + w]
+                                    .iter()
+                                    .copied()
+                            })
+                            .collect()
+                    },
+                    last_s: if l.last_s.is_empty() {
+                        Vec::new()
+                    } else {
+                        rows(&l.last_s)
+                    },
+                })
+                .collect(),
+        }
+    }
+
+    /// The cell (column, row) holding map point `p`, if on the grid.
+    pub fn cell_at(&self, p: [f64; 2]) -> Option<(usize, usize)> {
+        let c = ((p[0] - self.origin[0]) / self.cell_m).floor();
+        let r = ((p[1] - self.origin[1]) / self.cell_m).floor();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
+            .then_some((c as usize, r as usize))
+    }
+}
+
+/// The four corners of the used part of a submap's grid in the map frame.
+fn corners(sm: &MapSubmap) -> [[f64; 2]; 4] {
+    let g = &sm.grid;
+    let cell = g.cell_m();
+    let (lo, hi) = g.used().unwrap_or(([0, 0], [-1, -1]));
+    let x0 = lo[0] as f64 * cell;
+    let y0 = lo[1] as f64 * cell;
+    let x1 = (hi[0] + 1) as f64 * cell;
+    let y1 = (hi[1] + 1) as f64 * cell;
+    [[x0, y0], [x1, y0], [x0, y1], [x1, y1]].map(|p| sm.pose.apply(p))
+}
+
+/// Stitches `submaps` at cell `cell_m` into `out` (its buffers reused).
+/// Occupancy and the hotspot layer sum their log-odds (independent
+/// evidence); temperature takes the most recent observation (a fire scene
+/// changes: an object that cooled must read cool, and the maximum would
+/// keep a fire that is out); smoke, Wi-Fi and gas take the
+/// observation-weighted mean.
+pub fn stitch(submaps: &[MapSubmap], layers: &[LayerInfo], cell_m: f64, out: &mut Stitched) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+        for p in corners(sm) {
+            for d in 0..2 {
+                lo[d] = lo[d].min(p[d]);
+                hi[d] = hi[d].max(p[d]);
+            }
+        }
+    }
+    if !lo[0].is_finite() {
+        lo = [0.0; 2];
+        hi = [0.0; 2];
+    }
+    // Rounding noise in the corners must not add a row or a column.
+    let origin = [
+        (lo[0] / cell_m + 1e-6).floor() * cell_m,
+        (lo[1] / cell_m + 1e-6).floor() * cell_m,
+    ];
+    let width = (((hi[0] - origin[0]) / cell_m - 1e-6).ceil() as usize).max(1);
+    let height = (((hi[1] - origin[1]) / cell_m - 1e-6).ceil() as usize).max(1);
+    let n = width * height;
+    out.cell_m = cell_m;
+    out.origin = origin;
+    out.width = width;
+    out.height = height;
+    out.layers.resize_with(layers.len(), StitchedLayer::default);
+    for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
+        l.name.clone_from(&info.name);
+        l.unit.clone_from(&info.unit);
+        let observed = submaps
+            .iter()
+            .any(|s| s.grid.layers.get(k).is_some_and(|c| c.observed > 0));
+        l.value.clear();
+        l.count.clear();
+        l.last_s.clear();
+        if !observed {
+            // Nothing to fuse: NaN values, and no counts to hold.
+            l.value.resize(n, f32::NAN);
+            continue;
+        }
+        l.value.resize(n, 0.0);
+        l.count.resize(n, 0);
+        l.last_s.resize(n, f32::NEG_INFINITY);
+    }
+    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+        place(sm, layers, out);
+    }
+    for (l, info) in out.layers.iter_mut().zip(layers) {
+        if l.count.is_empty() {
+            continue;
+        }
+        for ((v, &c), t) in l.value.iter_mut().zip(&l.count).zip(&mut l.last_s) {
+            if c == 0 {
+                *v = f32::NAN;
+                *t = f32::NAN;
+                continue;
+            }
+            *v = match info.fuse {
+                Fuse::LogOdds => 1.0 - 1.0 / (1.0 + v.exp()),
+                Fuse::Latest => *v,
+                Fuse::Mean => *v / c as f32,
+            };
+        }
+    }
+}
+
+/// The columns `[from, to)` of a row whose samples `p0 + k × step`
+/// (k = column − first) lie within `[0, w) × [0, h)`.
+fn inside(
+    p0: [f64; 2],
+    step: [f64; 2],
+    first: usize,
+    last: usize,
+    w: f64,
+    h: f64,
+) -> (usize, usize) {
+    let (mut lo, mut hi) = (first as f64, last as f64);
+    for (p, d, n) in [(p0[0], step[0], w), (p0[1], step[1], h)] {
+        if d.abs() < 1e-12 {
+            if !(p >= 0.0 && p < n) {
+                return (first, first);
+            }
+            continue;
+        }
+        // 0 <= p + (col - first) d < n.
+        let (a, b) = ((0.0 - p) / d, (n - p) / d);
+        let (a, b) = if d > 0.0 { (a, b) } else { (b, a) };
+        lo = lo.max(first as f64 + a.ceil());
+        hi = hi.min(first as f64 + b.ceil());
+    }
+    if hi <= lo {
+        return (first, first);
+    }
+    (lo as usize, hi as usize)
+}
+
+/// Adds one submap's cells to the global grid: every global cell whose
+/// centre falls in the submap's grid samples the submap cell under it
+/// (the inverse transform stepped along the row, the row's columns on the
+/// grid found first, so the inner loop has no bounds to test), one pass
+/// per layer the submap observed.
+fn place(sm: &MapSubmap, layers: &[LayerInfo], out: &mut Stitched) {
+    let g: &Grid = &sm.grid;
+    let (cell, gcell) = (out.cell_m, g.cell_m());
+    let (lo, hi) = corners(sm).iter().fold(
+        ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+        |(lo, hi), p| {
+            (
+                [lo[0].min(p[0]), lo[1].min(p[1])],
+                [hi[0].max(p[0]), hi[1].max(p[1])],
+            )
+        },
+    );
+    let c0 = (((lo[0] - out.origin[0]) / cell).floor().max(0.0)) as usize;
+    let r0 = (((lo[1] - out.origin[1]) / cell).floor().max(0.0)) as usize;
+    let c1 = ((((hi[0] - out.origin[0]) / cell).ceil()) as usize).min(out.width);
+    let r1 = ((((hi[1] - out.origin[1]) / cell).ceil()) as usize).min(out.height);
+    let (s, c) = sm.pose.yaw.sin_cos();
+    let (min, size) = (g.min(), g.size());
+    if size[0] == 0 || size[1] == 0 {
+        return;
+    }
+    // Submap-frame position, in submap cells relative to the grid's
+    // corner, of a map point: R⁻¹ (p − t) / gcell − min.
+    let to_local = |x: f64, y: f64| {
+        let (dx, dy) = (x - sm.pose.x, y - sm.pose.y);
+        [
+            (c * dx + s * dy) / gcell - min[0] as f64,
+            (-s * dx + c * dy) / gcell - min[1] as f64,
+        ]
+    };
+    let step = [c * cell / gcell, -s * cell / gcell];
+    let (w, h) = (size[0], size[1]);
+    for ((l, info), o) in g.layers.iter().zip(layers).zip(out.layers.iter_mut()) {
+        if l.observed == 0 || o.count.is_empty() {
+            continue;
+        }
+        for r in r0..r1 {
+            let y = out.origin[1] + (r as f64 + 0.5) * cell;
+            let p0 = to_local(out.origin[0] + (c0 as f64 + 0.5) * cell, y);
+            let (from, to) = inside(p0, step, c0, c1, w as f64, h as f64);
+            let row = r * out.width;
+            for col in from..to {
+                let k = (col - c0) as f64;
+                let px = ((p0[0] + k * step[0]) as usize).min(w - 1);
+                let py = ((p0[1] + k * step[1]) as usize).min(h - 1);
+                let src = py * w + px;
+                let n = l.count[src];
+                if n == 0 {
+                    continue;
+                }
+                let dst = row + col;
+                let (v, t) = (l.value[src], l.last_s[src]);
+                match info.fuse {
+                    Fuse::LogOdds => o.value[dst] += v,
+                    Fuse::Latest => {
+                        if t >= o.last_s[dst] {
+                            o.value[dst] = v;
+                        }
+                    }
+                    Fuse::Mean => o.value[dst] += v * n as f32,
+                }
+                o.count[dst] += n as u32;
+                o.last_s[dst] = o.last_s[dst].max(t);
+            }
+        }
+    }
+}

@@ -1,0 +1,221 @@
+use super::*;
+use crate::pipeline::slam::PointKind;
+
+/// A square room 6 m × 4 m with its lower-left corner at the origin, as
+/// 360 returns from `robot` (map frame) in the robot's frame.
+fn room(robot: &Pose) -> Vec<ScanPoint> {
+    let (w, h) = (6.0, 4.0);
+    (0..360)
+        .filter_map(|k| {
+            let a = robot.yaw + (k as f64).to_radians();
+            let (s, c) = a.sin_cos();
+            // The nearest wall along the beam.
+            let mut best = f64::INFINITY;
+            for (n, d) in [
+                (c, 0.0 - robot.x),
+                (c, w - robot.x),
+                (s, 0.0 - robot.y),
+                (s, h - robot.y),
+            ] {
+                if n.abs() > 1e-9 {
+                    let t = d / n;
+                    if t > 0.0 {
+                        best = best.min(t);
+                    }
+                }
+            }
+            best.is_finite().then(|| {
+                let p = robot.inverse_apply([robot.x + c * best, robot.y + s * best]);
+                ScanPoint {
+                    x: p[0] as f32,
+                    y: p[1] as f32,
+                    kind: PointKind::Lidar,
+                }
+            })
+        })
+        .collect()
+}
+
+fn scan<'a>(robot: Pose, points: &'a [ScanPoint]) -> MapScan<'a> {
+    MapScan {
+        t_s: 0.0,
+        robot,
+        lidar_mount: Pose::default(),
+        slam_points: points,
+        tempered: &[],
+        hotspot_points: &[],
+        hotspot_threshold_k: 373.15,
+        smoke: &[],
+        wifi_dbm: None,
+        gas_ppm: &[],
+    }
+}
+
+#[test]
+fn a_ray_crosses_every_cell_once_without_gaps() {
+    let g = Grid::new(0.1, 1);
+    let mut out = Vec::new();
+    ray_cells(&g, [0.05, 0.05], [1.23, 0.71], &mut out);
+    assert_eq!(out.first(), Some(&[0, 0]));
+    assert_eq!(out.last(), Some(&[12, 7]));
+    for w in out.windows(2) {
+        let d = (w[1][0] - w[0][0]).abs() + (w[1][1] - w[0][1]).abs();
+        assert_eq!(d, 1, "{out:?}");
+    }
+    ray_cells(&g, [0.05, 0.05], [-0.55, 0.05], &mut out);
+    assert_eq!(out, (0..=6).map(|k| [-k, 0]).collect::<Vec<_>>());
+}
+
+#[test]
+fn the_walls_of_a_room_are_occupied_and_its_floor_free() {
+    let mut map = HazardMap::new(MapConfig::default());
+    for (k, robot) in [Pose::new(2.0, 2.0, 0.3), Pose::new(4.0, 1.5, -1.0)]
+        .iter()
+        .enumerate()
+    {
+        let pts = room(robot);
+        map.insert(k as u64, *robot, &scan(*robot, &pts));
+    }
+    let st = map.stitched().clone();
+    let occ = st.layer("occupancy").expect("layer");
+    let at = |x: f64, y: f64| {
+        let (c, r) = st.cell_at([x, y]).expect("on the grid");
+        occ.value[r * st.width + c]
+    };
+    // Inside the walls, just off them, and the floor.
+    for (x, y) in [(0.0, 2.0), (5.99, 1.0), (3.0, 0.0), (3.0, 3.99)] {
+        assert!(
+            at(x + 0.01, y + 0.01).max(at(x - 0.01, y - 0.01)) > 0.7,
+            "wall at {x},{y}"
+        );
+    }
+    for (x, y) in [(1.0, 1.0), (3.0, 2.0), (5.0, 3.0)] {
+        assert!(at(x, y) < 0.3, "floor at {x},{y}: {}", at(x, y));
+    }
+    // Beyond the walls nothing was seen.
+    assert!(st.cell_at([-2.0, -2.0]).is_none() || at(-2.0, -2.0).is_nan());
+    assert_eq!(map.restitches(), 1);
+    map.stitched();
+    assert_eq!(map.restitches(), 1, "nothing changed: no re-stitch");
+}
+
+#[test]
+fn moving_a_submap_moves_its_cells_in_the_stitched_map() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let robot = Pose::new(2.0, 2.0, 0.0);
+    let pts = room(&robot);
+    map.insert(7, Pose::default(), &scan(robot, &pts));
+    let before = map.stitched().clone();
+    // The graph moves submap 7 by 1 m along x and turns it 90°.
+    let moved = Pose::new(1.0, 0.0, std::f64::consts::FRAC_PI_2);
+    map.sync_poses([(7u64, &moved)]);
+    let after = map.stitched().clone();
+    assert_eq!(map.restitches(), 2);
+    // The most occupied cell within a cell of `p` (a wall on a cell
+    // boundary falls on either side).
+    let occ = |st: &Stitched, p: [f64; 2]| {
+        let mut best = f32::NAN;
+        for dx in [-1.0, 0.0, 1.0] {
+            for dy in [-1.0, 0.0, 1.0] {
+                if let Some((c, r)) = st.cell_at([p[0] + dx * st.cell_m, p[1] + dy * st.cell_m]) {
+                    best = best.max(st.layer("occupancy").expect("layer").value[r * st.width + c]);
+                }
+            }
+        }
+        best
+    };
+    // The wall x = 6 (0 < y < 4) goes to y = 6 + 0 after the turn: the
+    // point (6, 1) maps to (1 - 1, 6) = (0, 6).
+    assert!(occ(&before, [6.0, 1.05]) > 0.7);
+    assert!(occ(&after, [-0.05, 6.0]) > 0.7);
+    assert!(occ(&after, [6.0, 1.05]).is_nan() || occ(&after, [6.0, 1.05]) <= 0.5);
+    // A submap the SLAM no longer reports is frozen where it was.
+    map.sync_poses(std::iter::empty());
+    assert!(map.submaps()[0].frozen);
+}
+
+#[test]
+fn temperature_is_the_latest_and_the_hotspot_layer_rises_and_falls() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let robot = Pose::default();
+    let hot = [[2.05f32, 0.05, 0.5, 600.0], [2.05, 1.05, 0.5, 300.0]];
+    let members = [0usize];
+    let mut s = scan(robot, &[]);
+    s.tempered = &hot;
+    s.hotspot_points = &members;
+    for _ in 0..3 {
+        map.insert(0, Pose::default(), &s);
+    }
+    let st = map.stitched().clone();
+    let get = |st: &Stitched, name: &str, p: [f64; 2]| {
+        let (c, r) = st.cell_at(p).expect("on the grid");
+        st.layer(name).expect("layer").value[r * st.width + c]
+    };
+    let v = get(&st, "temperature", [2.05, 0.05]);
+    assert!((v - 326.85).abs() < 1e-3, "{v}");
+    assert!(get(&st, "hotspot", [2.05, 0.05]) > 0.9);
+    assert!(get(&st, "hotspot", [2.05, 1.05]) < 0.3);
+    // The fire goes out: later frames see the cell cool.
+    let cool = [[2.05f32, 0.05, 0.5, 290.0]];
+    s.tempered = &cool;
+    s.hotspot_points = &[];
+    s.t_s = 10.0;
+    for _ in 0..8 {
+        map.insert(0, Pose::default(), &s);
+    }
+    let st = map.stitched().clone();
+    assert!((get(&st, "temperature", [2.05, 0.05]) - 16.85).abs() < 1e-3);
+    assert!(get(&st, "hotspot", [2.05, 0.05]) < 0.5);
+    let c = st.cell_at([2.05, 0.05]).expect("cell");
+    assert_eq!(
+        st.layer("temperature").expect("layer").last_s[c.1 * st.width + c.0],
+        10.0
+    );
+}
+
+#[test]
+fn readings_at_the_robot_are_observation_weighted_means() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let robot = Pose::new(1.0, 1.0, 0.0);
+    for v in [10.0f32, 20.0, 30.0] {
+        let gas = [("acetone", v)];
+        let mut s = scan(robot, &[]);
+        s.gas_ppm = &gas;
+        s.wifi_dbm = Some(-v);
+        map.insert(0, Pose::default(), &s);
+    }
+    let st = map.stitched().clone();
+    let (c, r) = st.cell_at([1.0, 1.0]).expect("cell");
+    let i = r * st.width + c;
+    assert!((st.layer("acetone").expect("layer").value[i] - 20.0).abs() < 1e-4);
+    assert!((st.layer("wifi").expect("layer").value[i] + 20.0).abs() < 1e-4);
+    assert_eq!(st.layer("acetone").expect("layer").count[i], 3);
+    assert!(st.layer("propanol").expect("layer").value[i].is_nan());
+}
+
+#[test]
+fn cropping_keeps_every_observed_cell_where_it_was() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let robot = Pose::new(2.0, 2.0, 0.0);
+    let pts = room(&robot);
+    // A submap turned 45°: its rectangle's corners stitch unobserved.
+    map.insert(0, Pose::new(0.0, 0.0, 0.8), &scan(robot, &pts));
+    let full = map.stitched().clone();
+    let crop = full.cropped();
+    assert!(crop.width * crop.height < full.width * full.height);
+    let occ = |st: &Stitched| st.layer("occupancy").expect("layer").value.clone();
+    let (a, b) = (occ(&full), occ(&crop));
+    assert_eq!(
+        a.iter().filter(|v| !v.is_nan()).count(),
+        b.iter().filter(|v| !v.is_nan()).count()
+    );
+    for (i, v) in b.iter().enumerate() {
+        let p = [
+            crop.origin[0] + ((i % crop.width) as f64 + 0.5) * crop.cell_m,
+            crop.origin[1] + ((i / crop.width) as f64 + 0.5) * crop.cell_m,
+        ];
+        let (c, r) = full.cell_at(p).expect("inside");
+        let w = a[r * full.width + c];
+        assert!(v.is_nan() && w.is_nan() || *v == w);
+    }
+}

@@ -1,0 +1,403 @@
+//! The hazard map's acceptance on simulated scenes (issue #16), through
+//! the files `hazardd map` writes: the occupancy export read back as ROS
+//! map_server reads it (a loader written here: YAML keys, P5 PGM,
+//! `negate: 0`, the two thresholds) against the scenario's walls and boxes
+//! rasterised at the map's cell size; the NPY layout; the temperature and
+//! hotspot layers at the heated targets. Run with `--release` (README).
+
+use std::path::Path;
+
+use hazardd::config::Config;
+use hazardd::offline::eval::EvalOptions;
+use hazardd::sim::scenario::Scenario;
+
+/// A map as map_server loads it: per cell (row 0 at the lowest y), +1
+/// occupied, 0 free, −1 unknown.
+struct RosMap {
+    resolution: f64,
+    origin: [f64; 2],
+    width: usize,
+    height: usize,
+    cells: Vec<i8>,
+}
+
+fn load_ros_map(yaml: &Path) -> RosMap {
+    let text = std::fs::read_to_string(yaml).expect("yaml");
+    let key = |k: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(&format!("{k}:")))
+            .map(str::trim)
+            .unwrap_or_else(|| panic!("{k} missing in {text}"))
+            .to_string()
+    };
+    let resolution: f64 = key("resolution").parse().expect("resolution");
+    let origin: Vec<f64> = key("origin")
+        .trim_matches(|c| c == '[' || c == ']')
+        .split(',')
+        .map(|v| v.trim().parse().expect("origin"))
+        .collect();
+    assert_eq!(origin.len(), 3);
+    let negate: u8 = key("negate").parse().expect("negate");
+    assert_eq!(negate, 0);
+    let occ_t: f64 = key("occupied_thresh").parse().expect("occupied_thresh");
+    let free_t: f64 = key("free_thresh").parse().expect("free_thresh");
+    let image = yaml.with_file_name(key("image"));
+    let pgm = std::fs::read(&image).expect("pgm");
+    // "P5\n<w> <h>\n255\n" then the pixels, top row first.
+    let mut fields = Vec::new();
+    let mut at = 0;
+    while fields.len() < 4 {
+        while pgm[at].is_ascii_whitespace() {
+            at += 1;
+        }
+        let start = at;
+        while !pgm[at].is_ascii_whitespace() {
+            at += 1;
+        }
+        fields.push(String::from_utf8(pgm[start..at].to_vec()).expect("header"));
+    }
+    at += 1;
+    assert_eq!(fields[0], "P5");
+    let (width, height): (usize, usize) = (fields[1].parse().unwrap(), fields[2].parse().unwrap());
+    assert_eq!(fields[3], "255");
+    let px = &pgm[at..];
+    assert_eq!(px.len(), width * height);
+    let mut cells = vec![-1i8; width * height];
+    for r in 0..height {
+        for c in 0..width {
+            // map_server: p = (255 − v) / 255 with negate 0; the image's
+            // first row is the map's last.
+            let v = px[(height - 1 - r) * width + c] as f64;
+            let p = (255.0 - v) / 255.0;
+            cells[r * width + c] = if p > occ_t {
+                1
+            } else if p < free_t {
+                0
+            } else {
+                -1
+            };
+        }
+    }
+    RosMap {
+        resolution,
+        origin: [origin[0], origin[1]],
+        width,
+        height,
+        cells,
+    }
+}
+
+/// A float32 NPY of shape (h, w), C order.
+fn load_npy(path: &Path) -> (usize, usize, Vec<f32>) {
+    let b = std::fs::read(path).expect("npy");
+    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
+    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
+    assert_eq!((10 + hl) % 64, 0, "data aligned");
+    let header = std::str::from_utf8(&b[10..10 + hl]).expect("header");
+    assert!(header.contains("'descr': '<f4'") && header.contains("'fortran_order': False"));
+    let shape = header
+        .split("'shape': (")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .expect("shape");
+    let dims: Vec<usize> = shape
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse().expect("dim"))
+        .collect();
+    let data: Vec<f32> = b[10 + hl..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    assert_eq!(data.len(), dims[0] * dims[1]);
+    (dims[0], dims[1], data)
+}
+
+/// Whether segments a–b and c–d cross.
+fn crosses(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let side = |o: [f64; 2], p: [f64; 2], q: [f64; 2]| {
+        (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
+    };
+    let (d1, d2) = (side(c, d, a), side(c, d, b));
+    let (d3, d4) = (side(a, b, c), side(a, b, d));
+    d1 * d2 < 0.0 && d3 * d4 < 0.0
+}
+
+/// Every cell the scenario's walls and box outlines pass through
+/// (sampled at a fifth of a cell) where the robot could see them from
+/// somewhere on its path (the truth, every 0.5 s: a wall behind the
+/// workbench is never observed, by any map), and every cell within a cell
+/// of any obstacle (walls, boxes, heat sources and people: what is not
+/// free).
+fn rasterise(s: &Scenario, m: &RosMap, duration_s: f64) -> (Vec<bool>, Vec<bool>) {
+    let lidar = s.sensors.lidar.mount.pose();
+    let path: Vec<[f64; 2]> = (0..(duration_s * 2.0) as usize)
+        .map(|k| {
+            let p = hazardd::sim::sensors::pose_at(s, k as f64 * 0.5).compose(&lidar);
+            [p.x, p.y]
+        })
+        .collect();
+    let mut wall = vec![false; m.width * m.height];
+    let mut solid = vec![false; m.width * m.height];
+    let cell = |p: [f64; 2]| {
+        let c = ((p[0] - m.origin[0]) / m.resolution).floor();
+        let r = ((p[1] - m.origin[1]) / m.resolution).floor();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < m.width && (r as usize) < m.height)
+            .then_some((c as usize, r as usize))
+    };
+    let mut segments: Vec<([f64; 2], [f64; 2])> = s.walls.iter().map(|w| (w.from, w.to)).collect();
+    for b in &s.boxes {
+        let (hx, hy) = (b.size[0] / 2.0, b.size[1] / 2.0);
+        let c = b.center;
+        let k = [
+            [c[0] - hx, c[1] - hy],
+            [c[0] + hx, c[1] - hy],
+            [c[0] + hx, c[1] + hy],
+            [c[0] - hx, c[1] + hy],
+        ];
+        for i in 0..4 {
+            segments.push((k[i], k[(i + 1) % 4]));
+        }
+    }
+    let mark_solid = |p: [f64; 2], solid: &mut Vec<bool>| {
+        if let Some((c, r)) = cell(p) {
+            for dr in -1i64..=1 {
+                for dc in -1i64..=1 {
+                    let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+                    if cc >= 0 && rr >= 0 && (cc as usize) < m.width && (rr as usize) < m.height {
+                        solid[rr as usize * m.width + cc as usize] = true;
+                    }
+                }
+            }
+        }
+    };
+    for (i, &(a, b)) in segments.iter().enumerate() {
+        let n = (((b[0] - a[0]).hypot(b[1] - a[1]) / m.resolution) * 5.0).ceil() as usize;
+        for k in 0..=n {
+            let t = k as f64 / n.max(1) as f64;
+            let p = [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t];
+            mark_solid(p, &mut solid);
+            let seen = path.iter().any(|&r| {
+                // Stop just short of p, so its own segment does not hide it.
+                let d = (p[0] - r[0]).hypot(p[1] - r[1]).max(1e-9);
+                let q = [
+                    p[0] - (p[0] - r[0]) / d * 0.02,
+                    p[1] - (p[1] - r[1]) / d * 0.02,
+                ];
+                segments
+                    .iter()
+                    .enumerate()
+                    .all(|(j, &(c, e))| j == i || !crosses(r, q, c, e))
+            });
+            if let (true, Some((c, r))) = (seen, cell(p)) {
+                wall[r * m.width + c] = true;
+            }
+        }
+    }
+    for h in &s.heat_sources {
+        let n = 64;
+        for k in 0..n {
+            let a = k as f64 / n as f64 * std::f64::consts::TAU;
+            for f in [0.0, 0.5, 1.0] {
+                let r = h.radius_m * f;
+                mark_solid(
+                    [h.center[0] + r * a.cos(), h.center[1] + r * a.sin()],
+                    &mut solid,
+                );
+            }
+        }
+    }
+    (wall, solid)
+}
+
+/// (share of wall cells with an occupied cell within one cell, share of
+/// observed free-space cells marked occupied).
+fn overlap(s: &Scenario, m: &RosMap, duration_s: f64) -> (f64, f64) {
+    let (wall, solid) = rasterise(s, m, duration_s);
+    let (mut walls, mut hit) = (0usize, 0usize);
+    let (mut free, mut false_occ) = (0usize, 0usize);
+    for r in 0..m.height {
+        for c in 0..m.width {
+            let i = r * m.width + c;
+            if wall[i] {
+                walls += 1;
+                let near = (r.saturating_sub(1)..=(r + 1).min(m.height - 1)).any(|rr| {
+                    (c.saturating_sub(1)..=(c + 1).min(m.width - 1))
+                        .any(|cc| m.cells[rr * m.width + cc] == 1)
+                });
+                hit += usize::from(near);
+            } else if !solid[i] && m.cells[i] != -1 {
+                free += 1;
+                false_occ += usize::from(m.cells[i] == 1);
+            }
+        }
+    }
+    (
+        hit as f64 / walls.max(1) as f64,
+        false_occ as f64 / free.max(1) as f64,
+    )
+}
+
+fn build(scenario: &str, duration_s: f64, lidar_only: bool, dir: &Path) -> Scenario {
+    let s = Scenario::load(Path::new(scenario)).expect("scenario");
+    let o = EvalOptions {
+        lidar_only,
+        ..EvalOptions::new(1, duration_s)
+    };
+    let out = hazardd::offline::map::run(&s, &Config::default(), &o, dir).expect("map");
+    eprintln!(
+        "{scenario} lidar_only={lidar_only}: {}",
+        serde_json::to_string(&out).unwrap()
+    );
+    s
+}
+
+/// The foggy workshop's two circles, fused, built once for every test.
+fn workshop() -> &'static (tempfile::TempDir, Scenario) {
+    static BUILT: std::sync::OnceLock<(tempfile::TempDir, Scenario)> = std::sync::OnceLock::new();
+    BUILT.get_or_init(|| {
+        let tmp = tempfile::tempdir().unwrap();
+        let s = build(
+            "config/scenarios/foggy-workshop.toml",
+            72.0,
+            false,
+            tmp.path(),
+        );
+        (tmp, s)
+    })
+}
+
+#[test]
+fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lidar = tmp.path().join("lidar");
+    build("config/scenarios/foggy-workshop.toml", 72.0, true, &lidar);
+    let (dir, s) = workshop();
+    let fused = dir.path().to_path_buf();
+    let m = load_ros_map(&fused.join("occupancy.yaml"));
+    assert!((m.resolution - Config::default().map.cell_m).abs() < 1e-12);
+    let (walls, false_occ) = overlap(s, &m, 72.0);
+    let l = load_ros_map(&lidar.join("occupancy.yaml"));
+    let (l_walls, l_false) = overlap(s, &l, 72.0);
+    eprintln!(
+        "workshop, dense fog: fused walls {walls:.3}, free marked occupied {false_occ:.4}; LiDAR-only {l_walls:.3}, {l_false:.4}"
+    );
+    assert!(walls >= 0.95, "{walls}");
+    assert!(false_occ <= 0.02, "{false_occ}");
+    assert!(
+        l_false > 2.0 * false_occ && l_false > false_occ + 0.005,
+        "LiDAR-only must be measurably worse: {l_false} vs {false_occ}"
+    );
+    // The NPY is the same grid, row 0 at the lowest y, the PGM drawn
+    // top-down from it.
+    let (h, w, occ) = load_npy(&fused.join("occupancy.npy"));
+    assert_eq!((h, w), (m.height, m.width));
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fused.join("map.json")).unwrap()).unwrap();
+    assert_eq!(meta["width"].as_u64(), Some(w as u64));
+    assert_eq!(meta["height"].as_u64(), Some(h as u64));
+    assert!((meta["origin"][0].as_f64().unwrap() - m.origin[0]).abs() < 1e-9);
+    let mut checked = 0;
+    for (i, &v) in occ.iter().enumerate() {
+        let ros = m.cells[i];
+        if v.is_nan() {
+            assert_eq!(ros, -1);
+        } else if v > 0.7 {
+            assert_eq!(ros, 1);
+            checked += 1;
+        } else if v < 0.15 {
+            assert_eq!(ros, 0);
+        }
+    }
+    assert!(checked > 100);
+    let names: Vec<&str> = meta["layers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["name"].as_str().unwrap())
+        .collect();
+    for n in ["occupancy", "temperature", "smoke", "wifi", "hotspot"] {
+        assert!(names.contains(&n), "{names:?}");
+        assert!(fused.join(format!("{n}.png")).is_file());
+    }
+}
+
+#[test]
+fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = build(
+        "config/scenarios/foggy-workshop.toml",
+        72.0,
+        false,
+        tmp.path(),
+    );
+    let (h, w, temp) = load_npy(&tmp.path().join("temperature.npy"));
+    let (_, _, hot) = load_npy(&tmp.path().join("hotspot.npy"));
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("map.json")).unwrap())
+            .unwrap();
+    let cell = meta["cell_m"].as_f64().unwrap();
+    let origin = [
+        meta["origin"][0].as_f64().unwrap(),
+        meta["origin"][1].as_f64().unwrap(),
+    ];
+    let centre = |i: usize| {
+        let (r, c) = (i / w, i % w);
+        [
+            origin[0] + (c as f64 + 0.5) * cell,
+            origin[1] + (r as f64 + 0.5) * cell,
+        ]
+    };
+    assert_eq!(temp.len(), h * w);
+    let threshold = Config::default().perception.hotspot_threshold_c;
+    let near = |i: usize, d: f64| {
+        s.heat_sources.iter().any(|t| {
+            let p = centre(i);
+            (p[0] - t.center[0]).hypot(p[1] - t.center[1]) <= t.radius_m + d
+        })
+    };
+    for t in s
+        .heat_sources
+        .iter()
+        .filter(|t| t.temperature_c >= threshold)
+    {
+        let around = |i: usize| {
+            let p = centre(i);
+            (p[0] - t.center[0]).hypot(p[1] - t.center[1]) <= t.radius_m + 0.3
+        };
+        let t_max = (0..temp.len())
+            .filter(|&i| around(i) && temp[i].is_finite())
+            .map(|i| temp[i])
+            .fold(f32::NEG_INFINITY, f32::max);
+        let p_max = (0..hot.len())
+            .filter(|&i| around(i) && hot[i].is_finite())
+            .map(|i| hot[i])
+            .fold(f32::NEG_INFINITY, f32::max);
+        eprintln!(
+            "{}: {} °C, layer {t_max:.1} °C, hotspot {p_max:.2}",
+            t.name, t.temperature_c
+        );
+        assert!(t_max as f64 >= threshold, "{} reads {t_max}", t.name);
+        assert!(p_max >= 0.8, "{} hotspot probability {p_max}", t.name);
+    }
+    // Elsewhere: ambient, and a low hotspot probability.
+    let far: Vec<usize> = (0..temp.len())
+        .filter(|&i| temp[i].is_finite() && !near(i, 0.6))
+        .collect();
+    assert!(far.len() > 200);
+    let ambient = far
+        .iter()
+        .filter(|&&i| (temp[i] as f64 - s.ambient_c).abs() <= 3.0)
+        .count();
+    let high = far
+        .iter()
+        .filter(|&&i| hot[i].is_finite() && hot[i] >= 0.5)
+        .count();
+    eprintln!(
+        "away from the targets: {} of {} cells within 3 °C of ambient, {high} with hotspot probability ≥ 0.5",
+        ambient,
+        far.len()
+    );
+    assert!(ambient as f64 >= 0.98 * far.len() as f64);
+    assert!((high as f64) <= 0.01 * far.len() as f64);
+}
