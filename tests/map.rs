@@ -323,6 +323,17 @@ fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
 }
 
 #[test]
+fn the_fire_demo_map_overlaps_its_walls() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = build("config/scenarios/fire-demo.toml", 30.0, false, tmp.path());
+    let m = load_ros_map(&tmp.path().join("occupancy.yaml"));
+    let (walls, false_occ) = overlap(&s, &m, 30.0);
+    eprintln!("fire demo: walls {walls:.3}, free marked occupied {false_occ:.4}");
+    assert!(walls >= 0.95, "{walls}");
+    assert!(false_occ <= 0.02, "{false_occ}");
+}
+
+#[test]
 fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
     let tmp = tempfile::tempdir().unwrap();
     let s = build(

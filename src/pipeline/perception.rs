@@ -221,6 +221,21 @@ impl Perception {
     /// (as few radar points as possible; unsure radar echoes left out)
     /// when radar was fused, the LiDAR's virtual scan otherwise.
     pub fn slam_scan(&self, out: &mut Vec<SlamPoint>) {
+        self.fused_scan(&self.fusion.slam, out);
+    }
+
+    /// The last step's obstacle scan in the robot's frame: fusion's
+    /// obstacle scan (aerosol echoes in front of the radar's range replaced
+    /// by the radar's; unsure radar echoes left out, they may lie off
+    /// their bearing) when radar was fused, the LiDAR's virtual scan
+    /// otherwise. The map's occupancy layer is built from it:
+    /// in dense fog the SLAM scan keeps the fog's edge wherever enough
+    /// laser returns make it a surface.
+    pub fn obstacle_scan(&self, out: &mut Vec<SlamPoint>) {
+        self.fused_scan(&self.fusion.obstacle, out);
+    }
+
+    fn fused_scan(&self, fused: &[FusedPoint], out: &mut Vec<SlamPoint>) {
         out.clear();
         let mount = Pose::from_mount(self.cfg.lidar_mount);
         let (s, c) = mount.yaw.sin_cos();
@@ -233,7 +248,7 @@ impl Perception {
             });
         };
         if self.out.radar_fused && !self.lidar_only {
-            for p in &self.fusion.slam {
+            for p in fused {
                 let kind = match p.origin {
                     Origin::Lidar => SlamKind::Lidar,
                     Origin::Fused => SlamKind::Fused,

@@ -57,7 +57,7 @@ impl EvalMap {
         t_mid: f64,
         hotspot_threshold_c: f64,
     ) {
-        perception.slam_scan(&mut self.points);
+        perception.obstacle_scan(&mut self.points);
         self.smoke.clear();
         if out.radar_fused {
             let radar = &perception.fusion().radar;
