@@ -219,3 +219,86 @@ fn cropping_keeps_every_observed_cell_where_it_was() {
         assert!(v.is_nan() && w.is_nan() || *v == w);
     }
 }
+
+/// Two passes through a room, the second's submap started from a
+/// drifted estimate (0.3 m, 0.25 m, 2.3° off) and its scans inserted
+/// where that estimate put them: stitched before the correction, the
+/// second pass's walls lie off the first's; once the graph moves the
+/// submap to its corrected pose (a loop closure), the re-stitched walls
+/// coincide, because the cells live in their submap's frame.
+#[test]
+fn after_a_loop_closure_the_two_passes_walls_coincide() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let drift = Pose::new(0.3, 0.25, 0.04);
+    let origin2 = Pose::new(3.0, 2.0, 1.0);
+    let route = [
+        Pose::new(1.0, 1.0, 0.0),
+        Pose::new(3.0, 2.0, 0.5),
+        Pose::new(5.0, 3.0, 1.0),
+        Pose::new(4.0, 1.0, 2.0),
+    ];
+    for robot in &route {
+        let pts = room(robot);
+        map.insert(1, Pose::default(), &scan(*robot, &pts));
+        // The second pass: the same places, believed `drift` away.
+        let believed = drift.compose(robot);
+        map.insert(2, drift.compose(&origin2), &scan(believed, &pts));
+    }
+    let (pass1, pass2) = (vec![1u64], vec![2u64]);
+    let before_poses: Vec<(u64, Pose)> = map.submaps().iter().map(|s| (s.id, s.pose)).collect();
+    let corrected = [(1u64, Pose::default()), (2u64, origin2)];
+    map.sync_poses(corrected.iter().map(|(id, p)| (*id, p)));
+    let first_pose = before_poses;
+    let layers = map.layers().to_vec();
+    let stitch_of = |ids: &[u64], initial: bool| {
+        let subs: Vec<MapSubmap> = map
+            .submaps()
+            .iter()
+            .filter(|s| ids.contains(&s.id))
+            .map(|s| {
+                let mut s = s.clone();
+                if initial {
+                    s.pose = first_pose
+                        .iter()
+                        .find(|(id, _)| *id == s.id)
+                        .expect("seen")
+                        .1;
+                }
+                s
+            })
+            .collect();
+        let mut out = Stitched::default();
+        stitch(&subs, &layers, 0.1, &mut out);
+        out
+    };
+    // Of the second pass's wall cells, the share within a cell of a
+    // first-pass wall cell.
+    let coincide = |initial: bool| {
+        let (a, b) = (stitch_of(&pass1, initial), stitch_of(&pass2, initial));
+        let occ_a = &a.layer("occupancy").expect("layer").value;
+        let occ_b = &b.layer("occupancy").expect("layer").value;
+        let (mut n, mut hit) = (0, 0);
+        for (i, &v) in occ_b.iter().enumerate() {
+            let p = [
+                b.origin[0] + ((i % b.width) as f64 + 0.5) * b.cell_m,
+                b.origin[1] + ((i / b.width) as f64 + 0.5) * b.cell_m,
+            ];
+            if v.is_nan() || v < 0.65 {
+                continue;
+            }
+            n += 1;
+            let near = (-1..=1).any(|dy| {
+                (-1..=1).any(|dx| {
+                    a.cell_at([p[0] + dx as f64 * a.cell_m, p[1] + dy as f64 * a.cell_m])
+                        .is_some_and(|(c, r)| occ_a[r * a.width + c] >= 0.65)
+                })
+            });
+            hit += usize::from(near);
+        }
+        hit as f64 / n.max(1) as f64
+    };
+    let (before, after) = (coincide(true), coincide(false));
+    eprintln!("second pass's walls on the first's: before {before:.3}, after {after:.3}");
+    assert!(after >= 0.9, "{after}");
+    assert!(after > before + 0.2, "before {before}, after {after}");
+}
