@@ -412,3 +412,71 @@ fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
     assert!(ambient as f64 >= 0.98 * far.len() as f64);
     assert!((high as f64) <= 0.01 * far.len() as f64);
 }
+
+/// The gas layer holds the simulator's field where the robot went: each
+/// observed cell's mean lies within what the field held at that cell
+/// (its corners and centre: the field's own cells are 0.25 m) while the
+/// robot could have been there; placed with the true pose, so the SLAM's
+/// few centimetres do not move a reading into the next cell.
+#[test]
+fn the_gas_layer_reproduces_the_field_along_the_path() {
+    let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
+    let species = s.gas[0].species.clone();
+    let mut cfg = Config::default();
+    cfg.map.gas_species = vec![species.clone()];
+    let duration = 72.0;
+    let o = EvalOptions {
+        pose_truth: true,
+        ..EvalOptions::new(1, duration)
+    };
+    let mut m = hazardd::offline::eval::mapping::EvalMap::new(&s, cfg.map.clone());
+    hazardd::offline::eval::eval_with_map(&s, &cfg, &o, Some(&mut m)).unwrap();
+    let st = m.map.stitched().clone();
+    let layer = st.layer(&species).expect("gas layer");
+    let cells: Vec<usize> = (0..layer.value.len())
+        .filter(|&i| !layer.value[i].is_nan())
+        .collect();
+    let (mut lo, mut hi) = (
+        vec![f64::INFINITY; cells.len()],
+        vec![f64::NEG_INFINITY; cells.len()],
+    );
+    let mut field = hazardd::sim::gas::GasField::new(&s);
+    let steps = (duration / 0.05) as usize;
+    for k in 0..=steps {
+        field.advance_to(k as f64 * 0.05);
+        for (j, &i) in cells.iter().enumerate() {
+            let (c, r) = ((i % st.width) as f64, (i / st.width) as f64);
+            for (fx, fy) in [
+                (0.5, 0.5),
+                (0.02, 0.02),
+                (0.98, 0.02),
+                (0.02, 0.98),
+                (0.98, 0.98),
+            ] {
+                let v = field.ppm(
+                    &species,
+                    st.origin[0] + (c + fx) * st.cell_m,
+                    st.origin[1] + (r + fy) * st.cell_m,
+                );
+                lo[j] = lo[j].min(v);
+                hi[j] = hi[j].max(v);
+            }
+        }
+    }
+    let inside = cells
+        .iter()
+        .enumerate()
+        .filter(|&(j, &i)| {
+            let v = layer.value[i] as f64;
+            v >= lo[j] - 1e-3 * hi[j].abs() - 1e-6 && v <= hi[j] * (1.0 + 1e-3) + 1e-6
+        })
+        .count();
+    let peak = cells.iter().map(|&i| layer.value[i]).fold(0.0f32, f32::max);
+    eprintln!(
+        "{species}: {} cells along the path, {inside} within the field's range there, peak {peak:.1} ppm",
+        cells.len()
+    );
+    assert!(cells.len() > 50);
+    assert!(peak > 1.0, "the gas must reach the path: {peak}");
+    assert_eq!(inside, cells.len());
+}
