@@ -335,13 +335,7 @@ fn the_fire_demo_map_overlaps_its_walls() {
 
 #[test]
 fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
-    let tmp = tempfile::tempdir().unwrap();
-    let s = build(
-        "config/scenarios/foggy-workshop.toml",
-        72.0,
-        false,
-        tmp.path(),
-    );
+    let (tmp, s) = workshop();
     let (h, w, temp) = load_npy(&tmp.path().join("temperature.npy"));
     let (_, _, hot) = load_npy(&tmp.path().join("hotspot.npy"));
     let meta: serde_json::Value =
