@@ -111,6 +111,126 @@ impl Coverage {
     }
 }
 
+impl super::Slam {
+    /// Removes the finished submaps newer ones cover ([`Coverage::covered`]), the
+    /// nodes that were only in them, and everything that pointed at them.
+    pub(super) fn trim(&mut self) {
+        let cfg = self.cfg.trim;
+        if !cfg.enabled || self.graph.nodes.len() <= cfg.min_nodes {
+            return;
+        }
+        let n = self.graph.nodes.len();
+        let mut origin_of = vec![None; n];
+        for (k, &node) in self.submap_node.iter().enumerate() {
+            origin_of[node] = Some(k);
+        }
+        // Submaps a loop closure ties: one's origin to a node in the other.
+        let mut inserted_into: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for e in self.graph.edges.iter().filter(|e| !e.robust) {
+            if let Some(k) = origin_of[e.i] {
+                inserted_into[e.j].push(k);
+            }
+        }
+        let mut linked = rustc_hash::FxHashSet::default();
+        for e in self.graph.edges.iter().filter(|e| e.robust) {
+            if let Some(a) = origin_of[e.i] {
+                for &b in &inserted_into[e.j] {
+                    linked.insert((a.min(b), a.max(b)));
+                }
+            }
+        }
+        self.coverage.covered(
+            &self.submaps,
+            &cfg,
+            |a, b| linked.contains(&(a.min(b), a.max(b))),
+            &mut self.trim_marks,
+        );
+        if !self.trim_marks.iter().any(|&t| t) {
+            return;
+        }
+        // A scan node goes when every submap it was inserted into goes.
+        let (mut member, mut kept) = (vec![false; n], vec![false; n]);
+        for e in self.graph.edges.iter().filter(|e| !e.robust) {
+            if let Some(k) = origin_of[e.i] {
+                member[e.j] = true;
+                kept[e.j] |= !self.trim_marks[k];
+            }
+        }
+        let remove: Vec<bool> = (0..n)
+            .map(|k| match origin_of[k] {
+                Some(s) => self.trim_marks[s],
+                None => member[k] && !kept[k] && Some(k) != self.last_node,
+            })
+            .collect();
+        for r in &mut self.scans {
+            if let Some(node) = r.node.filter(|&node| remove[node]) {
+                r.rel = self.graph.nodes[node].compose(&r.rel);
+                r.node = None;
+            }
+        }
+        let map = self
+            .graph
+            .remove_nodes(&remove, |e| !e.robust && origin_of[e.i].is_none());
+        let renumber = |node: usize| map[node];
+        for r in &mut self.scans {
+            r.node = r.node.and_then(renumber);
+        }
+        self.last_node = self.last_node.and_then(renumber);
+        // The submaps and what is kept per submap, in step.
+        let mut sub_map = vec![None; self.submaps.len()];
+        let mut next = 0;
+        for (k, m) in sub_map.iter_mut().enumerate() {
+            if !self.trim_marks[k] {
+                *m = Some(next);
+                next += 1;
+            }
+        }
+        let marks = &self.trim_marks;
+        retain_unmarked(&mut self.submaps, marks);
+        retain_unmarked(&mut self.submap_node, marks);
+        retain_unmarked(&mut self.last_loop, marks);
+        retain_unmarked(&mut self.candidate, marks);
+        for node in &mut self.submap_node {
+            // Origins of kept submaps are kept.
+            *node = map[*node].unwrap_or(*node);
+        }
+        for l in &mut self.last_loop {
+            *l = l.and_then(renumber);
+        }
+        for c in &mut self.candidate {
+            *c = c.and_then(|(node, z)| renumber(node).map(|m| (m, z)));
+        }
+        self.active = self.active.iter().filter_map(|&a| sub_map[a]).collect();
+        self.grids.retain_mut(|(k, _)| match sub_map[*k] {
+            Some(m) => {
+                *k = m;
+                true
+            }
+            None => false,
+        });
+        self.local_grid = self
+            .local_grid
+            .take()
+            .and_then(|(k, g)| sub_map[k].map(|m| (m, g)));
+        let trimmed = self.trim_marks.iter().filter(|&&t| t).count();
+        self.stats.submaps_trimmed += trimmed as u64;
+        self.stats.nodes_trimmed += (n - self.graph.nodes.len()) as u64;
+        self.stats.nodes = self.graph.nodes.len();
+        self.stats.submaps = self.submaps.len();
+        // The set of submaps changed: a map stitched from them re-stitches.
+        self.graph_version += 1;
+    }
+}
+
+/// Keeps the entries of `v` whose mark is false.
+fn retain_unmarked<T>(v: &mut Vec<T>, marks: &[bool]) {
+    let mut k = 0;
+    v.retain(|_| {
+        k += 1;
+        !marks.get(k - 1).copied().unwrap_or(false)
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::{PointKind, ScanPoint};
