@@ -174,7 +174,8 @@ pub struct MapScan<'a> {
     pub slam_points: &'a [ScanPoint],
     /// S_Temp (x, y, z, K), LiDAR frame; empty without a frame.
     pub tempered: &'a [[f32; 4]],
-    /// Indices into `tempered` of the detected hotspots' points.
+    /// Indices into `tempered` of the detected hotspots' points, ascending
+    /// ([`crate::pipeline::hotspot::Hotspot::members`], merged).
     pub hotspot_points: &'a [usize],
     /// The hotspot threshold, K.
     pub hotspot_threshold_k: f32,
@@ -283,8 +284,14 @@ impl HazardMap {
     }
 
     /// Adds one rotation to the submap `id` (the SLAM's newest, at
-    /// `pose`).
+    /// `pose`). A non-finite pose adds nothing, and a point further than
+    /// twice `max_ray_m` from the robot is skipped: one bad value must not
+    /// grow a grid to the size of the world.
     pub fn insert(&mut self, id: u64, pose: Pose, scan: &MapScan) {
+        let finite = |p: &Pose| p.x.is_finite() && p.y.is_finite() && p.yaw.is_finite();
+        if !(finite(&pose) && finite(&scan.robot) && finite(&scan.lidar_mount)) {
+            return;
+        }
         let k = match self.submaps.iter().position(|s| s.id == id) {
             Some(k) => k,
             None => {
@@ -307,7 +314,10 @@ impl HazardMap {
         let g = &mut sm.grid;
         // Occupancy: free along each beam, a hit at its end.
         let from = [lidar.x, lidar.y];
-        for p in scan.slam_points {
+        let reach = 2.0 * cfg.max_ray_m;
+        let near =
+            |x: f32, y: f32| x.is_finite() && y.is_finite() && (x as f64).hypot(y as f64) <= reach;
+        for p in scan.slam_points.iter().filter(|p| near(p.x, p.y)) {
             let end = robot.apply([p.x as f64, p.y as f64]);
             let (dx, dy) = (end[0] - from[0], end[1] - from[1]);
             let len = dx.hypot(dy);
@@ -342,6 +352,9 @@ impl HazardMap {
         // Temperature and the hotspot layer from S_Temp.
         let mut hot = scan.hotspot_points.iter().copied().peekable();
         for (i, q) in scan.tempered.iter().enumerate() {
+            if !(near(q[0], q[1]) && q[3].is_finite()) {
+                continue;
+            }
             let c = g.cell_of(lidar.apply([q[0] as f64, q[1] as f64]));
             g.include(c, c);
             let Some(idx) = g.index(c) else { continue };
@@ -365,7 +378,11 @@ impl HazardMap {
         }
         // Smoke along each beam.
         for b in scan.smoke {
-            if !(b.lrr.is_finite() && b.range_m.is_finite() && b.range_m > 0.0) {
+            if !(b.lrr.is_finite()
+                && b.bearing.is_finite()
+                && b.range_m.is_finite()
+                && b.range_m > 0.0)
+            {
                 continue;
             }
             let r = (b.range_m as f64).min(cfg.max_ray_m);

@@ -302,3 +302,40 @@ fn after_a_loop_closure_the_two_passes_walls_coincide() {
     assert!(after >= 0.9, "{after}");
     assert!(after > before + 0.2, "before {before}, after {after}");
 }
+
+#[test]
+fn bad_values_add_nothing_and_grow_nothing() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let far = [
+        ScanPoint {
+            x: f32::NAN,
+            y: 0.0,
+            kind: PointKind::Lidar,
+        },
+        ScanPoint {
+            x: 1e30,
+            y: 1e30,
+            kind: PointKind::Radar,
+        },
+    ];
+    let hot = [[f32::INFINITY, 0.0, 0.0, 500.0], [1.0, 1.0, 0.0, f32::NAN]];
+    let mut s = scan(Pose::default(), &far);
+    s.tempered = &hot;
+    map.insert(0, Pose::default(), &s);
+    map.insert(
+        1,
+        Pose::new(f64::NAN, 0.0, 0.0),
+        &scan(Pose::default(), &[]),
+    );
+    assert_eq!(map.submaps().len(), 1);
+    // Only the robot's own cell (the readings' place) was asked for.
+    assert!(map.cells() < 100 * 100, "{}", map.cells());
+    let st = map.stitched();
+    assert!(
+        st.layer("occupancy")
+            .expect("layer")
+            .value
+            .iter()
+            .all(|v| v.is_nan())
+    );
+}
