@@ -239,6 +239,15 @@ fn overlap(s: &Scenario, m: &RosMap, duration_s: f64) -> (f64, f64) {
 }
 
 fn build(scenario: &str, duration_s: f64, lidar_only: bool, dir: &Path) -> Scenario {
+    build_out(scenario, duration_s, lidar_only, dir).0
+}
+
+fn build_out(
+    scenario: &str,
+    duration_s: f64,
+    lidar_only: bool,
+    dir: &Path,
+) -> (Scenario, hazardd::offline::map::MapOut) {
     let s = Scenario::load(Path::new(scenario)).expect("scenario");
     let o = EvalOptions {
         lidar_only,
@@ -249,21 +258,25 @@ fn build(scenario: &str, duration_s: f64, lidar_only: bool, dir: &Path) -> Scena
         "{scenario} lidar_only={lidar_only}: {}",
         serde_json::to_string(&out).unwrap()
     );
-    s
+    (s, out)
 }
 
 /// The foggy workshop's two circles, fused, built once for every test.
-fn workshop() -> &'static (tempfile::TempDir, Scenario) {
-    static BUILT: std::sync::OnceLock<(tempfile::TempDir, Scenario)> = std::sync::OnceLock::new();
+fn workshop() -> &'static (tempfile::TempDir, Scenario, hazardd::offline::map::MapOut) {
+    static BUILT: std::sync::OnceLock<(
+        tempfile::TempDir,
+        Scenario,
+        hazardd::offline::map::MapOut,
+    )> = std::sync::OnceLock::new();
     BUILT.get_or_init(|| {
         let tmp = tempfile::tempdir().unwrap();
-        let s = build(
+        let (s, out) = build_out(
             "config/scenarios/foggy-workshop.toml",
             72.0,
             false,
             tmp.path(),
         );
-        (tmp, s)
+        (tmp, s, out)
     })
 }
 
@@ -272,7 +285,7 @@ fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
     let tmp = tempfile::tempdir().unwrap();
     let lidar = tmp.path().join("lidar");
     build("config/scenarios/foggy-workshop.toml", 72.0, true, &lidar);
-    let (dir, s) = workshop();
+    let (dir, s, _) = workshop();
     let fused = dir.path().to_path_buf();
     let m = load_ros_map(&fused.join("occupancy.yaml"));
     assert!((m.resolution - Config::default().map.cell_m).abs() < 1e-12);
@@ -335,7 +348,23 @@ fn the_fire_demo_map_overlaps_its_walls() {
 
 #[test]
 fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
-    let (tmp, s) = workshop();
+    let (tmp, s, out) = workshop();
+    // One region of the hotspot layer per heated target, at it.
+    let hot_targets: Vec<_> = s
+        .heat_sources
+        .iter()
+        .filter(|t| t.temperature_c >= Config::default().perception.hotspot_threshold_c)
+        .collect();
+    eprintln!("hotspot-layer regions: {:?}", out.hotspots);
+    assert_eq!(out.hotspots.len(), hot_targets.len(), "{:?}", out.hotspots);
+    for t in &hot_targets {
+        let d = out
+            .hotspots
+            .iter()
+            .map(|r| (r.position[0] - t.center[0]).hypot(r.position[1] - t.center[1]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 0.3, "{} is {d} m from the nearest region", t.name);
+    }
     let (h, w, temp) = load_npy(&tmp.path().join("temperature.npy"));
     let (_, _, hot) = load_npy(&tmp.path().join("hotspot.npy"));
     let meta: serde_json::Value =

@@ -75,6 +75,9 @@ pub struct MapOut {
     pub stitch_ms: f64,
     /// Bytes the submaps hold.
     pub bytes: usize,
+    /// The hot regions of the hotspot layer (probability ≥ 0.5, 8-connected):
+    /// what would be the remote-hotspot hazards.
+    pub hotspots: Vec<crate::pipeline::map::hotspots::LayerHotspot>,
     /// The SLAM's trajectory error, when it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ate_rmse_m: Option<f64>,
@@ -153,6 +156,9 @@ pub fn run(s: &Scenario, cfg: &Config, o: &EvalOptions, dir: &Path) -> anyhow::R
         core_ms: (m.insert_s + stitch_s) * 1e3,
         stitch_ms: stitch_s * 1e3,
         bytes: m.map.bytes(),
+        hotspots: crate::pipeline::map::hotspots::HotspotRegions::new(0.5, 0.5)
+            .update(&st)
+            .to_vec(),
         ate_rmse_m: ev.slam.as_ref().map(|s| s.ate_rmse_m),
         out: dir.to_path_buf(),
     })

@@ -30,6 +30,7 @@
 //! Pure: no tokio, no I/O. Buffers are reused across scans.
 
 pub mod grid;
+pub mod hotspots;
 pub mod stitch;
 
 use crate::pipeline::slam::ScanPoint;

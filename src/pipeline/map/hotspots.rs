@@ -1,0 +1,213 @@
+//! Remote hotspots from the map's hotspot layer: its connected regions
+//! above a probability, each one physical object, with an id kept from
+//! one update to the next (nearest earlier region within a radius) so that
+//! an operator sees one hazard whose position converges, not a new one
+//! per detection. Beyond the paper (its stated future work, see
+//! [`super`]).
+
+use super::stitch::Stitched;
+
+/// One hot region of the hotspot layer.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LayerHotspot {
+    /// Stable across updates while the region stays within the match
+    /// radius of where it was.
+    pub id: u64,
+    /// Centroid weighted by probability, map frame, metres.
+    pub position: [f64; 2],
+    /// The highest probability in the region, 0..1.
+    pub probability: f32,
+    /// The highest temperature the temperature layer holds in the region,
+    /// °C, if it observed any of its cells.
+    pub celsius: Option<f32>,
+    /// Cells in the region.
+    pub cells: usize,
+}
+
+/// The regions of successive maps, with their ids.
+#[derive(Debug, Clone)]
+pub struct HotspotRegions {
+    /// A cell is hot at or above this probability.
+    pub threshold: f32,
+    /// A region within this of an earlier one keeps its id, metres.
+    pub match_radius_m: f64,
+    next_id: u64,
+    regions: Vec<LayerHotspot>,
+    /// Scratch: visited cells and the flood-fill stack.
+    seen: Vec<bool>,
+    stack: Vec<usize>,
+}
+
+impl HotspotRegions {
+    /// No regions yet.
+    pub fn new(threshold: f32, match_radius_m: f64) -> HotspotRegions {
+        HotspotRegions {
+            threshold,
+            match_radius_m,
+            next_id: 1,
+            regions: Vec::new(),
+            seen: Vec::new(),
+            stack: Vec::new(),
+        }
+    }
+
+    /// The regions of the last update.
+    pub fn regions(&self) -> &[LayerHotspot] {
+        &self.regions
+    }
+
+    /// Finds the hot regions of `st` (8-connected cells at or above the
+    /// threshold) and gives each the id of the nearest earlier region
+    /// within the match radius (each earlier id to one region at most,
+    /// the hottest first), or a new one.
+    pub fn update(&mut self, st: &Stitched) -> &[LayerHotspot] {
+        let (Some(hot), temp) = (st.layer("hotspot"), st.layer("temperature")) else {
+            self.regions.clear();
+            return &self.regions;
+        };
+        let (w, h) = (st.width, st.height);
+        self.seen.clear();
+        self.seen.resize(w * h, false);
+        let mut found = Vec::new();
+        let threshold = self.threshold;
+        let is_hot = |v: f32| v >= threshold;
+        for start in 0..w * h {
+            if self.seen[start] || !is_hot(hot.value[start]) {
+                continue;
+            }
+            self.seen[start] = true;
+            self.stack.clear();
+            self.stack.push(start);
+            let (mut sw, mut sx, mut sy, mut peak, mut cells) = (0.0f64, 0.0, 0.0, 0.0f32, 0);
+            let mut celsius: Option<f32> = None;
+            while let Some(i) = self.stack.pop() {
+                let (c, r) = (i % w, i / w);
+                let p = hot.value[i];
+                let wgt = p as f64;
+                sw += wgt;
+                sx += wgt * (st.origin[0] + (c as f64 + 0.5) * st.cell_m);
+                sy += wgt * (st.origin[1] + (r as f64 + 0.5) * st.cell_m);
+                peak = peak.max(p);
+                cells += 1;
+                if let Some(t) = temp.map(|t| t.value[i]).filter(|t| t.is_finite()) {
+                    celsius = Some(celsius.map_or(t, |m: f32| m.max(t)));
+                }
+                for dr in -1i64..=1 {
+                    for dc in -1i64..=1 {
+                        let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+                        if cc < 0 || rr < 0 || cc as usize >= w || rr as usize >= h {
+                            continue;
+                        }
+                        let j = rr as usize * w + cc as usize;
+                        if !self.seen[j] && is_hot(hot.value[j]) {
+                            self.seen[j] = true;
+                            self.stack.push(j);
+                        }
+                    }
+                }
+            }
+            found.push(LayerHotspot {
+                id: 0,
+                position: [sx / sw, sy / sw],
+                probability: peak,
+                celsius,
+                cells,
+            });
+        }
+        found.sort_by(|a, b| {
+            b.probability
+                .total_cmp(&a.probability)
+                .then(b.cells.cmp(&a.cells))
+        });
+        let mut taken = vec![false; self.regions.len()];
+        for f in &mut found {
+            let nearest = self
+                .regions
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !taken[*k])
+                .map(|(k, r)| {
+                    let d = (r.position[0] - f.position[0]).hypot(r.position[1] - f.position[1]);
+                    (k, d)
+                })
+                .filter(|(_, d)| *d <= self.match_radius_m)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            f.id = match nearest {
+                Some((k, _)) => {
+                    taken[k] = true;
+                    self.regions[k].id
+                }
+                None => {
+                    self.next_id += 1;
+                    self.next_id - 1
+                }
+            };
+        }
+        self.regions = found;
+        &self.regions
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::stitch::StitchedLayer;
+    use super::*;
+
+    /// A 20 × 20 map of 0.1 m cells with the hotspot probability `p` and
+    /// the temperature `t` at the listed cells, nothing elsewhere.
+    fn map(cells: &[(usize, usize, f32, f32)], origin: [f64; 2]) -> Stitched {
+        let n = 400;
+        let mut hot = vec![f32::NAN; n];
+        let mut temp = vec![f32::NAN; n];
+        for &(c, r, p, t) in cells {
+            hot[r * 20 + c] = p;
+            temp[r * 20 + c] = t;
+        }
+        let layer = |name: &str, value: Vec<f32>| StitchedLayer {
+            name: name.into(),
+            unit: String::new(),
+            value,
+            count: Vec::new(),
+            last_s: Vec::new(),
+        };
+        Stitched {
+            cell_m: 0.1,
+            origin,
+            width: 20,
+            height: 20,
+            layers: vec![layer("temperature", temp), layer("hotspot", hot)],
+        }
+    }
+
+    #[test]
+    fn one_object_is_one_region_with_an_id_that_stays() {
+        let mut regions = HotspotRegions::new(0.5, 0.5);
+        // A 2 × 2 hot object (a diagonal neighbour included), a cool cell
+        // beside it, and a second object far away.
+        let cells = [
+            (3, 3, 0.9, 250.0),
+            (4, 3, 0.8, 240.0),
+            (3, 4, 0.7, 200.0),
+            (4, 5, 0.6, 150.0),
+            (6, 6, 0.2, 30.0),
+            (15, 15, 0.95, 120.0),
+        ];
+        let first = regions.update(&map(&cells, [0.0, 0.0])).to_vec();
+        assert_eq!(first.len(), 2, "{first:?}");
+        let obj = first.iter().find(|r| r.cells == 4).expect("the object");
+        assert_eq!(obj.celsius, Some(250.0));
+        assert!((obj.probability - 0.9).abs() < 1e-6);
+        assert!((obj.position[0] - 0.41).abs() < 0.05 && (obj.position[1] - 0.41).abs() < 0.05);
+        assert_ne!(first[0].id, first[1].id);
+        // The next map: a loop closure shifted everything by 0.2 m, and
+        // one object cooled away.
+        let shifted = regions.update(&map(&cells[..4], [0.2, 0.0])).to_vec();
+        assert_eq!(shifted.len(), 1);
+        assert_eq!(shifted[0].id, obj.id);
+        // It comes back: the old id is not reused, a new one is given.
+        let back = regions.update(&map(&cells, [0.2, 0.0])).to_vec();
+        let far = back.iter().find(|r| r.cells == 1).expect("far object");
+        assert!(first.iter().all(|r| r.id != far.id));
+        assert!(back.iter().any(|r| r.id == obj.id));
+    }
+}
