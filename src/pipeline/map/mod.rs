@@ -43,7 +43,8 @@ use self::stitch::{Stitched, stitch};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapConfig {
-    /// Build the map at all.
+    /// Build the map in the daemon (its task is not built yet: read by
+    /// nothing today; `hazardd map` always builds one).
     pub enabled: bool,
     /// Cell side of every layer, metres.
     pub cell_m: f64,
