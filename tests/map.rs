@@ -281,6 +281,10 @@ fn workshop() -> &'static (tempfile::TempDir, Scenario, hazardd::offline::map::M
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test map"
+)]
 fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
     let tmp = tempfile::tempdir().unwrap();
     let lidar = tmp.path().join("lidar");
@@ -336,6 +340,10 @@ fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test map"
+)]
 fn the_fire_demo_map_overlaps_its_walls() {
     let tmp = tempfile::tempdir().unwrap();
     let s = build("config/scenarios/fire-demo.toml", 30.0, false, tmp.path());
@@ -347,6 +355,10 @@ fn the_fire_demo_map_overlaps_its_walls() {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test map"
+)]
 fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
     let (tmp, s, out) = workshop();
     // One region of the hotspot layer per heated target, at it.
@@ -442,6 +454,10 @@ fn the_temperature_and_hotspot_layers_are_hot_at_the_targets_only() {
 /// robot could have been there; placed with the true pose, so the SLAM's
 /// few centimetres do not move a reading into the next cell.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test map"
+)]
 fn the_gas_layer_reproduces_the_field_along_the_path() {
     let s = Scenario::load(Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
     let species = s.gas[0].species.clone();
