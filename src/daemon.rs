@@ -169,6 +169,10 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
             crate::tasks::slam::run(ctx, rx).await
         }
     });
+    let map_rx = Arc::new(Mutex::new(receivers.map_inputs));
+    sup.spawn("map", ComponentKind::Task, move |ctx| {
+        crate::tasks::map::run(ctx, map_rx.clone())
+    });
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

@@ -100,6 +100,52 @@ pub struct Hub {
     /// Where the published pose comes from (`slam`, `sim_truth`,
     /// `sim_odometry`, `ingest`), for health.
     pub pose_source: Mutex<&'static str>,
+    /// Rotations for the map task (from the SLAM task after its step, or
+    /// from perception when the SLAM is off).
+    pub map_inputs: channel::Sender<MapInput>,
+    /// The latest stitched map, for the feed's `map` topic.
+    pub map: watch::Sender<Option<Arc<crate::tasks::map::MapSnapshot>>>,
+    /// The monitors' latest readings, for the map's Wi-Fi and gas layers.
+    pub latest_readings: Mutex<LatestReadings>,
+}
+
+/// The monitors' latest readings with their host times (ns).
+#[derive(Debug, Clone, Default)]
+pub struct LatestReadings {
+    /// Wi-Fi signal, dBm.
+    pub wifi_dbm: Option<(i64, f32)>,
+    /// Gas concentration per species, ppm.
+    pub gas_ppm: BTreeMap<String, (i64, f32)>,
+}
+
+/// What perception adds for the map to one rotation.
+#[derive(Debug, Clone)]
+pub struct MapPart {
+    /// The obstacle scan, S_Temp, the hotspots' points, the smoke beams.
+    pub rotation: crate::pipeline::map::rotation::MapRotation,
+    /// The rotation's hotspot features as perception would raise them
+    /// (Algorithm 1's details); the map task raises one hazard per region
+    /// of its hotspot layer and carries the nearest feature's details.
+    pub features: Vec<Detection>,
+    /// The door the flashover detector watches, map frame.
+    pub door: Option<[f64; 3]>,
+}
+
+/// One rotation for the map task, placed.
+#[derive(Debug, Clone)]
+pub struct MapInput {
+    /// What perception made of it.
+    pub part: Box<MapPart>,
+    /// Host time of the rotation's middle, ns.
+    pub host_ns: i64,
+    /// The robot in the map frame then (the SLAM's estimate after this
+    /// rotation's step, or the simulator's truth without SLAM).
+    pub robot: Pose,
+    /// The submap it goes into: the SLAM's newest (id, origin), or (0,
+    /// the map frame) without SLAM.
+    pub submap: (u64, Pose),
+    /// Every SLAM submap's (id, origin) after the step; empty without SLAM.
+    pub poses: Vec<(u64, Pose)>,
 }
 
 /// One rotation's SLAM scan (the fused scan with as few radar points as
@@ -113,6 +159,9 @@ pub struct SlamScan {
     pub device_s: f64,
     /// The points, in bearing order.
     pub points: Vec<crate::pipeline::slam::ScanPoint>,
+    /// For the map task, when `[map] enabled`: the SLAM task forwards it
+    /// with its pose.
+    pub map: Option<Box<MapPart>>,
 }
 
 /// Odometry as it arrives.
@@ -157,6 +206,8 @@ pub struct HubReceivers {
     pub scans: channel::Receiver<LidarScan>,
     /// SLAM scans.
     pub slam_scans: channel::Receiver<SlamScan>,
+    /// Rotations for the map task.
+    pub map_inputs: channel::Receiver<MapInput>,
 }
 
 impl Hub {
@@ -216,6 +267,8 @@ impl Hub {
         let (scans, scans_rx) = channel::channel(4);
         // The SLAM keeps up or drops the oldest scans (and says so).
         let (slam_scans, slam_scans_rx) = channel::channel(8);
+        let (map_inputs, map_inputs_rx) = channel::channel(8);
+        let (map, _) = watch::channel(None);
         let hub = Arc::new(Hub {
             out,
             active: Mutex::new(Active {
@@ -241,6 +294,9 @@ impl Hub {
                 last_ns: 0,
             }),
             pose_source: Mutex::new("none"),
+            map_inputs,
+            map,
+            latest_readings: Mutex::new(LatestReadings::default()),
         });
         (
             hub,
@@ -249,6 +305,7 @@ impl Hub {
                 readings: readings_rx,
                 scans: scans_rx,
                 slam_scans: slam_scans_rx,
+                map_inputs: map_inputs_rx,
             },
         )
     }

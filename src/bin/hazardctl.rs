@@ -5,6 +5,9 @@ use std::io::Write;
 use std::process::ExitCode;
 use std::time::{Duration, SystemTime};
 
+#[path = "hazardctl/map.rs"]
+mod map;
+
 use clap::{Parser, Subcommand};
 use futures_util::FutureExt;
 use hazardd::feed::client::FeedClient;
@@ -56,6 +59,14 @@ enum Command {
     Active,
     /// Print the current health report, then exit.
     Health,
+    /// Write the daemon's stitched hazard map into DIR, as `hazardd map`
+    /// does (occupancy.pgm + .yaml, LAYER.npy and LAYER.png, map.json),
+    /// and print a JSON summary.
+    Map {
+        /// The directory to write (created if needed).
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -80,6 +91,7 @@ fn main() -> ExitCode {
             Command::History { since } => history(addr, token, json, since).boxed_local(),
             Command::Active => active(addr, token, json).boxed_local(),
             Command::Health => health(addr, token, json).boxed_local(),
+            Command::Map { ref out } => map::run(addr, token, out).boxed_local(),
         };
         tokio::time::timeout(limit, once)
             .await

@@ -2,5 +2,6 @@
 
 pub mod auth_limit;
 pub mod client;
+pub mod map_codec;
 pub mod protocol;
 pub mod server;

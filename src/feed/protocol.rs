@@ -19,6 +19,9 @@ pub enum Topic {
     Health,
     /// The robot's pose in the map frame, at the scan rate.
     Pose,
+    /// The hazard map's metadata (`map_info`), on subscribe and on change;
+    /// its layers on request (`get_map`).
+    Map,
 }
 
 /// An auxiliary reading (a gas unit, an odometry pose) sent by a client.
@@ -82,6 +85,14 @@ pub enum ClientMsg {
         /// prediction.
         #[serde(default)]
         odometry: Option<Pose>,
+    },
+    /// Asks for the stitched map's layers (all when `layers` is absent),
+    /// answered with `map_layer` chunks; at most one request per
+    /// `map.request_min_interval_ms`.
+    GetMap {
+        /// Layer names from `map_info`.
+        #[serde(default)]
+        layers: Option<Vec<String>>,
     },
 }
 
@@ -153,6 +164,40 @@ pub enum ServerMsg {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         loop_closures: Option<u64>,
     },
+    /// The stitched map's metadata (topic `map`): on subscribe and when the
+    /// map changed, at most every `map.publish_period_ms`.
+    MapInfo {
+        /// Grows with every re-stitch; `map_layer` chunks carry the
+        /// version they were cut from.
+        version: u64,
+        /// UTC, RFC 3339, of the stitch.
+        time: String,
+        /// Re-stitches since the daemon started.
+        restitches: u64,
+        /// The grid and its layers, as `map.json` of the exports.
+        map: crate::pipeline::map::info::MapJson,
+    },
+    /// Rows `row0 .. row0 + rows` of one layer (answer to `get_map`).
+    MapLayer {
+        /// The `map_info` version.
+        version: u64,
+        /// Layer name.
+        name: String,
+        /// Its unit.
+        unit: String,
+        /// Cells per row (the map's width).
+        width: usize,
+        /// The map's height in cells.
+        height: usize,
+        /// First row of this chunk (row 0 at the lowest y).
+        row0: usize,
+        /// Rows in this chunk.
+        rows: usize,
+        /// Always `f32le+zlib+base64` so far (docs/protocol.md).
+        encoding: String,
+        /// The cells, row by row.
+        data: String,
+    },
     /// Sent every `feed.heartbeat_period_ms` to every client.
     Heartbeat {
         /// The newest hazard seq.
@@ -186,7 +231,8 @@ pub enum ServerMsg {
     Error {
         /// `bad_request`, `auth_required`, `auth_failed`, `slow_consumer`,
         /// `line_too_long`, `too_many_clients`, `idle_timeout`,
-        /// `history_truncated`, `unknown_species`.
+        /// `history_truncated`, `unknown_species`, `no_map`,
+        /// `unknown_layer`, `rate_limited`.
         code: String,
         /// Human-readable explanation.
         message: String,

@@ -183,6 +183,8 @@ struct Client {
     stalled: Option<Vec<u8>>,
     /// `slow_consumer` was (being) sent.
     told_slow: bool,
+    /// When the last `get_map` was answered (its rate limit).
+    last_map_request: Option<Instant>,
 }
 
 /// How long a dropped slow consumer's socket is given to take the rest of
@@ -234,6 +236,7 @@ impl Client {
             peer,
             stalled: None,
             told_slow: false,
+            last_map_request: None,
         }
     }
 
@@ -419,6 +422,7 @@ impl Client {
             ClientMsg::Auth { .. } => self.send_msg(&ServerMsg::Authenticated).await?,
             ClientMsg::Ping { id } => self.send_msg(&ServerMsg::Pong { id }).await?,
             ClientMsg::Subscribe { topics, since_seq } => self.subscribe(topics, since_seq).await?,
+            ClientMsg::GetMap { layers } => self.get_map(layers).await?,
             ClientMsg::Ingest {
                 readings,
                 pose,
@@ -514,6 +518,13 @@ impl Client {
                 }
             }
         }
+        if topics.contains(&Topic::Map) {
+            let snap = self.hub.map.borrow().clone();
+            if let Some(snap) = snap {
+                self.send(&snap.info_line()).await?;
+                replayed += 1;
+            }
+        }
         let seq = self.last_seq;
         self.send_msg(&ServerMsg::Subscribed {
             topics,
@@ -521,6 +532,75 @@ impl Client {
             replayed,
         })
         .await
+    }
+}
+
+impl Client {
+    /// Answers `get_map`: the latest snapshot's `map_info`, then its
+    /// layers as `map_layer` chunks, at most once per
+    /// `map.request_min_interval_ms`.
+    async fn get_map(&mut self, layers: Option<Vec<String>>) -> anyhow::Result<()> {
+        let snap = self.hub.map.borrow().clone();
+        let Some(snap) = snap else {
+            return self
+                .send_msg(&ServerMsg::error(
+                    "no_map",
+                    "no map yet: [map] is disabled or no rotation has been mapped",
+                ))
+                .await;
+        };
+        let names: Vec<&str> = snap.stitched.layers.iter().map(|l| l.name.as_str()).collect();
+        let wanted: Vec<usize> = match &layers {
+            None => (0..names.len()).collect(),
+            Some(ls) => {
+                let unknown: Vec<&String> =
+                    ls.iter().filter(|l| !names.contains(&l.as_str())).collect();
+                if !unknown.is_empty() {
+                    return self
+                        .send_msg(&ServerMsg::error(
+                            "unknown_layer",
+                            format!("no layer {unknown:?}; the map has {names:?}"),
+                        ))
+                        .await;
+                }
+                ls.iter()
+                    .filter_map(|l| names.iter().position(|n| n == l))
+                    .collect()
+            }
+        };
+        // A bad request is answered at once; only answers are limited.
+        let min = Duration::from_millis(self.cfg.borrow().map.request_min_interval_ms);
+        if let Some(at) = self.last_map_request
+            && at.elapsed() < min
+        {
+            let wait = min - at.elapsed();
+            return self
+                .send_msg(&ServerMsg::error(
+                    "rate_limited",
+                    format!(
+                        "one get_map per {} ms; ask again in {} ms",
+                        min.as_millis(),
+                        wait.as_millis() + 1
+                    ),
+                ))
+                .await;
+        }
+        self.last_map_request = Some(Instant::now());
+        // Encoding is CPU work, once per snapshot whoever asks.
+        let s = snap.clone();
+        tokio::task::spawn_blocking(move || {
+            s.layer_lines();
+        })
+        .await?;
+        // The chunks' grid: the snapshot may be newer than the last
+        // `map_info` this client saw.
+        self.send(&snap.info_line()).await?;
+        for k in wanted {
+            for line in &snap.layer_lines()[k] {
+                self.send(line).await?;
+            }
+        }
+        Ok(())
     }
 }
 

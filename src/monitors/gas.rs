@@ -112,6 +112,13 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow:
                     let key = format!("{}/{}", r.sensor, species.name);
                     if let Some(ppm) = r.ppm {
                         latest.insert(key.clone(), ppm);
+                        // Readings measured elsewhere (`position`) are not
+                        // the robot's: the map places gas at the robot.
+                        if r.position.is_none()
+                            && let Ok(mut l) = ctx.hub.latest_readings.lock()
+                        {
+                            l.gas_ppm.insert(species.name.clone(), (vlp16::source::now_ns(), ppm as f32));
+                        }
                     }
                     let (st, seen) = states.entry(key).or_insert_with(|| (GasState::default(), batch.received));
                     *seen = batch.received;

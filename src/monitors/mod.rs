@@ -209,6 +209,9 @@ pub async fn wifi(ctx: TaskCtx) -> anyhow::Result<()> {
                     );
                 }
                 Some(line) => {
+                    if let Ok(mut r) = ctx.hub.latest_readings.lock() {
+                        r.wifi_dbm = Some((vlp16::source::now_ns(), line.signal_dbm as f32));
+                    }
                     ctx.health.set(
                         State::Ok,
                         format!(

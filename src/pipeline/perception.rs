@@ -267,6 +267,11 @@ impl Perception {
         }
     }
 
+    /// What the last [`Perception::step`] returned.
+    pub fn output(&self) -> &PerceptionOutput {
+        &self.out
+    }
+
     /// Runs one rotation.
     pub fn step(&mut self, input: &PerceptionInput) -> &PerceptionOutput {
         let cfg = &self.cfg;

@@ -16,7 +16,8 @@ use crate::channel::Receiver;
 use crate::config::PerceptionConfig;
 use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
-use crate::hub::LidarScan;
+use crate::hub::{LidarScan, MapInput, MapPart};
+use crate::pipeline::map::rotation::MapRotation;
 use crate::pipeline::flashover::Verdict;
 use crate::pipeline::perception::{
     FlashoverReading, MapHotspot, Perception, PerceptionInput, RadarInput, SmokeReading,
@@ -135,7 +136,10 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             thermal: thermal_input,
             robot,
         };
-        let out = crate::hub::blocking(|| perception.step(&input));
+        crate::hub::blocking(|| {
+            perception.step(&input);
+        });
+        let out = perception.output();
         let mut notes = Vec::new();
         if !out.radar_fused {
             notes.push("fusion: no recent radar scan, LiDAR only".to_string());
@@ -155,12 +159,26 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             ctx.hub.detect(flashover_detection(f, flashover_c));
         }
         let sensor_time = rotation_time_s(&rotation);
+        // With the map on, the map task raises the remote hotspots from its
+        // hotspot layer (one per object, not one per frame's cluster).
+        let map_on = ctx.config().map.enabled;
+        let mut features = Vec::new();
         for h in &out.hotspots {
             match hotspot_detection(h, sensor_time) {
+                Some(d) if map_on => features.push(d),
                 Some(d) => ctx.hub.detect(d),
                 None => notes.push("hotspot without a robot pose".into()),
             }
         }
+        let map_part = map_on.then(|| {
+            let mut rotation = MapRotation::default();
+            rotation.fill(&perception);
+            Box::new(MapPart {
+                rotation,
+                features,
+                door: out.flashover.as_ref().and_then(|f| f.map_position),
+            })
+        });
         ctx.health.data(1);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         let msg = format!(
@@ -187,6 +205,17 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                 device_s: rotation.stamp.device_us_past_hour as f64 * 1e-6
                     + rotation_ns as f64 * 0.5e-9,
                 points: std::mem::take(&mut slam_points),
+                map: map_part,
+            });
+        } else if let (Some(part), Some(robot)) = (map_part, robot) {
+            // No SLAM: the pose perception used (the simulator's truth or
+            // `ingest`), one submap in the map frame.
+            ctx.hub.map_inputs.send(MapInput {
+                part,
+                host_ns: mid_ns,
+                robot,
+                submap: (0, crate::pose::Pose::default()),
+                poses: Vec::new(),
             });
         }
     }

@@ -16,7 +16,7 @@ use tokio::sync::Mutex;
 use crate::channel::Receiver;
 use crate::feed::protocol::{ServerMsg, Topic};
 use crate::health::State;
-use crate::hub::SlamScan;
+use crate::hub::{MapInput, SlamScan};
 use crate::pipeline::slam::{Slam, SlamConfig};
 use crate::pose::Pose;
 use crate::supervisor::TaskCtx;
@@ -89,6 +89,18 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
             0.9 * ms_ema + 0.1 * ms
         };
         ctx.hub.set_pose_from(out.pose, scan.host_ns, "slam");
+        if let Some(part) = scan.map {
+            ctx.hub.map_inputs.send(MapInput {
+                part,
+                host_ns: scan.host_ns,
+                robot: out.pose,
+                submap: slam
+                    .submaps()
+                    .last()
+                    .map_or((0, Pose::default()), |s| (s.id, s.pose)),
+                poses: slam.submaps().iter().map(|s| (s.id, s.pose)).collect(),
+            });
+        }
         let st = slam.stats();
         let msg = ServerMsg::Pose {
             time: humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),

@@ -4,9 +4,9 @@
 //! SLAM's estimate (the readings are taken where the robot truly is, as a
 //! sensor on it would, and placed where the SLAM believes it is).
 
-use crate::pipeline::map::{HazardMap, MapConfig, MapScan, SmokeBeam};
-use crate::pipeline::perception::{Perception, PerceptionOutput};
-use crate::pipeline::slam::{ScanPoint, Slam};
+use crate::pipeline::map::{HazardMap, MapConfig, rotation::MapRotation};
+use crate::pipeline::perception::Perception;
+use crate::pipeline::slam::Slam;
 use crate::pose::Pose;
 use crate::sim::gas::GasField;
 use crate::sim::scenario::Scenario;
@@ -18,9 +18,7 @@ pub struct EvalMap {
     pub map: HazardMap,
     gas: GasField,
     species: Vec<String>,
-    points: Vec<ScanPoint>,
-    smoke: Vec<SmokeBeam>,
-    hot: Vec<usize>,
+    rotation: MapRotation,
     readings: Vec<f32>,
     /// Wall-clock seconds spent inserting.
     pub insert_s: f64,
@@ -33,9 +31,7 @@ impl EvalMap {
             species: cfg.gas_species.clone(),
             map: HazardMap::new(cfg),
             gas: GasField::new(s),
-            points: Vec::new(),
-            smoke: Vec::new(),
-            hot: Vec::new(),
+            rotation: MapRotation::default(),
             readings: Vec::new(),
             insert_s: 0.0,
         }
@@ -45,39 +41,16 @@ impl EvalMap {
     /// pose it was placed with, `truth` where the robot is; `slam` the
     /// SLAM after this rotation's step (`None` with `--pose truth`: one
     /// submap in the map frame).
-    #[allow(clippy::too_many_arguments)]
     pub fn add(
         &mut self,
         s: &Scenario,
         perception: &Perception,
-        out: &PerceptionOutput,
         slam: Option<&Slam>,
         robot: Pose,
         truth: Pose,
         t_mid: f64,
-        hotspot_threshold_c: f64,
     ) {
-        perception.obstacle_scan(&mut self.points);
-        self.smoke.clear();
-        if out.radar_fused {
-            let radar = &perception.fusion().radar;
-            let n = radar.len();
-            for (b, &lrr) in perception.lrr_bins().iter().enumerate().take(n) {
-                if lrr.is_finite() && !radar.no_return[b] {
-                    self.smoke.push(SmokeBeam {
-                        bearing: ((b as f32 + 0.5) / n as f32) * std::f32::consts::TAU
-                            - std::f32::consts::PI,
-                        range_m: radar.range[b],
-                        lrr,
-                    });
-                }
-            }
-        }
-        self.hot.clear();
-        for h in &out.hotspots {
-            self.hot.extend_from_slice(&h.hotspot.members);
-        }
-        self.hot.sort_unstable();
+        self.rotation.fill(perception);
         self.gas.advance_to(t_mid);
         self.readings.clear();
         for sp in &self.species {
@@ -90,23 +63,8 @@ impl EvalMap {
             .map(String::as_str)
             .zip(self.readings.iter().copied())
             .collect();
-        let thermal = out.thermal_used;
-        let scan = MapScan {
-            t_s: t_mid,
-            robot,
-            lidar_mount: Pose::from_mount(perception.config().lidar_mount),
-            slam_points: &self.points,
-            tempered: if thermal {
-                &perception.tempered().points
-            } else {
-                &[]
-            },
-            hotspot_points: &self.hot,
-            hotspot_threshold_k: (hotspot_threshold_c + 273.15) as f32,
-            smoke: &self.smoke,
-            wifi_dbm: wifi_dbm(s, truth.x, truth.y).map(|v| v as f32),
-            gas_ppm: &gas,
-        };
+        let wifi = wifi_dbm(s, truth.x, truth.y).map(|v| v as f32);
+        let scan = self.rotation.scan(t_mid, robot, wifi, &gas);
         let t0 = std::time::Instant::now();
         match slam.and_then(|sl| sl.submaps().last().map(|sm| (sl, sm))) {
             Some((sl, newest)) => {

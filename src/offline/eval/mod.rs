@@ -389,12 +389,10 @@ pub fn eval_with_map(
             m.add(
                 s,
                 &perception,
-                &out,
                 slam.as_ref().map(|e| e.slam()),
                 placed,
                 truth_robot,
                 t_mid,
-                threshold_c,
             );
         }
         let vscan = perception.scan();

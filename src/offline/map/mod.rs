@@ -9,53 +9,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+pub use crate::pipeline::map::info::{LayerEntry, MapJson, SubmapEntry};
+
 use crate::config::Config;
 use crate::offline::eval::mapping::EvalMap;
 use crate::offline::eval::{EvalOptions, eval_with_map};
-use crate::pipeline::map::HazardMap;
+use crate::pipeline::map::info::map_json;
 use crate::pipeline::map::stitch::Stitched;
 use crate::sim::scenario::Scenario;
-
-/// A layer's entry in `map.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct LayerEntry {
-    /// Its name (the files' stem).
-    pub name: String,
-    /// Its unit.
-    pub unit: String,
-}
-
-/// A submap's pose in `map.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct SubmapEntry {
-    /// The SLAM submap's id.
-    pub id: u64,
-    /// Map frame, metres.
-    pub x: f64,
-    /// See `x`.
-    pub y: f64,
-    /// Radians.
-    pub yaw: f64,
-    /// The SLAM trimmed it; its pose is the last it had.
-    pub frozen: bool,
-}
-
-/// `map.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct MapJson {
-    /// Cell side, metres.
-    pub cell_m: f64,
-    /// The grid's lower-left corner, map frame, metres.
-    pub origin: [f64; 2],
-    /// Cells along x.
-    pub width: usize,
-    /// Cells along y.
-    pub height: usize,
-    /// The layers.
-    pub layers: Vec<LayerEntry>,
-    /// The submaps and their poses.
-    pub submaps: Vec<SubmapEntry>,
-}
 
 /// What `hazardd map` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -85,37 +46,8 @@ pub struct MapOut {
     pub out: PathBuf,
 }
 
-/// The `map.json` of a map.
-pub fn map_json(map: &HazardMap, st: &Stitched) -> MapJson {
-    MapJson {
-        cell_m: st.cell_m,
-        origin: st.origin,
-        width: st.width,
-        height: st.height,
-        layers: st
-            .layers
-            .iter()
-            .map(|l| LayerEntry {
-                name: l.name.clone(),
-                unit: l.unit.clone(),
-            })
-            .collect(),
-        submaps: map
-            .submaps()
-            .iter()
-            .map(|s| SubmapEntry {
-                id: s.id,
-                x: s.pose.x,
-                y: s.pose.y,
-                yaw: s.pose.yaw,
-                frozen: s.frozen,
-            })
-            .collect(),
-    }
-}
-
 /// Writes every export of `st` into `dir`.
-pub fn write_all(map: &HazardMap, st: &Stitched, dir: &Path) -> anyhow::Result<()> {
+pub fn write_all(json: &MapJson, st: &Stitched, dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let write = |name: &str, bytes: &[u8]| {
         let p = dir.join(name);
@@ -134,7 +66,7 @@ pub fn write_all(map: &HazardMap, st: &Stitched, dir: &Path) -> anyhow::Result<(
     }
     write(
         "map.json",
-        serde_json::to_string_pretty(&map_json(map, st))?.as_bytes(),
+        serde_json::to_string_pretty(json)?.as_bytes(),
     )?;
     Ok(())
 }
@@ -147,7 +79,7 @@ pub fn run(s: &Scenario, cfg: &Config, o: &EvalOptions, dir: &Path) -> anyhow::R
     m.map.stitched();
     let stitch_s = t0.elapsed().as_secs_f64();
     let st = m.map.stitched().cropped();
-    write_all(&m.map, &st, dir)?;
+    write_all(&map_json(&m.map, &st), &st, dir)?;
     Ok(MapOut {
         cells: st.width * st.height,
         submaps: m.map.submaps().len(),

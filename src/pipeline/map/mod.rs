@@ -31,6 +31,8 @@
 
 pub mod grid;
 pub mod hotspots;
+pub mod info;
+pub mod rotation;
 pub mod stitch;
 
 use crate::pipeline::slam::ScanPoint;
@@ -43,8 +45,8 @@ use self::stitch::{Stitched, stitch};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapConfig {
-    /// Build the map in the daemon (its task is not built yet: read by
-    /// nothing today; `hazardd map` always builds one).
+    /// Build the map in the daemon (its map task, which then owns the
+    /// remote-hotspot hazards); `hazardd map` always builds one.
     pub enabled: bool,
     /// Cell side of every layer, metres.
     pub cell_m: f64,
@@ -64,6 +66,14 @@ pub struct MapConfig {
     pub hotspot_cool_log_odds: f32,
     /// The gas species with a layer each (ppm).
     pub gas_species: Vec<String>,
+    /// The daemon re-stitches the map and updates the remote hotspots
+    /// from its hotspot layer this often, ms.
+    pub update_period_ms: u64,
+    /// The feed's `map_info` goes out at most this often, ms (only when
+    /// the map changed).
+    pub publish_period_ms: u64,
+    /// A feed client gets at most one `get_map` answer per this, ms.
+    pub request_min_interval_ms: u64,
 }
 
 impl Default for MapConfig {
@@ -78,6 +88,9 @@ impl Default for MapConfig {
             hotspot_hit_log_odds: 0.85,
             hotspot_cool_log_odds: -0.4,
             gas_species: vec!["acetone".into(), "propanol".into()],
+            update_period_ms: 500,
+            publish_period_ms: 2000,
+            request_min_interval_ms: 1000,
         }
     }
 }
@@ -91,6 +104,14 @@ impl MapConfig {
                 "map.cell_m",
                 format!("must be at least 0.01, not {}", self.cell_m),
             ));
+        }
+        for (key, v, min) in [
+            ("map.update_period_ms", self.update_period_ms, 50),
+            ("map.publish_period_ms", self.publish_period_ms, 100),
+        ] {
+            if v < min {
+                out.push((key, format!("must be at least {min} ms, not {v}")));
+            }
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
         for (key, v) in [

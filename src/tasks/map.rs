@@ -1,0 +1,350 @@
+//! The map task: every placed rotation (from the SLAM task after its step,
+//! or from perception without SLAM) into the [`HazardMap`], with the
+//! monitors' latest Wi-Fi and gas readings at the robot; every
+//! `[map] update_period_ms` a re-stitch at the submaps' current graph
+//! poses, the remote-hotspot hazards from the hotspot layer's regions, and
+//! a snapshot for the feed's `map` topic (`map_info` at most every
+//! `publish_period_ms`, the layers on `get_map`).
+//!
+//! With the map on, remote hotspots come from here and not from each
+//! frame's clusters: one physical object is one hazard with a stable id
+//! (the region's, and the tracker's association), and its position is the
+//! region's, which converges as observations accumulate and moves with the
+//! graph on a loop closure.
+
+use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
+
+use tokio::sync::Mutex;
+
+use crate::channel::Receiver;
+use crate::feed::map_codec;
+use crate::feed::protocol::{ServerMsg, Topic};
+use crate::hazard::{Detection, HazardKind, Level};
+use crate::health::State;
+use crate::hub::{MapInput, blocking};
+use crate::pipeline::map::hotspots::{HotspotRegions, LayerHotspot};
+use crate::pipeline::map::info::{MapJson, map_json};
+use crate::pipeline::map::stitch::Stitched;
+use crate::pipeline::map::{HazardMap, MapConfig};
+use crate::supervisor::TaskCtx;
+
+/// A Wi-Fi or gas reading older than this is not the robot's here.
+const READING_FRESH_NS: i64 = 2_000_000_000;
+/// Hotspot features this recent give a region their details.
+const FEATURE_FRESH_NS: i64 = 2_000_000_000;
+/// A hot region's cells reach at least this probability.
+const REGION_PROBABILITY: f32 = 0.5;
+/// A region within this of the last update's keeps its id, metres.
+const REGION_MATCH_M: f64 = 0.5;
+/// A feature or a door this close to a region is the same object, metres.
+const SAME_OBJECT_M: f64 = 1.0;
+
+/// One stitched map as the feed serves it.
+#[derive(Debug)]
+pub struct MapSnapshot {
+    /// The map's re-stitch count when it was taken.
+    pub version: u64,
+    /// UTC, RFC 3339.
+    pub time: String,
+    /// The grid and the submaps, as `map.json`.
+    pub json: MapJson,
+    /// The layers, cropped to the observed cells.
+    pub stitched: Stitched,
+    /// `map_layer` lines per layer, encoded on the first request only.
+    chunks: OnceLock<Vec<Vec<Arc<str>>>>,
+}
+
+impl MapSnapshot {
+    /// A snapshot of `st` (cropped) with the submaps of `map`.
+    pub fn new(map: &HazardMap, st: Stitched, version: u64) -> MapSnapshot {
+        MapSnapshot {
+            version,
+            time: humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),
+            json: map_json(map, &st),
+            stitched: st,
+            chunks: OnceLock::new(),
+        }
+    }
+
+    /// The `map_info` line.
+    pub fn info_line(&self) -> String {
+        ServerMsg::MapInfo {
+            version: self.version,
+            time: self.time.clone(),
+            restitches: self.version,
+            map: self.json.clone(),
+        }
+        .to_line()
+    }
+
+    /// The `map_layer` lines of every layer, in layer order, each layer
+    /// cut into chunks of at most [`map_codec::CHUNK_CELLS`] cells (whole
+    /// rows). CPU work: call it off the async workers.
+    pub fn layer_lines(&self) -> &[Vec<Arc<str>>] {
+        self.chunks.get_or_init(|| {
+            let st = &self.stitched;
+            let rows_per = (map_codec::CHUNK_CELLS / st.width.max(1)).max(1);
+            st.layers
+                .iter()
+                .map(|l| {
+                    (0..st.height)
+                        .step_by(rows_per)
+                        .map(|row0| {
+                            let rows = rows_per.min(st.height - row0);
+                            let cells = &l.value[row0 * st.width..(row0 + rows) * st.width];
+                            ServerMsg::MapLayer {
+                                version: self.version,
+                                name: l.name.clone(),
+                                unit: l.unit.clone(),
+                                width: st.width,
+                                height: st.height,
+                                row0,
+                                rows,
+                                encoding: map_codec::ENCODING.into(),
+                                data: map_codec::encode(cells),
+                            }
+                            .to_line()
+                            .into()
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+    }
+}
+
+/// The remote hotspot of region `r`: at the region's centroid, valued by
+/// the temperature layer; Algorithm 1's details from the nearest recent
+/// frame feature when one is on the object.
+fn region_detection(
+    r: &LayerHotspot,
+    features: &[(i64, Detection)],
+    door: Option<[f64; 3]>,
+    critical_c: f64,
+) -> Detection {
+    let at = [r.position[0], r.position[1], 0.0];
+    let near = |p: [f64; 3]| (p[0] - at[0]).hypot(p[1] - at[1]);
+    let feature = features
+        .iter()
+        .filter_map(|(_, d)| Some((d, near(d.position?))))
+        .filter(|(_, dist)| *dist <= SAME_OBJECT_M)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(d, _)| d);
+    let celsius = r
+        .celsius
+        .map(f64::from)
+        .or_else(|| feature.and_then(|f| f.value.as_ref().map(|v| v.value)));
+    let level = if celsius.is_some_and(|c| c >= critical_c) {
+        Level::Critical
+    } else {
+        Level::Warning
+    };
+    let mut d = match feature {
+        Some(f) => f.clone(),
+        None => Detection::new(HazardKind::RemoteHotspot, "", level)
+            .with_source("vlp16")
+            .with_source("thermal")
+            .with_detail("frame", "map"),
+    };
+    d.level = level;
+    if let Some(c) = celsius {
+        d = d.with_value((c * 10.0).round() / 10.0, "degC");
+    }
+    let on_door = door.is_some_and(|p| near(p) <= SAME_OBJECT_M)
+        || d.details.get("on_door").and_then(|v| v.as_bool()) == Some(true);
+    d.with_source("map")
+        .with_detail("map_region", r.id)
+        .with_detail(
+            "probability",
+            (f64::from(r.probability) * 100.0).round() / 100.0,
+        )
+        .with_detail("cells", r.cells as u64)
+        .with_detail("on_door", on_door)
+        .at(Some(at))
+}
+
+/// The task's state between ticks.
+struct MapState {
+    map: HazardMap,
+    regions: HotspotRegions,
+    features: Vec<(i64, Detection)>,
+    door: Option<(i64, [f64; 3])>,
+    gas: Vec<(String, f32)>,
+    insert_ms: f64,
+    stitch_ms: f64,
+    published: Option<(u64, Instant)>,
+    /// The stitched map's width and height, cells.
+    size: (usize, usize),
+}
+
+impl MapState {
+    fn new(cfg: MapConfig) -> MapState {
+        MapState {
+            map: HazardMap::new(cfg),
+            regions: HotspotRegions::new(REGION_PROBABILITY, REGION_MATCH_M),
+            features: Vec::new(),
+            door: None,
+            gas: Vec::new(),
+            insert_ms: 0.0,
+            stitch_ms: 0.0,
+            published: None,
+            size: (0, 0),
+        }
+    }
+
+    fn insert(&mut self, ctx: &TaskCtx, input: MapInput) {
+        let now = vlp16::source::now_ns();
+        let fresh = |t: i64| now - t <= READING_FRESH_NS;
+        let (wifi, gas) = match ctx.hub.latest_readings.lock() {
+            Ok(r) => (
+                r.wifi_dbm.filter(|(t, _)| fresh(*t)).map(|(_, v)| v),
+                r.gas_ppm
+                    .iter()
+                    .filter(|(_, (t, _))| fresh(*t))
+                    .map(|(k, (_, v))| (k.clone(), *v))
+                    .collect(),
+            ),
+            Err(_) => (None, Vec::new()),
+        };
+        self.gas = gas;
+        let gas: Vec<(&str, f32)> = self.gas.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let MapInput {
+            part,
+            host_ns,
+            robot,
+            submap,
+            poses,
+        } = input;
+        let scan = part
+            .rotation
+            .scan(host_ns as f64 * 1e-9, robot, wifi, &gas);
+        let t0 = Instant::now();
+        let map = &mut self.map;
+        blocking(|| {
+            map.sync_poses(poses.iter().map(|(id, p)| (*id, p)));
+            map.insert(submap.0, submap.1, &scan);
+        });
+        self.insert_ms = ema(self.insert_ms, t0.elapsed().as_secs_f64() * 1e3);
+        self.features
+            .retain(|(t, _)| host_ns - *t <= FEATURE_FRESH_NS);
+        self.features
+            .extend(part.features.into_iter().map(|d| (host_ns, d)));
+        if let Some(d) = part.door {
+            self.door = Some((host_ns, d));
+        }
+    }
+
+    /// Re-stitches, raises the regions' hazards, publishes the snapshot.
+    fn update(&mut self, ctx: &TaskCtx) {
+        if self.map.submaps().is_empty() {
+            return;
+        }
+        let cfg = ctx.config();
+        let t0 = Instant::now();
+        let before = self.map.restitches();
+        let (map, regions) = (&mut self.map, &mut self.regions);
+        let snapshot = blocking(|| {
+            let changed = {
+                map.stitched();
+                map.restitches() != before
+            };
+            let st = map.stitched();
+            regions.update(st);
+            changed.then(|| st.cropped())
+        });
+        if snapshot.is_some() {
+            self.stitch_ms = ema(self.stitch_ms, t0.elapsed().as_secs_f64() * 1e3);
+        }
+        let newest = vlp16::source::now_ns();
+        let door = self
+            .door
+            .filter(|(t, _)| newest - *t <= FEATURE_FRESH_NS)
+            .map(|(_, d)| d);
+        for r in self.regions.regions() {
+            ctx.hub.detect(region_detection(
+                r,
+                &self.features,
+                door,
+                cfg.perception.hotspot_critical_c,
+            ));
+        }
+        let version = self.map.restitches();
+        if let Some(st) = snapshot {
+            self.size = (st.width, st.height);
+            let snap = Arc::new(MapSnapshot::new(&self.map, st, version));
+            let due = self.published.is_none_or(|(v, at)| {
+                v != version && at.elapsed() >= Duration::from_millis(cfg.map.publish_period_ms)
+            });
+            if due {
+                ctx.hub.publish(Topic::Map, snap.info_line());
+                self.published = Some((version, Instant::now()));
+            }
+            ctx.hub.map.send_replace(Some(snap));
+        }
+    }
+
+    fn health(&self) -> String {
+        let (w, h) = self.size;
+        format!(
+            "{} submaps, {w}×{h} cells, {:.1} MB; insert {:.2} ms, stitch {:.1} ms; {} hotspot region(s); version {}",
+            self.map.submaps().len(),
+            self.map.bytes() as f64 / 1e6,
+            self.insert_ms,
+            self.stitch_ms,
+            self.regions.regions().len(),
+            self.map.restitches(),
+        )
+    }
+}
+
+fn ema(old: f64, new: f64) -> f64 {
+    if old == 0.0 {
+        new
+    } else {
+        0.9 * old + 0.1 * new
+    }
+}
+
+/// The supervised map task.
+pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<MapInput>>>) -> anyhow::Result<()> {
+    let mut rx = rx.lock().await;
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    let mut reported_drops = rx.dropped();
+    // Switched off and on by the config: each time on, an empty map.
+    while ctx.wait_enabled(|c| c.map.enabled).await {
+        let loaded = ctx.config().map.clone();
+        let mut state = MapState::new(loaded.clone());
+        let mut update = tokio::time::interval(Duration::from_millis(loaded.update_period_ms));
+        update.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        ctx.health.set(State::Ok, "waiting for the first rotation");
+        loop {
+            tokio::select! {
+                _ = ctx.shutdown.cancelled() => return Ok(()),
+                _ = tick.tick() => {
+                    ctx.health.beat();
+                    let d = rx.dropped();
+                    ctx.health.dropped(d - reported_drops);
+                    reported_drops = d;
+                    if ctx.config().map != loaded {
+                        tracing::warn!("[map] changed: the map starts again, empty");
+                        ctx.hub.map.send_replace(None);
+                        break;
+                    }
+                }
+                _ = update.tick() => {
+                    state.update(&ctx);
+                    if !state.map.submaps().is_empty() {
+                        ctx.health.set(State::Ok, state.health());
+                    }
+                }
+                input = rx.recv() => {
+                    let Some(input) = input else { return Ok(()) };
+                    state.insert(&ctx, input);
+                    ctx.health.data(1);
+                }
+            }
+        }
+    }
+    Ok(())
+}
