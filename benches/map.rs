@@ -92,6 +92,7 @@ fn bench(c: &mut Criterion) {
                     *v = (i % 7) as f32 - 3.0;
                 }
                 cells.count.fill(1);
+                cells.last_s.fill(k as f32);
                 cells.observed = cells.count.len();
             }
             let a = k as f64 * 0.3;

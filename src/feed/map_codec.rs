@@ -202,7 +202,14 @@ mod tests {
         add(&mut a, 7, 0, 3).unwrap();
         assert!(!a.has("temperature"));
         assert!(add(&mut a, 8, 3, 1).is_err(), "another version");
-        assert!(add(&mut a, 7, 3, 2).is_err(), "past the last row");
+        let two_rows = encode(&[0.0; 6]);
+        assert!(
+            matches!(
+                a.add(7, "temperature", 3, 4, 3, 2, ENCODING, &two_rows),
+                Err(AssembleError::Mismatch(_))
+            ),
+            "past the last row"
+        );
         add(&mut a, 7, 3, 1).unwrap();
         assert!(a.has("temperature"));
         assert_eq!(a.finish().layers[0].value, rows);
@@ -256,7 +263,8 @@ mod tests {
 
     #[test]
     fn an_unobserved_map_compresses_well() {
+        // Under 1 % of the raw 1 MB.
         let data = encode(&vec![f32::NAN; CHUNK_CELLS]);
-        assert!(data.len() < CHUNK_CELLS / 100, "{}", data.len());
+        assert!(data.len() < CHUNK_CELLS * 4 / 100, "{}", data.len());
     }
 }

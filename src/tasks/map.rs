@@ -176,6 +176,10 @@ struct MapState {
     published: Option<(u64, Instant)>,
     /// The stitched map's width and height, cells.
     size: (usize, usize),
+    /// Host time the map's clock starts at, ns: cells keep when they were
+    /// observed as f32 seconds, which resolve 8 ms a day from here
+    /// and 128 s as seconds since 1970.
+    start_ns: i64,
 }
 
 impl MapState {
@@ -190,6 +194,7 @@ impl MapState {
             stitch_ms: 0.0,
             published: None,
             size: (0, 0),
+            start_ns: vlp16::source::now_ns(),
         }
     }
 
@@ -218,7 +223,7 @@ impl MapState {
         } = input;
         let scan = part
             .rotation
-            .scan(host_ns as f64 * 1e-9, robot, wifi, &gas);
+            .scan((host_ns - self.start_ns) as f64 * 1e-9, robot, wifi, &gas);
         let t0 = Instant::now();
         let map = &mut self.map;
         blocking(|| {

@@ -12,7 +12,7 @@ pub struct LayerCells {
     pub value: Vec<f32>,
     /// Observations, saturating.
     pub count: Vec<u16>,
-    /// When last observed, seconds on the caller's clock.
+    /// When last observed, seconds on the caller's clock; −∞ never.
     pub last_s: Vec<f32>,
     /// Cells with at least one observation (stitching skips a layer
     /// a submap never observed).
@@ -162,7 +162,9 @@ impl Grid {
         for l in &mut self.layers {
             let mut v = vec![0.0f32; nsize[0] * nsize[1]];
             let mut c = vec![0u16; nsize[0] * nsize[1]];
-            let mut t = vec![0.0f32; nsize[0] * nsize[1]];
+            // Never observed: before any time (stitching adds unobserved
+            // cells without a branch, see `stitch`).
+            let mut t = vec![f32::NEG_INFINITY; nsize[0] * nsize[1]];
             for row in 0..self.size[1] {
                 let src = row * self.size[0]..(row + 1) * self.size[0];
                 let dst = (row + oy) * nsize[0] + ox;
