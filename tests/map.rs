@@ -519,3 +519,116 @@ fn the_gas_layer_reproduces_the_field_along_the_path() {
     assert!(peak > 1.0, "the gas must reach the path: {peak}");
     assert_eq!(inside, cells.len());
 }
+
+/// Occupied cells (p ≥ 0.65) of `b` that have an occupied cell of `a`
+/// within one cell, among those `a` observed: how well the walls of two
+/// passes coincide.
+fn coincide(
+    a: &hazardd::pipeline::map::stitch::Stitched,
+    b: &hazardd::pipeline::map::stitch::Stitched,
+) -> f64 {
+    let (la, lb) = (a.layer("occupancy").unwrap(), b.layer("occupancy").unwrap());
+    let occupied_a = |p: [f64; 2]| {
+        a.cell_at(p)
+            .map(|(c, r)| la.value[r * a.width + c])
+            .filter(|v| !v.is_nan())
+    };
+    let (mut hit, mut n) = (0usize, 0usize);
+    for r in 0..b.height {
+        for c in 0..b.width {
+            let v = lb.value[r * b.width + c];
+            if v.is_nan() || v < 0.65 {
+                continue;
+            }
+            let p = [
+                b.origin[0] + (c as f64 + 0.5) * b.cell_m,
+                b.origin[1] + (r as f64 + 0.5) * b.cell_m,
+            ];
+            if occupied_a(p).is_none() {
+                continue;
+            }
+            n += 1;
+            let d = a.cell_m;
+            let near = [-d, 0.0, d].iter().any(|dx| {
+                [-d, 0.0, d]
+                    .iter()
+                    .any(|dy| occupied_a([p[0] + dx, p[1] + dy]).is_some_and(|v| v >= 0.65))
+            });
+            hit += usize::from(near);
+        }
+    }
+    hit as f64 / n.max(1) as f64
+}
+
+/// Open (issue #16): in the warehouse with five times the odometry noise
+/// the SLAM's front end drifts up to 0.53 m over the 172 s loop, and its
+/// loop closures do not bring the submaps back (submap 9: 0.14 m off as
+/// built, 0.31 m after), so the re-stitched walls match the scenario worse
+/// than the map as built (0.826 against 0.930 of wall cells). The map
+/// re-stitches as it should (the stitch follows the graph); the graph is
+/// what is wrong. With the shipped odometry noise the corrections are a
+/// centimetre (the workshop: 0.999 → 0.998 of second-pass walls on the
+/// first's), too small for this test to show anything.
+#[test]
+#[ignore = "open, issue #16: the SLAM's loop closures do not correct the warehouse drift"]
+fn after_loop_closures_the_walls_of_both_passes_coincide() {
+    use hazardd::offline::eval::{eval_with_map, mapping::EvalMap};
+    use hazardd::pipeline::map::stitch::{Stitched, stitch};
+    let text = std::fs::read_to_string("config/scenarios/warehouse-racks.toml")
+        .unwrap()
+        .replace("odometry_noise = 0.01", "odometry_noise = 0.05");
+    assert!(text.contains("odometry_noise = 0.05"));
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("drift.toml");
+    std::fs::write(&path, text).unwrap();
+    let s = Scenario::load(&path).unwrap();
+    let cfg = Config::default();
+    // The whole loop, back to the start.
+    let duration = 172.0;
+    let mut m = EvalMap::new(&s, cfg.map.clone());
+    let ev = eval_with_map(&s, &cfg, &EvalOptions::new(1, duration), Some(&mut m)).unwrap();
+    let closures = ev.slam.as_ref().map_or(0, |x| x.loop_closures);
+    assert!(closures > 0, "no loop closure to test");
+    let layers = m.map.layers().to_vec();
+    // The submaps of one pass (or both), at their graph poses or where
+    // they were built.
+    let placed = |pass: Option<bool>, built: bool| {
+        let subs: Vec<_> = m
+            .map
+            .submaps()
+            .iter()
+            .filter(|sm| pass.is_none_or(|second| (m.built[&sm.id].1 >= duration / 2.0) == second))
+            .map(|sm| {
+                let mut sm = sm.clone();
+                if built {
+                    sm.pose = m.built[&sm.id].0;
+                }
+                sm
+            })
+            .collect();
+        assert!(!subs.is_empty());
+        let mut st = Stitched::default();
+        stitch(&subs, &layers, cfg.map.cell_m, &mut st);
+        st.cropped()
+    };
+    let against_scenario = |built: bool| {
+        let st = placed(None, built);
+        let dir = tmp.path().join(if built { "built" } else { "restitched" });
+        let json = hazardd::pipeline::map::info::map_json(&m.map, &st);
+        hazardd::offline::map::write_all(&json, &st, &dir).unwrap();
+        overlap(&s, &load_ros_map(&dir.join("occupancy.yaml")), duration)
+    };
+    let before = coincide(&placed(Some(false), true), &placed(Some(true), true));
+    let after = coincide(&placed(Some(false), false), &placed(Some(true), false));
+    let (walls_before, _) = against_scenario(true);
+    let (walls_after, _) = against_scenario(false);
+    eprintln!(
+        "loop closures {closures}, {} submaps; second-pass walls on the first's: {before:.3} as built, {after:.3} re-stitched; scenario walls occupied: {walls_before:.3} as built, {walls_after:.3} re-stitched",
+        m.map.submaps().len()
+    );
+    assert!(after >= 0.9 && after > before, "{before} → {after}");
+    assert!(
+        walls_after >= walls_before,
+        "{walls_before} → {walls_after}"
+    );
+}

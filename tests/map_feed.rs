@@ -58,10 +58,8 @@ async fn get_map(c: &mut hazardd::feed::client::FeedClient, layers: &[&str]) -> 
                 ..
             } => {
                 let (_, a) = asm.as_mut().expect("map_info first");
-                a.add(
-                    version, &name, width, height, row0, rows, &encoding, &data,
-                )
-                .unwrap();
+                a.add(version, &name, width, height, row0, rows, &encoding, &data)
+                    .unwrap();
                 if layers.iter().all(|l| a.has(l)) {
                     let (v, a) = asm.unwrap();
                     return (v, a.finish());
@@ -129,9 +127,11 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
     .await
     .unwrap();
     // Published on change, at most every publish_period_ms (2 s).
-    let ServerMsg::MapInfo { map: info, .. } = wait_for(&mut c, Duration::from_secs(60), |m| {
-        matches!(m, ServerMsg::MapInfo { map, .. } if map.width > 20)
-    })
+    let ServerMsg::MapInfo { map: info, .. } = wait_for(
+        &mut c,
+        Duration::from_secs(60),
+        |m| matches!(m, ServerMsg::MapInfo { map, .. } if map.width > 20),
+    )
     .await
     else {
         unreachable!()
@@ -147,15 +147,32 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
     let (_, st) = get_map(&mut c, &["occupancy", "temperature"]).await;
     let occ = st.layer("occupancy").unwrap();
     let seen: Vec<f32> = occ.value.iter().copied().filter(|v| !v.is_nan()).collect();
-    assert!(seen.len() > st.width * st.height / 2, "{} of {}", seen.len(), st.width * st.height);
+    assert!(
+        seen.len() > st.width * st.height / 2,
+        "{} of {}",
+        seen.len(),
+        st.width * st.height
+    );
     assert!(seen.iter().any(|&p| p > 0.9) && seen.iter().any(|&p| p < 0.1));
     // The room is 8 m × 6 m: the walls are where the map says.
     let wall = max_near(&st, "occupancy", [0.0, 2.0]);
     let middle = max_near(&st, "occupancy", [3.0, 4.0]);
-    assert!(wall > 0.5, "{wall} {:?} {}×{}\n{}", st.origin, st.width, st.height, ascii(&st, "occupancy"));
+    assert!(
+        wall > 0.5,
+        "{wall} {:?} {}×{}\n{}",
+        st.origin,
+        st.width,
+        st.height,
+        ascii(&st, "occupancy")
+    );
     assert!(middle < 0.2, "{middle}\n{}", ascii(&st, "occupancy"));
     let temp = st.layer("temperature").unwrap();
-    let hottest = temp.value.iter().copied().filter(|v| !v.is_nan()).fold(f32::MIN, f32::max);
+    let hottest = temp
+        .value
+        .iter()
+        .copied()
+        .filter(|v| !v.is_nan())
+        .fold(f32::MIN, f32::max);
     assert!(hottest > 100.0, "{hottest}");
     // Answers are limited, bad requests are not.
     c.send(&ClientMsg::GetMap { layers: None }).await.unwrap();
@@ -175,7 +192,11 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
         .output()
         .await
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let printed: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     let json: MapJson =
         serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
@@ -192,7 +213,11 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
     for l in &json.layers {
         let npy = std::fs::read(out.join(format!("{}.npy", l.name))).unwrap();
         let shape = format!("'shape': ({}, {})", json.height, json.width);
-        assert!(String::from_utf8_lossy(&npy[..128]).contains(&shape), "{}", l.name);
+        assert!(
+            String::from_utf8_lossy(&npy[..128]).contains(&shape),
+            "{}",
+            l.name
+        );
         assert!(out.join(format!("{}.png", l.name)).exists());
     }
 }
@@ -202,7 +227,8 @@ async fn remote_hotspots_come_from_the_hotspot_layer_one_per_object() {
     let dir = tempfile::tempdir().unwrap();
     let d = start(dir.path(), "");
     let mut c = d.subscriber(None).await;
-    let (_, hot) = common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
+    let (_, hot) =
+        common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
     assert!(hot.sources.iter().any(|s| s == "map"), "{hot:?}");
     assert!(hot.details["map_region"].is_u64(), "{hot:?}");
     assert!(hot.details["probability"].as_f64() >= Some(0.5), "{hot:?}");
@@ -224,7 +250,11 @@ async fn remote_hotspots_come_from_the_hotspot_layer_one_per_object() {
         }
     }
     // The door (7.99, 3.0), the gas bottle (5.0, 2.0), the pile (7.5, 4.3).
-    for (name, at) in [("door", [7.99, 3.0]), ("bottle", [5.0, 2.0]), ("pile", [7.5, 4.3])] {
+    for (name, at) in [
+        ("door", [7.99, 3.0]),
+        ("bottle", [5.0, 2.0]),
+        ("pile", [7.5, 4.3]),
+    ] {
         let n = hotspots
             .iter()
             .filter(|p| (p[0] - at[0]).hypot(p[1] - at[1]) < 0.8)
@@ -239,7 +269,8 @@ async fn without_the_map_get_map_says_so_and_hotspots_come_from_each_frame() {
     let dir = tempfile::tempdir().unwrap();
     let d = start(dir.path(), "\n[map]\nenabled = false\n");
     let mut c = d.subscriber(None).await;
-    let (_, hot) = common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
+    let (_, hot) =
+        common::wait_hazard(&mut c, "remote_hotspot", "raised", Duration::from_secs(60)).await;
     assert!(!hot.sources.iter().any(|s| s == "map"), "{hot:?}");
     c.send(&ClientMsg::GetMap { layers: None }).await.unwrap();
     assert_eq!(error_code(&mut c).await, "no_map");

@@ -549,7 +549,12 @@ impl Client {
                 ))
                 .await;
         };
-        let names: Vec<&str> = snap.stitched.layers.iter().map(|l| l.name.as_str()).collect();
+        let names: Vec<&str> = snap
+            .stitched
+            .layers
+            .iter()
+            .map(|l| l.name.as_str())
+            .collect();
         let wanted: Vec<usize> = match &layers {
             None => (0..names.len()).collect(),
             Some(ls) => {

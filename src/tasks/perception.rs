@@ -17,8 +17,8 @@ use crate::config::PerceptionConfig;
 use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
 use crate::hub::{LidarScan, MapInput, MapPart};
-use crate::pipeline::map::rotation::MapRotation;
 use crate::pipeline::flashover::Verdict;
+use crate::pipeline::map::rotation::MapRotation;
 use crate::pipeline::perception::{
     FlashoverReading, MapHotspot, Perception, PerceptionInput, RadarInput, SmokeReading,
     ThermalInput,

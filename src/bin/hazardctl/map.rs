@@ -56,9 +56,7 @@ pub async fn run(addr: &str, token: Option<&str>, dir: &Path) -> anyhow::Result<
                 let Some((info, asm)) = map.as_mut() else {
                     anyhow::bail!("map_layer before map_info");
                 };
-                asm.add(
-                    version, &name, width, height, row0, rows, &encoding, &data,
-                )?;
+                asm.add(version, &name, width, height, row0, rows, &encoding, &data)?;
                 if info.layers.iter().all(|l| asm.has(&l.name)) {
                     break;
                 }

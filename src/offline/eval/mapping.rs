@@ -22,6 +22,10 @@ pub struct EvalMap {
     readings: Vec<f32>,
     /// Wall-clock seconds spent inserting.
     pub insert_s: f64,
+    /// Each submap's pose when mapping moved on to the next one, and the
+    /// time of its first rotation: where a map that never re-stitches
+    /// would keep it (the loop-closure test compares the two).
+    pub built: std::collections::BTreeMap<u64, (Pose, f64)>,
 }
 
 impl EvalMap {
@@ -34,6 +38,7 @@ impl EvalMap {
             rotation: MapRotation::default(),
             readings: Vec::new(),
             insert_s: 0.0,
+            built: Default::default(),
         }
     }
 
@@ -71,6 +76,9 @@ impl EvalMap {
                 self.map
                     .sync_poses(sl.submaps().iter().map(|sm| (sm.id, &sm.pose)));
                 self.map.insert(newest.id, newest.pose, &scan);
+                // The newest's entry follows it until the next one starts.
+                let first = self.built.get(&newest.id).map_or(t_mid, |b| b.1);
+                self.built.insert(newest.id, (newest.pose, first));
             }
             None => self.map.insert(0, Pose::default(), &scan),
         }

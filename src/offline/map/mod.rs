@@ -64,10 +64,7 @@ pub fn write_all(json: &MapJson, st: &Stitched, dir: &Path) -> anyhow::Result<()
         write(&format!("{}.npy", l.name), &files::npy(st, l))?;
         write(&format!("{}.png", l.name), &files::layer_png(st, l)?)?;
     }
-    write(
-        "map.json",
-        serde_json::to_string_pretty(json)?.as_bytes(),
-    )?;
+    write("map.json", serde_json::to_string_pretty(json)?.as_bytes())?;
     Ok(())
 }
 

@@ -76,4 +76,3 @@ pub fn map_json(map: &HazardMap, st: &Stitched) -> MapJson {
             .collect(),
     }
 }
-
