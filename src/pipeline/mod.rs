@@ -13,6 +13,7 @@ pub mod lrr;
 pub mod map;
 pub mod perception;
 pub mod polygon;
+pub mod predict;
 pub mod slam;
 pub mod sqme;
 pub mod temperature_mapping;
