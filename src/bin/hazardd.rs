@@ -179,6 +179,10 @@ enum Command {
     /// The SLAM over a 2D laser log (CARMEN or g2o): TUM trajectory and
     /// the benchmark metric against a relations file.
     Slam(hazardd::offline::slam::SlamArgs),
+    /// Predict the diffusion of one layer (NPY or PGM) at three horizons
+    /// (the deliverable's section 3.4): h1.npy, h2.npy, ... and PNGs, a
+    /// JSON summary on stdout.
+    Predict(hazardd::offline::predict::PredictArgs),
     /// Grab radiometric frames from a thermal camera as PGM (centi-kelvin).
     ThermalGrab {
         /// `gige:ADDR` (e.g. gige:192.168.2.10) or `v4l2:/dev/videoN`.
@@ -593,6 +597,7 @@ fn main() -> ExitCode {
                 hazardd::offline::map::run(&s, &cfg, &o, &out)
             })())
         }
+        Command::Predict(a) => print_json(hazardd::offline::predict::run(&a)),
         Command::Slam(a) => {
             let cfg = match a.config.as_deref().map(Config::load) {
                 None => Config::default(),

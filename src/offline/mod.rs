@@ -5,6 +5,7 @@ pub mod doors;
 pub mod eval;
 pub mod hotspots;
 pub mod map;
+pub mod predict;
 pub mod radar_dump;
 pub mod slam;
 pub mod thermal_grab;

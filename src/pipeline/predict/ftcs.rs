@@ -10,7 +10,7 @@
 //! [`super::Domain`]) carrying the end-node rule, so one loop with no
 //! branch covers every cell. Stable for Δt ≤ 1 / (2 (d_x/Δx² + d_y/Δy²)).
 
-use super::{Diffusion, Domain};
+use super::{Diffusion, Domain, EndNode};
 
 /// One explicit step of `dt` s from `u` into `out` (occupied cells: 0).
 /// Unguarded: the caller keeps `dt` under [`Diffusion::stable_dt`].
@@ -21,6 +21,9 @@ pub fn step(dom: &Domain, phys: &Diffusion, dt: f64, u: &[f32], out: &mut [f32])
     }
     let h2 = phys.cell_m * phys.cell_m;
     let (ax, ay) = ((dt * phys.d_x / h2) as f32, (dt * phys.d_y / h2) as f32);
+    if dom.rule == EndNode::Flux && w >= 3 {
+        return step_flux(dom, ax, ay, u, out);
+    }
     let [wl, wr, wd, wu] = &dom.w;
     for r in 0..h {
         let row = r * w..(r + 1) * w;
@@ -63,5 +66,50 @@ pub fn step(dom: &Domain, phys: &Diffusion, dt: f64, u: &[f32], out: &mut [f32])
         if !f {
             *o = 0.0;
         }
+    }
+}
+
+/// The zero-flux rule's step: a neighbour's weight is its mask value (1
+/// free, 0 occupied; off the grid 0), and the cell's own mask zeroes an
+/// occupied cell, so the loop reads the field and one mask.
+fn step_flux(dom: &Domain, ax: f32, ay: f32, u: &[f32], out: &mut [f32]) {
+    let (w, h) = (dom.width, dom.height);
+    let m = &dom.mask;
+    let zero = vec![0.0f32; w];
+    for r in 0..h {
+        let row = r * w..(r + 1) * w;
+        let c = &u[row.clone()];
+        let mc = &m[row.clone()];
+        // Off the grid: weight 0 (the value read there does not matter).
+        let (dn, mdn) = if r > 0 {
+            (&u[row.start - w..row.start], &m[row.start - w..row.start])
+        } else {
+            (c, &zero[..])
+        };
+        let (up, mup) = if r + 1 < h {
+            (&u[row.end..row.end + w], &m[row.end..row.end + w])
+        } else {
+            (c, &zero[..])
+        };
+        let o = &mut out[row];
+        let cell = |k: usize, left: f32, ml: f32, right: f32, mr: f32| {
+            let x = c[k];
+            mc[k]
+                * (x + ax * (ml * (left - x) + mr * (right - x))
+                    + ay * (mdn[k] * (dn[k] - x) + mup[k] * (up[k] - x)))
+        };
+        let inner = o[1..w - 1]
+            .iter_mut()
+            .zip(c.windows(3).zip(mc.windows(3)))
+            .zip(dn[1..w - 1].iter().zip(&mdn[1..w - 1]))
+            .zip(up[1..w - 1].iter().zip(&mup[1..w - 1]));
+        for (((o, (x3, m3)), (dv, md)), (uv, mu)) in inner {
+            let x = x3[1];
+            *o = m3[1]
+                * (x + ax * (m3[0] * (x3[0] - x) + m3[2] * (x3[2] - x))
+                    + ay * (md * (dv - x) + mu * (uv - x)));
+        }
+        o[0] = cell(0, c[0], 0.0, c[1], mc[1]);
+        o[w - 1] = cell(w - 1, c[w - 2], mc[w - 2], c[w - 1], 0.0);
     }
 }

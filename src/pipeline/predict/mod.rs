@@ -88,6 +88,12 @@ pub struct Domain {
     pub free: Vec<bool>,
     /// Weights of the left, right, lower and upper neighbour.
     pub w: [Vec<f32>; 4],
+    /// The end-node rule the weights were made with.
+    pub rule: EndNode,
+    /// 1 for a free cell, 0 for an occupied one: with the zero-flux rule
+    /// a neighbour's weight is its own mask value, which the explicit step
+    /// reads instead of the four weight arrays (a third of the memory).
+    pub mask: Vec<f32>,
 }
 
 impl Domain {
@@ -138,8 +144,10 @@ impl Domain {
         Domain {
             width,
             height,
+            mask: free.iter().map(|f| f32::from(u8::from(*f))).collect(),
             free,
             w,
+            rule,
         }
     }
 
