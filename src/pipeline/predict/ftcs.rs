@@ -72,6 +72,7 @@ pub fn step(dom: &Domain, phys: &Diffusion, dt: f64, u: &[f32], out: &mut [f32])
 /// The zero-flux rule's step: a neighbour's weight is its mask value (1
 /// free, 0 occupied; off the grid 0), and the cell's own mask zeroes an
 /// occupied cell, so the loop reads the field and one mask.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn step_flux(dom: &Domain, ax: f32, ay: f32, u: &[f32], out: &mut [f32]) {
     let (w, h) = (dom.width, dom.height);
     let m = &dom.mask;
@@ -98,16 +99,18 @@ fn step_flux(dom: &Domain, ax: f32, ay: f32, u: &[f32], out: &mut [f32]) {
                 * (x + ax * (ml * (left - x) + mr * (right - x))
                     + ay * (mdn[k] * (dn[k] - x) + mup[k] * (up[k] - x)))
         };
-        let inner = o[1..w - 1]
-            .iter_mut()
-            .zip(c.windows(3).zip(mc.windows(3)))
-            .zip(dn[1..w - 1].iter().zip(&mdn[1..w - 1]))
-            .zip(up[1..w - 1].iter().zip(&mup[1..w - 1]));
-        for (((o, (x3, m3)), (dv, md)), (uv, mu)) in inner {
-            let x = x3[1];
-            *o = m3[1]
-                * (x + ax * (m3[0] * (x3[0] - x) + m3[2] * (x3[2] - x))
-                    + ay * (md * (dv - x) + mu * (uv - x)));
+        // Three shifted slices rather than windows: plain loads the
+        // vectoriser turns into unaligned vector loads.
+        let n = w - 2;
+        let (cl, cm, cr) = (&c[..n], &c[1..n + 1], &c[2..]);
+        let (ml, mm, mr) = (&mc[..n], &mc[1..n + 1], &mc[2..]);
+        let (dn, mdn_, up, mup_) = (&dn[1..n + 1], &mdn[1..n + 1], &up[1..n + 1], &mup[1..n + 1]);
+        let o_in = &mut o[1..n + 1];
+        for k in 0..n {
+            let x = cm[k];
+            o_in[k] = mm[k]
+                * (x + ax * (ml[k] * (cl[k] - x) + mr[k] * (cr[k] - x))
+                    + ay * (mdn_[k] * (dn[k] - x) + mup_[k] * (up[k] - x)));
         }
         o[0] = cell(0, c[0], 0.0, c[1], mc[1]);
         o[w - 1] = cell(w - 1, c[w - 2], mc[w - 2], c[w - 1], 0.0);
