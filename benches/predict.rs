@@ -2,7 +2,8 @@
 //! figures: FTCS cell updates per second on one core at 256², 1024² and
 //! 4096² cells with obstacles (a building's walls with doors, 10 % of the
 //! cells), and the implicit scheme over a 60 s horizon on 1000 × 1000
-//! cells at 5 cm with d = 0.05 m²/s.
+//! cells at 5 cm with d = 0.05 m²/s (six steps of 10 s; the bench prints
+//! their difference to 120 steps of 0.5 s).
 
 use std::hint::black_box;
 
@@ -54,8 +55,33 @@ fn bench(c: &mut Criterion) {
     let u = field(n);
     g.throughput(Throughput::Elements((n * n) as u64));
     g.sample_size(10);
+    // Six steps of 10 s; against 120 steps of 0.5 s on the same field:
+    let fine = predict(&dom, &phys, Scheme::Implicit, &u, 20.0, &[60.0], 0.5);
+    let coarse = predict(&dom, &phys, Scheme::Implicit, &u, 20.0, &[60.0], 10.0);
+    let (mut e, mut nrm) = (0.0f64, 0.0f64);
+    for (a, b) in coarse.fields[0].iter().zip(&fine.fields[0]) {
+        if !b.is_nan() {
+            e += (*a as f64 - *b as f64).powi(2);
+            nrm += (*b as f64 - 20.0).powi(2);
+        }
+    }
+    eprintln!(
+        "implicit, 60 s in {} steps of 10 s: relative L2 difference to 120 steps of 0.5 s (of the deviation from 20) {:.4}",
+        coarse.steps[0],
+        (e / nrm).sqrt()
+    );
     g.bench_function("implicit_60s_1000x1000_5cm", |b| {
-        b.iter(|| predict(&dom, &phys, Scheme::Implicit, black_box(&u), 20.0, &[60.0], 5.0))
+        b.iter(|| {
+            predict(
+                &dom,
+                &phys,
+                Scheme::Implicit,
+                black_box(&u),
+                20.0,
+                &[60.0],
+                10.0,
+            )
+        })
     });
     g.finish();
 }

@@ -119,7 +119,12 @@ type Raster = (usize, usize, Vec<f32>);
 /// Runs `hazardd predict`.
 pub fn run(a: &PredictArgs) -> anyhow::Result<PredictOut> {
     let positive = |v: f64| v.is_finite() && v > 0.0;
-    if !(positive(a.cell_m) && a.d_x.is_finite() && a.d_x >= 0.0 && a.d_y.is_finite() && a.d_y >= 0.0) {
+    if !(positive(a.cell_m)
+        && a.d_x.is_finite()
+        && a.d_x >= 0.0
+        && a.d_y.is_finite()
+        && a.d_y >= 0.0)
+    {
         bail!("--cell-m must be positive and --d-x, --d-y non-negative");
     }
     if a.horizons_s.is_empty()
@@ -166,7 +171,15 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<PredictOut> {
     let initial: Vec<f32> = values
         .iter()
         .zip(&dom.free)
-        .map(|(v, f)| if !f { 0.0 } else if v.is_nan() { a.background } else { *v })
+        .map(|(v, f)| {
+            if !f {
+                0.0
+            } else if v.is_nan() {
+                a.background
+            } else {
+                *v
+            }
+        })
         .collect();
     let t0 = Instant::now();
     let p = predict(
@@ -240,7 +253,10 @@ pub fn read_npy(b: &[u8]) -> anyhow::Result<Raster> {
     let major = *b.get(6).context("truncated NPY")?;
     let (len, start) = match major {
         1 => (
-            u16::from_le_bytes([*b.get(8).context("truncated")?, *b.get(9).context("truncated")?]) as usize,
+            u16::from_le_bytes([
+                *b.get(8).context("truncated")?,
+                *b.get(9).context("truncated")?,
+            ]) as usize,
             10,
         ),
         2 | 3 => {
@@ -374,6 +390,9 @@ mod tests {
         assert_eq!((w, h), (3, 2));
         assert_eq!(v, vec![4.0, 5.0, 6.0, 1.0, 2.0, 3.0]);
         assert!(read_pgm(b"P5\n3 2\n255\n\x01").is_err(), "short data");
-        assert!(read_npy(b"\x93NUMPY\x01\x00\xff\xff").is_err(), "short header");
+        assert!(
+            read_npy(b"\x93NUMPY\x01\x00\xff\xff").is_err(),
+            "short header"
+        );
     }
 }

@@ -29,10 +29,23 @@ pub fn step(dom: &Domain, phys: &Diffusion, dt: f64, u: &[f32], out: &mut [f32])
         let row = r * w..(r + 1) * w;
         let c = &u[row.clone()];
         // A missing row's weight is 0; any row of the right length does.
-        let dn = if r > 0 { &u[row.start - w..row.start] } else { c };
-        let up = if r + 1 < h { &u[row.end..row.end + w] } else { c };
+        let dn = if r > 0 {
+            &u[row.start - w..row.start]
+        } else {
+            c
+        };
+        let up = if r + 1 < h {
+            &u[row.end..row.end + w]
+        } else {
+            c
+        };
         let o = &mut out[row.clone()];
-        let (wl, wr, wd, wu) = (&wl[row.clone()], &wr[row.clone()], &wd[row.clone()], &wu[row]);
+        let (wl, wr, wd, wu) = (
+            &wl[row.clone()],
+            &wr[row.clone()],
+            &wd[row.clone()],
+            &wu[row],
+        );
         // The cells with both x neighbours on the row, in one
         // vectorisable loop; the first and the last below.
         let cell = |k: usize, left: f32, right: f32| {

@@ -23,12 +23,56 @@ use super::{Diffusion, Domain};
 /// in a step or two.
 #[derive(Debug, Default, Clone)]
 pub struct Lines {
-    /// Modified super-diagonal of the forward sweep.
-    cp: Vec<f64>,
     /// Right-hand sides.
     rhs: Vec<f64>,
     /// The field between the two halves of a step.
     x: Vec<f64>,
+    /// The elimination of (I − a L_x) and (I − a L_y), kept while `a`
+    /// stays (every step of a prediction but the last, shortened one: the
+    /// Rannacher half steps and the ADI halves share Δt/2).
+    factors: [Factor; 2],
+}
+
+/// Thomas' forward elimination of one axis' systems, which depends only on
+/// the domain and `a`: the modified super-diagonal c'ᵢ and 1/denominatorᵢ.
+#[derive(Debug, Default, Clone)]
+struct Factor {
+    a: f64,
+    cp: Vec<f64>,
+    inv: Vec<f64>,
+}
+
+impl Factor {
+    fn ensure(&mut self, dom: &Domain, axis: Axis, a: f64) {
+        let n = dom.width * dom.height;
+        if self.a == a && self.cp.len() == n {
+            return;
+        }
+        self.a = a;
+        self.cp.resize(n, 0.0);
+        self.inv.resize(n, 0.0);
+        let (wm, wp, stride) = weights(dom, axis);
+        for i in 0..n {
+            let (m, p) = (wm[i] as f64, wp[i] as f64);
+            // The previous cell on the line; none at its start (weight 0).
+            let c_prev = if m != 0.0 && i >= stride {
+                self.cp[i - stride]
+            } else {
+                0.0
+            };
+            let d = 1.0 + a * (m + p) + a * m * c_prev;
+            self.inv[i] = 1.0 / d;
+            self.cp[i] = -a * p / d;
+        }
+    }
+}
+
+/// The minus and plus weights of `axis` and the index step along it.
+fn weights(dom: &Domain, axis: Axis) -> (&[f32], &[f32], usize) {
+    match axis {
+        Axis::X => (&dom.w[0], &dom.w[1], 1),
+        Axis::Y => (&dom.w[2], &dom.w[3], dom.width),
+    }
 }
 
 /// Which axis an operation runs along.
@@ -39,47 +83,48 @@ enum Axis {
 }
 
 impl Lines {
-    fn ready(&mut self, n: usize, u: &[f32]) {
-        self.cp.resize(n, 0.0);
-        self.rhs.resize(n, 0.0);
+    /// Takes `u` as the field to step (kept in f64 between steps).
+    pub fn load(&mut self, u: &[f32]) {
+        self.rhs.resize(u.len(), 0.0);
         self.x.clear();
-        self.x.extend(u[..n].iter().map(|v| *v as f64));
+        self.x.extend(u.iter().map(|v| *v as f64));
     }
 
-    fn store(&self, u: &mut [f32]) {
+    /// Writes the field into `u`.
+    pub fn store(&self, u: &mut [f32]) {
         for (o, v) in u.iter_mut().zip(&self.x) {
             *o = *v as f32;
         }
     }
 
-    /// One implicit Euler step of `dt`, in place.
-    pub fn euler(&mut self, dom: &Domain, phys: &Diffusion, dt: f64, u: &mut [f32]) {
+    /// One implicit Euler step of `dt` of the loaded field.
+    pub fn euler(&mut self, dom: &Domain, phys: &Diffusion, dt: f64) {
         let n = dom.width * dom.height;
-        if n == 0 || u.len() < n {
+        if n == 0 || self.x.len() != n {
             return;
         }
-        self.ready(n, u);
         let (ax, ay) = coefficients(phys, dt);
+        self.factors[0].ensure(dom, Axis::X, ax);
+        self.factors[1].ensure(dom, Axis::Y, ay);
         self.rhs.copy_from_slice(&self.x);
-        solve(dom, Axis::X, ax, &self.rhs, &mut self.cp, &mut self.x);
+        solve(dom, Axis::X, &self.factors[0], &self.rhs, &mut self.x);
         self.rhs.copy_from_slice(&self.x);
-        solve(dom, Axis::Y, ay, &self.rhs, &mut self.cp, &mut self.x);
-        self.store(u);
+        solve(dom, Axis::Y, &self.factors[1], &self.rhs, &mut self.x);
     }
 
-    /// One Peaceman–Rachford step of `dt`, in place.
-    pub fn adi(&mut self, dom: &Domain, phys: &Diffusion, dt: f64, u: &mut [f32]) {
+    /// One Peaceman–Rachford step of `dt` of the loaded field.
+    pub fn adi(&mut self, dom: &Domain, phys: &Diffusion, dt: f64) {
         let n = dom.width * dom.height;
-        if n == 0 || u.len() < n {
+        if n == 0 || self.x.len() != n {
             return;
         }
-        self.ready(n, u);
         let (ax, ay) = coefficients(phys, dt / 2.0);
+        self.factors[0].ensure(dom, Axis::X, ax);
+        self.factors[1].ensure(dom, Axis::Y, ay);
         explicit(dom, Axis::Y, ay, &self.x, &mut self.rhs);
-        solve(dom, Axis::X, ax, &self.rhs, &mut self.cp, &mut self.x);
+        solve(dom, Axis::X, &self.factors[0], &self.rhs, &mut self.x);
         explicit(dom, Axis::X, ax, &self.x, &mut self.rhs);
-        solve(dom, Axis::Y, ay, &self.rhs, &mut self.cp, &mut self.x);
-        self.store(u);
+        solve(dom, Axis::Y, &self.factors[1], &self.rhs, &mut self.x);
     }
 }
 
@@ -90,110 +135,95 @@ fn coefficients(phys: &Diffusion, dt: f64) -> (f64, f64) {
 }
 
 /// `out = u + a L_axis u`.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn explicit(dom: &Domain, axis: Axis, a: f64, u: &[f64], out: &mut [f64]) {
-    let w = dom.width;
-    let (wm, wp) = match axis {
-        Axis::X => (&dom.w[0], &dom.w[1]),
-        Axis::Y => (&dom.w[2], &dom.w[3]),
-    };
-    let stride = match axis {
-        Axis::X => 1,
-        Axis::Y => w,
-    };
     let n = dom.width * dom.height;
-    for i in 0..n {
+    let (wm, wp, stride) = weights(dom, axis);
+    if n <= 2 * stride {
+        // Too small for the shifted slices: weights 0 off the grid.
+        for i in 0..n {
+            let x = u[i];
+            let m = if i >= stride { u[i - stride] } else { x };
+            let p = if i + stride < n { u[i + stride] } else { x };
+            out[i] = x + a * (wm[i] as f64 * (m - x) + wp[i] as f64 * (p - x));
+        }
+        return;
+    }
+    // The first and last `stride` cells have a neighbour off the grid on
+    // one side, whose weight is 0: read the cell itself there.
+    let inner = stride..n - stride;
+    for i in (0..stride).chain(n - stride..n) {
         let x = u[i];
-        // A neighbour off the grid has weight 0; read the cell itself.
         let m = if i >= stride { u[i - stride] } else { x };
         let p = if i + stride < n { u[i + stride] } else { x };
         out[i] = x + a * (wm[i] as f64 * (m - x) + wp[i] as f64 * (p - x));
     }
+    let (um, uc, up) = (&u[..n - 2 * stride], &u[inner.clone()], &u[2 * stride..]);
+    let (wmi, wpi) = (&wm[inner.clone()], &wp[inner.clone()]);
+    let o = &mut out[inner];
+    for k in 0..o.len() {
+        let x = uc[k];
+        o[k] = x + a * (wmi[k] as f64 * (um[k] - x) + wpi[k] as f64 * (up[k] - x));
+    }
 }
 
-/// Solves (I − a L_axis) x = rhs into `x`, line by line.
-fn solve(dom: &Domain, axis: Axis, a: f64, rhs: &[f64], cp: &mut [f64], x: &mut [f64]) {
+/// Solves (I − a L_axis) x = rhs into `x` with the elimination `f`: rows
+/// four at a time (four independent recurrences keep the multiplier busy
+/// where one would wait on the last), columns all at once, row after row.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn solve(dom: &Domain, axis: Axis, f: &Factor, rhs: &[f64], x: &mut [f64]) {
     let (w, h) = (dom.width, dom.height);
+    let a = f.a;
+    let (wm, _, _) = weights(dom, axis);
     match axis {
         Axis::X => {
-            let (wm, wp) = (&dom.w[0], &dom.w[1]);
-            for r in 0..h {
-                let row = r * w..(r + 1) * w;
-                thomas_row(
-                    &wm[row.clone()],
-                    &wp[row.clone()],
-                    a,
-                    &rhs[row.clone()],
-                    &mut cp[row.clone()],
-                    &mut x[row],
-                );
+            let mut r = 0;
+            while r < h {
+                let k = (h - r).min(4);
+                let base: [usize; 4] = std::array::from_fn(|j| (r + j.min(k - 1)) * w);
+                let mut y = [0.0f64; 4];
+                for c in 0..w {
+                    for j in 0..k {
+                        let i = base[j] + c;
+                        // y_i = (rhs_i − sub_i y_{i−1}) / d_i, sub = −a w_m.
+                        y[j] = (rhs[i] + a * wm[i] as f64 * y[j]) * f.inv[i];
+                        x[i] = y[j];
+                    }
+                }
+                for c in (0..w.saturating_sub(1)).rev() {
+                    for b in base.iter().take(k) {
+                        let i = b + c;
+                        x[i] -= f.cp[i] * x[i + 1];
+                    }
+                }
+                r += k;
             }
         }
         Axis::Y => {
-            let (wm, wp) = (&dom.w[2], &dom.w[3]);
-            // Forward sweep down the columns, a whole row at a time:
-            // b = 1 + a (w_m + w_p), sub = −a w_m, sup = −a w_p.
             for r in 0..h {
                 let row = r * w..(r + 1) * w;
                 if r == 0 {
-                    for (((c, xo), (m, p)), b) in cp[row.clone()]
-                        .iter_mut()
-                        .zip(&mut x[row.clone()])
-                        .zip(wm[row.clone()].iter().zip(&wp[row.clone()]))
-                        .zip(&rhs[row.clone()])
-                    {
-                        let (m, p) = (*m as f64, *p as f64);
-                        let d = 1.0 + a * (m + p);
-                        *c = -a * p / d;
-                        *xo = b / d;
+                    for i in row {
+                        x[i] = rhs[i] * f.inv[i];
                     }
                     continue;
                 }
-                let (before, now) = cp.split_at_mut(row.start);
-                let cp_prev = &before[row.start - w..];
-                let (xb, xn) = x.split_at_mut(row.start);
-                let x_prev = &xb[row.start - w..];
-                for (((((c, xo), (m, p)), b), cpp), xp) in now[..w]
-                    .iter_mut()
-                    .zip(&mut xn[..w])
-                    .zip(wm[row.clone()].iter().zip(&wp[row.clone()]))
-                    .zip(&rhs[row.clone()])
-                    .zip(cp_prev)
-                    .zip(x_prev)
-                {
-                    let (m, p) = (*m as f64, *p as f64);
-                    let sub = -a * m;
-                    let d = 1.0 + a * (m + p) - sub * cpp;
-                    *c = -a * p / d;
-                    *xo = (b - sub * xp) / d;
+                let (before, now) = x.split_at_mut(row.start);
+                let prev = &before[row.start - w..];
+                let now = &mut now[..w];
+                let (rh, wmr, inv) = (&rhs[row.clone()], &wm[row.clone()], &f.inv[row]);
+                for c in 0..w {
+                    now[c] = (rh[c] + a * wmr[c] as f64 * prev[c]) * inv[c];
                 }
             }
-            // Back substitution up the columns.
             for r in (0..h.saturating_sub(1)).rev() {
                 let (lo, hi) = x.split_at_mut((r + 1) * w);
                 let xr = &mut lo[r * w..];
-                for ((xv, c), xn) in xr.iter_mut().zip(&cp[r * w..(r + 1) * w]).zip(&hi[..w]) {
-                    *xv -= c * xn;
+                let cp = &f.cp[r * w..(r + 1) * w];
+                for c in 0..w {
+                    xr[c] -= cp[c] * hi[c];
                 }
             }
         }
-    }
-}
-
-/// Thomas' algorithm on one line: b = 1 + a (w_m + w_p), sub = −a w_m,
-/// sup = −a w_p (a diagonally dominant system: no pivoting needed).
-fn thomas_row(wm: &[f32], wp: &[f32], a: f64, rhs: &[f64], cp: &mut [f64], x: &mut [f64]) {
-    let n = x.len();
-    let (mut c_prev, mut x_prev) = (0.0f64, 0.0f64);
-    for i in 0..n {
-        let (m, p) = (wm[i] as f64, wp[i] as f64);
-        let sub = -a * m;
-        let d = 1.0 + a * (m + p) - sub * c_prev;
-        c_prev = -a * p / d;
-        x_prev = (rhs[i] - sub * x_prev) / d;
-        cp[i] = c_prev;
-        x[i] = x_prev;
-    }
-    for i in (0..n.saturating_sub(1)).rev() {
-        x[i] -= cp[i] * x[i + 1];
     }
 }

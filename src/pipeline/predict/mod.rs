@@ -120,12 +120,9 @@ impl Domain {
                     continue;
                 }
                 // One axis at a time: (minus neighbour, plus neighbour).
-                for (axis, (m, p)) in [
-                    (at(c - 1, r), at(c + 1, r)),
-                    (at(c, r - 1), at(c, r + 1)),
-                ]
-                .into_iter()
-                .enumerate()
+                for (axis, (m, p)) in [(at(c - 1, r), at(c + 1, r)), (at(c, r - 1), at(c, r + 1))]
+                    .into_iter()
+                    .enumerate()
                 {
                     let (wm, wp) = match (m, p, rule) {
                         (true, true, _) => (1.0, 1.0),
@@ -214,6 +211,9 @@ pub fn predict(
         }
     };
     let mut solver = implicit::Lines::default();
+    if scheme == Scheme::Implicit {
+        solver.load(&u);
+    }
     let (mut t, mut steps) = (0.0f64, 0u64);
     let mut out = Prediction {
         fields: Vec::new(),
@@ -236,15 +236,18 @@ pub fn predict(
                     // point release excites and that the Crank–Nicolson
                     // type step alone would carry on as oscillations.
                     if steps == 0 {
-                        solver.euler(dom, phys, step / 2.0, &mut u);
-                        solver.euler(dom, phys, step / 2.0, &mut u);
+                        solver.euler(dom, phys, step / 2.0);
+                        solver.euler(dom, phys, step / 2.0);
                     } else {
-                        solver.adi(dom, phys, step, &mut u);
+                        solver.adi(dom, phys, step);
                     }
                 }
             }
             t += step;
             steps += 1;
+        }
+        if scheme == Scheme::Implicit {
+            solver.store(&mut u);
         }
         out.fields.push(
             u.iter()

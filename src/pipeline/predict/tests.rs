@@ -29,8 +29,8 @@ fn gaussian(var: f64) -> Vec<f32> {
     for r in 0..N {
         for c in 0..N {
             let (x, y) = centre(c, r);
-            u[r * N + c] =
-                ((-(x * x + y * y) / (2.0 * var)).exp() / (2.0 * std::f64::consts::PI * var)) as f32;
+            u[r * N + c] = ((-(x * x + y * y) / (2.0 * var)).exp()
+                / (2.0 * std::f64::consts::PI * var)) as f32;
         }
     }
     u
@@ -117,7 +117,10 @@ fn mass_is_conserved_in_a_closed_room_and_through_a_door() {
             for (k, f) in p.fields.iter().enumerate() {
                 let m = dom.mass(f, H);
                 let rel = ((m - m0) / m0).abs();
-                assert!(rel < 1e-6, "door {door} {scheme:?} h{k}: {m0} → {m} ({rel:e})");
+                assert!(
+                    rel < 1e-6,
+                    "door {door} {scheme:?} h{k}: {m0} → {m} ({rel:e})"
+                );
             }
         }
     }
@@ -142,7 +145,11 @@ fn nothing_leaks_through_a_one_cell_wall() {
                 for r in 0..N {
                     assert!(f[r * N + N / 2].is_nan(), "the wall holds no quantity");
                     for c in N / 2 + 1..N {
-                        assert_eq!(f[r * N + c], 0.0, "{rule:?} {scheme:?} leaked to ({c}, {r})");
+                        assert_eq!(
+                            f[r * N + c],
+                            0.0,
+                            "{rule:?} {scheme:?} leaked to ({c}, {r})"
+                        );
                     }
                 }
             }
@@ -179,15 +186,22 @@ fn a_too_large_explicit_step_is_sub_stepped_and_would_blow_up_unguarded() {
     let p = predict(&dom, &phys, Scheme::Ftcs, &u0, 0.0, &[10.0], 2.0);
     assert!(p.substepped && (p.dt_s - bound).abs() < 1e-12, "{p:?}");
     assert_eq!(p.steps, vec![200]);
-    assert!(p.fields[0].iter().all(|v| v.is_finite() && (0.0..=100.0).contains(v)));
+    assert!(
+        p.fields[0]
+            .iter()
+            .all(|v| v.is_finite() && (0.0..=100.0).contains(v))
+    );
     // 40 steps at twice the bound, without the guard.
     let (mut u, mut s) = (u0.clone(), vec![0.0; N * N]);
     for _ in 0..40 {
         ftcs::step(&dom, &phys, 2.0 * bound, &u, &mut s);
         std::mem::swap(&mut u, &mut s);
     }
-    let worst = u.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-    assert!(!(worst < 1e6), "no blow-up: {worst}");
+    let blown = u
+        .iter()
+        .filter(|v| !v.is_finite() || v.abs() >= 1e6)
+        .count();
+    assert!(blown > 0, "no blow-up");
 }
 
 #[test]
