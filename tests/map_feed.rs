@@ -46,20 +46,9 @@ async fn get_map(c: &mut hazardd::feed::client::FeedClient, layers: &[&str]) -> 
             ServerMsg::MapInfo { version, map, .. } => {
                 asm = Some((version, MapAssembler::new(&map, version)));
             }
-            ServerMsg::MapLayer {
-                version,
-                name,
-                width,
-                height,
-                row0,
-                rows,
-                encoding,
-                data,
-                ..
-            } => {
+            m @ ServerMsg::MapLayer { .. } => {
                 let (_, a) = asm.as_mut().expect("map_info first");
-                a.add(version, &name, width, height, row0, rows, &encoding, &data)
-                    .unwrap();
+                a.add_message(&m).unwrap();
                 if layers.iter().all(|l| a.has(l)) {
                     let (v, a) = asm.unwrap();
                     return (v, a.finish());

@@ -161,6 +161,36 @@ impl MapAssembler {
         Ok(())
     }
 
+    /// Adds `msg` if it is a `map_layer` chunk; says whether it was one.
+    pub fn add_message(
+        &mut self,
+        msg: &crate::feed::protocol::ServerMsg,
+    ) -> Result<bool, AssembleError> {
+        let crate::feed::protocol::ServerMsg::MapLayer {
+            version,
+            name,
+            width,
+            height,
+            row0,
+            rows,
+            encoding,
+            data,
+            ..
+        } = msg
+        else {
+            return Ok(false);
+        };
+        self.add(
+            *version, name, *width, *height, *row0, *rows, encoding, data,
+        )?;
+        Ok(true)
+    }
+
+    /// Whether every layer has all its rows.
+    pub fn complete(&self) -> bool {
+        self.rows.iter().all(|r| *r >= self.st.height)
+    }
+
     /// Whether layer `name` has all its rows.
     pub fn has(&self, name: &str) -> bool {
         self.st

@@ -42,22 +42,12 @@ pub async fn run(addr: &str, token: Option<&str>, dir: &Path) -> anyhow::Result<
                     break;
                 }
             }
-            ServerMsg::MapLayer {
-                version,
-                name,
-                width,
-                height,
-                row0,
-                rows,
-                encoding,
-                data,
-                ..
-            } => {
-                let Some((info, asm)) = map.as_mut() else {
+            ServerMsg::MapLayer { .. } => {
+                let Some((_, asm)) = map.as_mut() else {
                     anyhow::bail!("map_layer before map_info");
                 };
-                asm.add(version, &name, width, height, row0, rows, &encoding, &data)?;
-                if info.layers.iter().all(|l| asm.has(&l.name)) {
+                asm.add_message(&msg)?;
+                if asm.complete() {
                     break;
                 }
             }
