@@ -569,6 +569,24 @@ fn coincide(
 /// what is wrong. With the shipped odometry noise the corrections are a
 /// centimetre (the workshop: 0.999 → 0.998 of second-pass walls on the
 /// first's), too small for this test to show anything.
+///
+/// Diagnosed (2026-12-22, each closure's constraint against the truth,
+/// `hazardd eval` on this scenario, seeds 1–4): the optimized trajectory's
+/// RMS error is 0.23–0.33 m without loop closure and 0.27–0.39 m (online)
+/// with it. The closures that hurt are degenerate: in the aisles between
+/// the racks the refining ICP's least-constrained direction (along the
+/// aisle) holds under 0.09 of the best one's information, and there the
+/// search takes whichever stretch of the repetitive aisle it meets — seed
+/// 4 accepted ten closures 2–4 m off along the aisle, confirmed in pairs.
+/// Tried and not kept: rejecting candidates under a ratio of 0.1 (this
+/// scene 0.15–0.28 m, but Killian 0.16 m and FR079 0.13 m, both over their
+/// targets: their corridor closures are degenerate too and needed); under
+/// 0.02 (the logs unchanged, this scene unchanged); the stiffness left out
+/// along the free direction only (0.13–0.46 m: a false match's lateral
+/// and heading parts still pull). What is left is a gate on the
+/// correction a closure implies against the graph's own uncertainty
+/// between the submap and the node (marginal covariances), which the
+/// graph does not compute yet.
 #[test]
 #[ignore = "open, issue #16: the SLAM's loop closures do not correct the warehouse drift"]
 fn after_loop_closures_the_walls_of_both_passes_coincide() {
