@@ -47,6 +47,8 @@ pub struct Config {
     pub slam: crate::pipeline::slam::SlamConfig,
     /// The multi-layer hazard map (deliverable section 3.2).
     pub map: crate::pipeline::map::MapConfig,
+    /// The diffusion prediction of the map's layers (deliverable 3.4).
+    pub predict: crate::pipeline::predict::config::PredictConfig,
 }
 
 /// Where thermal frames come from.

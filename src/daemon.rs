@@ -173,6 +173,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     sup.spawn("map", ComponentKind::Task, move |ctx| {
         crate::tasks::map::run(ctx, map_rx.clone())
     });
+    sup.spawn("predict", ComponentKind::Task, crate::tasks::predict::run);
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

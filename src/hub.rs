@@ -105,6 +105,9 @@ pub struct Hub {
     pub map_inputs: channel::Sender<MapInput>,
     /// The latest stitched map, for the feed's `map` topic.
     pub map: watch::Sender<Option<Arc<crate::tasks::map::MapSnapshot>>>,
+    /// The latest prediction of the map's layers (the map task adds its
+    /// layers to the snapshots it publishes).
+    pub prediction: watch::Sender<Option<Arc<crate::pipeline::predict::layers::PredictedMap>>>,
     /// The monitors' latest readings, for the map's Wi-Fi and gas layers.
     pub latest_readings: Mutex<LatestReadings>,
 }
@@ -269,6 +272,7 @@ impl Hub {
         let (slam_scans, slam_scans_rx) = channel::channel(8);
         let (map_inputs, map_inputs_rx) = channel::channel(8);
         let (map, _) = watch::channel(None);
+        let (prediction, _) = watch::channel(None);
         let hub = Arc::new(Hub {
             out,
             active: Mutex::new(Active {
@@ -296,6 +300,7 @@ impl Hub {
             pose_source: Mutex::new("none"),
             map_inputs,
             map,
+            prediction,
             latest_readings: Mutex::new(LatestReadings::default()),
         });
         (

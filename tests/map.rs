@@ -337,6 +337,17 @@ fn the_occupancy_export_overlaps_the_walls_in_dense_fog_and_beats_lidar_only() {
         assert!(names.contains(&n), "{names:?}");
         assert!(fused.join(format!("{n}.png")).is_file());
     }
+    // The prediction ([predict], on by default) beside the map's layers,
+    // on the same grid.
+    for n in [
+        "smoke.predicted_T1",
+        "smoke.predicted_T3",
+        "temperature.predicted_T3",
+    ] {
+        assert!(names.contains(&n), "{names:?}");
+        let (ph, pw, _) = load_npy(&fused.join(format!("{n}.npy")));
+        assert_eq!((ph, pw), (h, w), "{n}");
+    }
 }
 
 #[test]

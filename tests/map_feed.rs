@@ -190,7 +190,23 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
     let json: MapJson =
         serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
     assert_eq!(printed["width"], json.width);
-    assert_eq!(json.layers.len(), info.layers.len());
+    // The map's own layers, and the prediction's beside them (made at
+    // once on the first map, then every [predict] period_ms).
+    let own = |layers: &[hazardd::pipeline::map::info::LayerEntry]| {
+        layers
+            .iter()
+            .filter(|l| !l.name.contains(".predicted_T"))
+            .map(|l| l.name.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(own(&json.layers), own(&info.layers));
+    assert!(
+        json.layers
+            .iter()
+            .any(|l| l.name == "temperature.predicted_T1"),
+        "{:?}",
+        json.layers
+    );
     let yaml = std::fs::read_to_string(out.join("occupancy.yaml")).unwrap();
     assert!(yaml.contains("resolution: 0.1"), "{yaml}");
     let origin = format!("origin: [{}, {}, 0.0]", json.origin[0], json.origin[1]);
@@ -263,4 +279,80 @@ async fn without_the_map_get_map_says_so_and_hotspots_come_from_each_frame() {
     assert!(!hot.sources.iter().any(|s| s == "map"), "{hot:?}");
     c.send(&ClientMsg::GetMap { layers: None }).await.unwrap();
     assert_eq!(error_code(&mut c).await, "no_map");
+}
+
+/// The prediction task on the daemon's map: the predicted layers arrive
+/// on the map topic beside the map's own, smoother than the layer they
+/// were made of, and a hot region that stays past its threshold at a
+/// horizon is a `predicted` warning at the object, with the layer and the
+/// horizon in its details. The temperature diffuses slowly here (a hot
+/// surface's line would otherwise fall under the threshold within the
+/// first horizon: the model has no sources).
+#[tokio::test]
+async fn the_prediction_goes_on_the_map_topic_and_raises_predicted_hazards() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = start(
+        dir.path(),
+        "\n[predict]\nperiod_ms = 1000\n\n[[predict.layers]]\nlayer = \"temperature\"\n\
+         d_x_m2_s = 0.0005\nd_y_m2_s = 0.0005\nhorizons_s = [2.0, 5.0, 10.0]\n\
+         scheme = \"implicit\"\ndt_s = 1.0\nend_node = \"flux\"\nwalls = false\n\
+         background = 20.0\nhazard_above = 100.0\n",
+    );
+    let mut c = d.client().await;
+    c.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Map, Topic::Hazards],
+        since_seq: None,
+    })
+    .await
+    .unwrap();
+    let (_, hazard) =
+        common::wait_hazard(&mut c, "predicted", "raised", Duration::from_secs(90)).await;
+    assert_eq!(hazard.details["layer"], "temperature", "{hazard:?}");
+    assert!(
+        hazard.details["horizon"]
+            .as_str()
+            .is_some_and(|h| h.starts_with('T'))
+    );
+    assert!(
+        hazard.details["predicted_value"].as_f64() > Some(100.0),
+        "{hazard:?}"
+    );
+    let p = hazard.position.expect("a position");
+    // At one of the hot objects: the door, the bottle, the pile.
+    assert!(
+        [[7.99, 3.0], [5.0, 2.0], [7.5, 4.3]]
+            .iter()
+            .any(|o| (p[0] - o[0]).hypot(p[1] - o[1]) < 1.0),
+        "{hazard:?}"
+    );
+    let ServerMsg::MapInfo { map: info, .. } = wait_for(&mut c, Duration::from_secs(30), |m| {
+        matches!(m, ServerMsg::MapInfo { map, .. }
+            if map.layers.iter().any(|l| l.name == "temperature.predicted_T3"))
+    })
+    .await
+    else {
+        unreachable!()
+    };
+    let names: Vec<&str> = info.layers.iter().map(|l| l.name.as_str()).collect();
+    assert!(names.contains(&"temperature.predicted_T1"), "{names:?}");
+    assert!(
+        !names.iter().any(|n| n.starts_with("smoke.predicted")),
+        "{names:?}"
+    );
+    let (_, st) = get_map(&mut c, &["temperature", "temperature.predicted_T3"]).await;
+    let peak = |name: &str| {
+        st.layer(name)
+            .unwrap()
+            .value
+            .iter()
+            .copied()
+            .filter(|v| !v.is_nan())
+            .fold(f32::MIN, f32::max)
+    };
+    let (now, later) = (peak("temperature"), peak("temperature.predicted_T3"));
+    assert!(later > 100.0 && later < now, "{now} → {later}");
+    let mut h = d.subscriber(None).await;
+    let predict = common::component_health(&mut h, "predict").await;
+    assert_eq!(predict.state, hazardd::health::State::Ok, "{predict:?}");
+    assert!(predict.message.contains("predicted layer"), "{predict:?}");
 }

@@ -25,8 +25,9 @@ use crate::health::State;
 use crate::hub::{MapInput, blocking};
 use crate::pipeline::map::hotspots::{HotspotRegions, LayerHotspot};
 use crate::pipeline::map::info::{MapJson, map_json};
-use crate::pipeline::map::stitch::Stitched;
+use crate::pipeline::map::stitch::{Stitched, StitchedLayer};
 use crate::pipeline::map::{HazardMap, MapConfig};
+use crate::pipeline::predict::layers::{PredictedMap, regrid};
 use crate::supervisor::TaskCtx;
 
 /// A Wi-Fi or gas reading older than this is not the robot's here.
@@ -43,8 +44,10 @@ const SAME_OBJECT_M: f64 = 1.0;
 /// One stitched map as the feed serves it.
 #[derive(Debug)]
 pub struct MapSnapshot {
-    /// The map's re-stitch count when it was taken.
+    /// Counts the snapshots (a new map or a new prediction).
     pub version: u64,
+    /// The map's re-stitch count when it was taken.
+    pub restitches: u64,
     /// UTC, RFC 3339.
     pub time: String,
     /// The grid and the submaps, as `map.json`.
@@ -60,6 +63,7 @@ impl MapSnapshot {
     pub fn new(map: &HazardMap, st: Stitched, version: u64) -> MapSnapshot {
         MapSnapshot {
             version,
+            restitches: map.restitches(),
             time: humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),
             json: map_json(map, &st),
             stitched: st,
@@ -72,7 +76,7 @@ impl MapSnapshot {
         ServerMsg::MapInfo {
             version: self.version,
             time: self.time.clone(),
-            restitches: self.version,
+            restitches: self.restitches,
             map: self.json.clone(),
         }
         .to_line()
@@ -174,6 +178,11 @@ struct MapState {
     insert_ms: f64,
     stitch_ms: f64,
     published: Option<(u64, Instant)>,
+    /// The prediction the last snapshot carries.
+    prediction: Option<Arc<PredictedMap>>,
+    /// Snapshots taken (the feed's map version: a new prediction on an
+    /// unchanged map is a new version too).
+    snapshots: u64,
     /// The stitched map's width and height, cells.
     size: (usize, usize),
     /// Host time the map's clock starts at, ns: cells keep when they were
@@ -193,6 +202,8 @@ impl MapState {
             insert_ms: 0.0,
             stitch_ms: 0.0,
             published: None,
+            prediction: None,
+            snapshots: 0,
             size: (0, 0),
             start_ns: vlp16::source::now_ns(),
         }
@@ -248,11 +259,14 @@ impl MapState {
         let cfg = ctx.config();
         let t0 = Instant::now();
         let before = self.map.restitches();
+        let prediction = ctx.hub.prediction.borrow().clone();
+        let predicted = !same_arc(&prediction, &self.prediction);
+        self.prediction = prediction;
         let (map, regions) = (&mut self.map, &mut self.regions);
         let snapshot = blocking(|| {
             let changed = {
                 map.stitched();
-                map.restitches() != before
+                map.restitches() != before || predicted
             };
             let st = map.stitched();
             regions.update(st);
@@ -274,9 +288,22 @@ impl MapState {
                 cfg.perception.hotspot_critical_c,
             ));
         }
-        let version = self.map.restitches();
-        if let Some(st) = snapshot {
+        if let Some(mut st) = snapshot {
+            self.snapshots += 1;
+            let version = self.snapshots;
             self.size = (st.width, st.height);
+            // The latest prediction, on this grid (made on an earlier one).
+            if let Some(p) = &self.prediction {
+                for l in &p.grid.layers {
+                    st.layers.push(StitchedLayer {
+                        name: l.name.clone(),
+                        unit: l.unit.clone(),
+                        value: regrid(&p.grid, &l.value, &st),
+                        count: Vec::new(),
+                        last_s: Vec::new(),
+                    });
+                }
+            }
             let snap = Arc::new(MapSnapshot::new(&self.map, st, version));
             let due = self.published.is_none_or(|(v, at)| {
                 v != version && at.elapsed() >= Duration::from_millis(cfg.map.publish_period_ms)
@@ -300,6 +327,14 @@ impl MapState {
             self.regions.regions().len(),
             self.map.restitches(),
         )
+    }
+}
+
+fn same_arc<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+        (None, None) => true,
+        _ => false,
     }
 }
 

@@ -1,12 +1,13 @@
 //! The daemon's long-running sensor and pipeline tasks, each supervised
 //! (`crate::supervisor`): the drivers' glue (lidar, radar, thermal) and the
-//! perception, SLAM and map stages. The pure algorithms they run live in
+//! perception, SLAM, map and prediction stages. The pure algorithms they run live in
 //! `crate::pipeline`; what they share — waiting while disabled, watching a
 //! sensor's silence — lives here and in [`TaskCtx`](crate::supervisor::TaskCtx).
 
 pub mod lidar;
 pub mod map;
 pub mod perception;
+pub mod predict;
 pub mod radar;
 mod silence;
 pub mod slam;

@@ -16,6 +16,7 @@ use crate::offline::eval::mapping::EvalMap;
 use crate::offline::eval::{EvalOptions, eval_with_map};
 use crate::pipeline::map::info::map_json;
 use crate::pipeline::map::stitch::Stitched;
+use crate::pipeline::predict::layers::{PredictedRegions, predict_map};
 use crate::sim::scenario::Scenario;
 
 /// What `hazardd map` prints.
@@ -42,6 +43,14 @@ pub struct MapOut {
     /// The SLAM's trajectory error, when it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ate_rmse_m: Option<f64>,
+    /// The layers `[predict]` made of the final map (`LAYER.predicted_T1`,
+    /// ...; exported beside the map's own); empty with `[predict]` off.
+    pub predicted_layers: Vec<String>,
+    /// Milliseconds the prediction took.
+    pub predict_ms: f64,
+    /// Where a predicted layer crosses its hazard threshold: what would be
+    /// the `predicted` hazards.
+    pub predicted: Vec<crate::pipeline::predict::layers::PredictedRegion>,
     /// The directory written.
     pub out: PathBuf,
 }
@@ -69,18 +78,32 @@ pub fn write_all(json: &MapJson, st: &Stitched, dir: &Path) -> anyhow::Result<()
 }
 
 /// Runs `hazardd map`.
+/// With `[predict] enabled`, the final map's layers are predicted too and
+/// exported beside it.
 pub fn run(s: &Scenario, cfg: &Config, o: &EvalOptions, dir: &Path) -> anyhow::Result<MapOut> {
     let mut m = EvalMap::new(s, cfg.map.clone());
     let ev = eval_with_map(s, cfg, o, Some(&mut m))?;
     let t0 = Instant::now();
     m.map.stitched();
     let stitch_s = t0.elapsed().as_secs_f64();
-    let st = m.map.stitched().cropped();
+    let mut st = m.map.stitched().cropped();
+    let layers = st.layers.iter().map(|l| l.name.clone()).collect();
+    let (mut predicted_layers, mut predicted, mut predict_ms) = (Vec::new(), Vec::new(), 0.0);
+    if cfg.predict.enabled {
+        let p = predict_map(&st, &cfg.predict);
+        predicted = PredictedRegions::new(1.0).update(&p, &cfg.predict).to_vec();
+        predict_ms = p.core_ms;
+        predicted_layers = p.grid.layers.iter().map(|l| l.name.clone()).collect();
+        st.layers.extend(p.grid.layers);
+    }
     write_all(&map_json(&m.map, &st), &st, dir)?;
     Ok(MapOut {
         cells: st.width * st.height,
         submaps: m.map.submaps().len(),
-        layers: st.layers.iter().map(|l| l.name.clone()).collect(),
+        layers,
+        predicted_layers,
+        predict_ms,
+        predicted,
         restitches: m.map.restitches(),
         core_ms: (m.insert_s + stitch_s) * 1e3,
         stitch_ms: stitch_s * 1e3,

@@ -5,6 +5,7 @@
 //! per detection. Beyond the paper (its stated future work, see
 //! [`super`]).
 
+use super::regions::{Labeler, match_ids};
 use super::stitch::Stitched;
 
 /// One hot region of the hotspot layer.
@@ -33,9 +34,7 @@ pub struct HotspotRegions {
     pub match_radius_m: f64,
     next_id: u64,
     regions: Vec<LayerHotspot>,
-    /// Scratch: visited cells and the flood-fill stack.
-    seen: Vec<bool>,
-    stack: Vec<usize>,
+    labeler: Labeler,
 }
 
 impl HotspotRegions {
@@ -46,8 +45,7 @@ impl HotspotRegions {
             match_radius_m,
             next_id: 1,
             regions: Vec::new(),
-            seen: Vec::new(),
-            stack: Vec::new(),
+            labeler: Labeler::default(),
         }
     }
 
@@ -65,83 +63,47 @@ impl HotspotRegions {
             self.regions.clear();
             return &self.regions;
         };
-        let (w, h) = (st.width, st.height);
-        self.seen.clear();
-        self.seen.resize(w * h, false);
         let mut found = Vec::new();
         let threshold = self.threshold;
-        let is_hot = |v: f32| v >= threshold;
-        for start in 0..w * h {
-            if self.seen[start] || !is_hot(hot.value[start]) {
-                continue;
-            }
-            self.seen[start] = true;
-            self.stack.clear();
-            self.stack.push(start);
-            let (mut sw, mut sx, mut sy, mut peak, mut cells) = (0.0f64, 0.0, 0.0, 0.0f32, 0);
-            let mut celsius: Option<f32> = None;
-            while let Some(i) = self.stack.pop() {
-                let (c, r) = (i % w, i / w);
-                let p = hot.value[i];
-                let wgt = p as f64;
-                sw += wgt;
-                sx += wgt * (st.origin[0] + (c as f64 + 0.5) * st.cell_m);
-                sy += wgt * (st.origin[1] + (r as f64 + 0.5) * st.cell_m);
-                peak = peak.max(p);
-                cells += 1;
-                if let Some(t) = temp.map(|t| t.value[i]).filter(|t| t.is_finite()) {
-                    celsius = Some(celsius.map_or(t, |m: f32| m.max(t)));
-                }
-                for dr in -1i64..=1 {
-                    for dc in -1i64..=1 {
-                        let (cc, rr) = (c as i64 + dc, r as i64 + dr);
-                        if cc < 0 || rr < 0 || cc as usize >= w || rr as usize >= h {
-                            continue;
-                        }
-                        let j = rr as usize * w + cc as usize;
-                        if !self.seen[j] && is_hot(hot.value[j]) {
-                            self.seen[j] = true;
-                            self.stack.push(j);
-                        }
+        self.labeler.each_region(
+            st.width,
+            st.height,
+            |i| hot.value[i] >= threshold,
+            |cells| {
+                let (mut sw, mut sx, mut sy, mut peak) = (0.0f64, 0.0, 0.0, 0.0f32);
+                let mut celsius: Option<f32> = None;
+                for &i in cells {
+                    let (c, r) = (i % st.width, i / st.width);
+                    let p = hot.value[i];
+                    let wgt = p as f64;
+                    sw += wgt;
+                    sx += wgt * (st.origin[0] + (c as f64 + 0.5) * st.cell_m);
+                    sy += wgt * (st.origin[1] + (r as f64 + 0.5) * st.cell_m);
+                    peak = peak.max(p);
+                    if let Some(t) = temp.map(|t| t.value[i]).filter(|t| t.is_finite()) {
+                        celsius = Some(celsius.map_or(t, |m: f32| m.max(t)));
                     }
                 }
-            }
-            found.push(LayerHotspot {
-                id: 0,
-                position: [sx / sw, sy / sw],
-                probability: peak,
-                celsius,
-                cells,
-            });
-        }
+                found.push(LayerHotspot {
+                    id: 0,
+                    position: [sx / sw, sy / sw],
+                    probability: peak,
+                    celsius,
+                    cells: cells.len(),
+                });
+            },
+        );
         found.sort_by(|a, b| {
             b.probability
                 .total_cmp(&a.probability)
                 .then(b.cells.cmp(&a.cells))
         });
-        let mut taken = vec![false; self.regions.len()];
-        for f in &mut found {
-            let nearest = self
-                .regions
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| !taken[*k])
-                .map(|(k, r)| {
-                    let d = (r.position[0] - f.position[0]).hypot(r.position[1] - f.position[1]);
-                    (k, d)
-                })
-                .filter(|(_, d)| *d <= self.match_radius_m)
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            f.id = match nearest {
-                Some((k, _)) => {
-                    taken[k] = true;
-                    self.regions[k].id
-                }
-                None => {
-                    self.next_id += 1;
-                    self.next_id - 1
-                }
-            };
+        let earlier: Vec<(u64, [f64; 2])> =
+            self.regions.iter().map(|r| (r.id, r.position)).collect();
+        let positions: Vec<[f64; 2]> = found.iter().map(|f| f.position).collect();
+        let ids = match_ids(&earlier, &positions, self.match_radius_m, &mut self.next_id);
+        for (f, id) in found.iter_mut().zip(ids) {
+            f.id = id;
         }
         self.regions = found;
         &self.regions

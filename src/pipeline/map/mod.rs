@@ -32,6 +32,7 @@
 pub mod grid;
 pub mod hotspots;
 pub mod info;
+pub mod regions;
 pub mod rotation;
 pub mod stitch;
 

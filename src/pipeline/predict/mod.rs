@@ -33,8 +33,10 @@
 //! Pure: plain functions over slices, no I/O. Row-major grids, row 0 at
 //! the lowest y (the map's NPY convention), x along a row.
 
+pub mod config;
 pub mod ftcs;
 pub mod implicit;
+pub mod layers;
 
 /// Which boundary rule end nodes use (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
