@@ -126,3 +126,111 @@ fn predict_writes_three_horizons_and_reports_steps_mass_and_speed() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--horizons-s"));
 }
+
+/// Distance from `p` to the segment `a`–`b`.
+fn to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+}
+
+/// Relative L2 difference of `a` against `b` over the cells `keep`.
+fn rel_l2(a: &[f32], b: &[f64], keep: &[bool]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in 0..b.len() {
+        if keep[i] {
+            num += (f64::from(a[i]) - b[i]).powi(2);
+            den += b[i] * b[i];
+        }
+    }
+    (num / den.max(1e-300)).sqrt()
+}
+
+/// The simulator's own gas model (finite volumes with draught, loss and a
+/// source that keeps emitting) against the deliverable's diffusion model
+/// predicted from a snapshot at 60 s: the relative L2 error at 10, 30 and
+/// 60 s later, beside "nothing changes" (the snapshot itself). The
+/// scenarios as shipped, and the same with the draught and the loss off
+/// and the release ended at the snapshot (what the model describes: gas
+/// spreading), where diffusion must beat the snapshot at every horizon
+/// (and agree with the simulator within 1 % when diffusion is all there
+/// is). The walls are rasterised into obstacle
+/// cells as the map's occupancy would hold them. The README quotes the
+/// figures (`cargo test --test predict -- --nocapture`).
+#[test]
+fn the_simulators_gas_field_predicted_from_an_early_snapshot() {
+    use hazardd::pipeline::predict::{Diffusion, Domain, EndNode, Scheme, predict};
+    use hazardd::sim::gas::GasField;
+    use hazardd::sim::scenario::Scenario;
+    let (t0, horizons) = (60.0, [10.0, 30.0, 60.0]);
+    // (scenario, draught and loss as shipped, the release goes on)
+    for (name, draught, release) in [
+        ("fire-demo", true, true),
+        ("fire-demo", true, false),
+        ("fire-demo", false, false),
+        ("foggy-workshop", true, true),
+        ("foggy-workshop", true, false),
+        ("foggy-workshop", false, false),
+    ] {
+        let mut s = Scenario::load(std::path::Path::new(&format!(
+            "config/scenarios/{name}.toml"
+        )))
+        .unwrap();
+        if !draught {
+            s.gas_model.wind_mps = [0.0, 0.0];
+            s.gas_model.decay_per_s = 0.0;
+        }
+        let mut g = GasField::new(&s);
+        g.advance_to(t0);
+        if !release {
+            g.stop_sources();
+        }
+        let (w, h, cell) = (g.nx, g.ny, g.cell_m);
+        let occupied: Vec<bool> = (0..w * h)
+            .map(|i| {
+                let p = [
+                    g.origin[0] + ((i % w) as f64 + 0.5) * cell,
+                    g.origin[1] + ((i / w) as f64 + 0.5) * cell,
+                ];
+                s.walls
+                    .iter()
+                    .any(|wl| to_segment(p, wl.from, wl.to) < cell / 2.0)
+            })
+            .collect();
+        let free: Vec<bool> = occupied.iter().map(|o| !o).collect();
+        let u0: Vec<f32> = g.c[0].iter().map(|v| *v as f32).collect();
+        let dom = Domain::new(w, h, Some(&occupied), EndNode::Flux);
+        let phys = Diffusion {
+            d_x: s.gas_model.diffusivity_m2_s,
+            d_y: s.gas_model.diffusivity_m2_s,
+            cell_m: cell,
+        };
+        let p = predict(&dom, &phys, Scheme::Ftcs, &u0, 0.0, &horizons, 0.0);
+        let mut line = format!(
+            "{name}, draught and loss {}, release {}: ",
+            if draught { "on" } else { "off" },
+            if release { "going on" } else { "ended" }
+        );
+        for (k, hz) in horizons.iter().enumerate() {
+            let mut later = g.clone();
+            later.advance_to(t0 + hz);
+            let model = rel_l2(&p.fields[k], &later.c[0], &free);
+            let still = rel_l2(&u0, &later.c[0], &free);
+            line += &format!("+{hz} s: model {model:.3}, snapshot {still:.3}; ");
+            if !release {
+                assert!(model < still, "{line}");
+            }
+            if !release && !draught {
+                // Two discretisations of one equation (finite volumes with
+                // closed faces; our cell-centred zero-flux FTCS).
+                assert!(model < 0.01, "{line}");
+            }
+        }
+        eprintln!("{line}");
+    }
+}

@@ -132,6 +132,13 @@ impl GasField {
         (0.9 * dt).min(1.0)
     }
 
+    /// Ends every release now (the field goes on spreading, draught and
+    /// loss unchanged): a what-if for comparing with a model that has no
+    /// sources, as the deliverable's diffusion prediction.
+    pub fn stop_sources(&mut self) {
+        self.sources.clear();
+    }
+
     /// Advances the fields to time `t_s` (no-op if already past it).
     pub fn advance_to(&mut self, t_s: f64) {
         let max_dt = self.max_dt();
