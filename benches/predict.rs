@@ -45,8 +45,15 @@ fn bench(c: &mut Criterion) {
         if n == 4096 {
             g.sample_size(10);
         }
+        // As the prediction runs it: prepared once per step size.
+        let step = ftcs::FluxStep::new(&dom, &phys, dt);
+        let u: Vec<f32> = u
+            .iter()
+            .zip(&dom.free)
+            .map(|(v, f)| if *f { *v } else { 0.0 })
+            .collect();
         g.bench_function(format!("ftcs_step_{n}"), |b| {
-            b.iter(|| ftcs::step(&dom, &phys, dt, black_box(&u), &mut out))
+            b.iter(|| step.step(&dom, black_box(&u), &mut out))
         });
     }
     let n = 1000;

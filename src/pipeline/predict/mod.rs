@@ -92,10 +92,6 @@ pub struct Domain {
     pub w: [Vec<f32>; 4],
     /// The end-node rule the weights were made with.
     pub rule: EndNode,
-    /// 1 for a free cell, 0 for an occupied one: with the zero-flux rule
-    /// a neighbour's weight is its own mask value, which the explicit step
-    /// reads instead of the four weight arrays (a third of the memory).
-    pub mask: Vec<f32>,
 }
 
 impl Domain {
@@ -143,7 +139,6 @@ impl Domain {
         Domain {
             width,
             height,
-            mask: free.iter().map(|f| f32::from(u8::from(*f))).collect(),
             free,
             w,
             rule,
@@ -212,6 +207,7 @@ pub fn predict(
             (if dt_s > 0.0 { dt_s } else { first / 10.0 }, false)
         }
     };
+    let mut prepared: Option<(f64, ftcs::FluxStep)> = None;
     let mut solver = implicit::Lines::default();
     if scheme == Scheme::Implicit {
         solver.load(&u);
@@ -228,6 +224,17 @@ pub fn predict(
         while h - t > 1e-9 * h.max(1.0) {
             let step = dt.min(h - t);
             match scheme {
+                Scheme::Ftcs if dom.rule == EndNode::Flux && dom.width >= 3 => {
+                    // Prepared once per step size (the whole steps, then
+                    // each horizon's shortened last one).
+                    if prepared.as_ref().is_none_or(|(s, _)| *s != step) {
+                        prepared = Some((step, ftcs::FluxStep::new(dom, phys, step)));
+                    }
+                    if let Some((_, p)) = &prepared {
+                        p.step(dom, &u, &mut scratch);
+                    }
+                    std::mem::swap(&mut u, &mut scratch);
+                }
                 Scheme::Ftcs => {
                     ftcs::step(dom, phys, step, &u, &mut scratch);
                     std::mem::swap(&mut u, &mut scratch);
