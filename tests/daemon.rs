@@ -594,7 +594,8 @@ fn hazardctl_notices_a_stalled_daemon() {
     // again: its last frame is a connected one.
     let out = screen.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    let frames: Vec<&str> = text.split("\x1b[H\x1b[2J").collect();
+    // Each frame is drawn in place from the cursor home.
+    let frames: Vec<&str> = text.split("\x1b[H").collect();
     let stale = frames
         .iter()
         .position(|f| f.contains("*** NOT LIVE: the list below is as of 20"));

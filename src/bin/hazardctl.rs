@@ -1,18 +1,21 @@
 //! `hazardctl`: the operator station's client for the hazard feed.
 
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::process::ExitCode;
 use std::time::{Duration, SystemTime};
 
 #[path = "hazardctl/map.rs"]
 mod map;
+#[path = "hazardctl/watch.rs"]
+mod watch;
+
+use watch::Screen;
 
 use clap::{Parser, Subcommand};
 use futures_util::FutureExt;
 use hazardd::feed::client::FeedClient;
 use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
-use hazardd::hazard::{Hazard, HazardState};
+use hazardd::hazard::Hazard;
 use hazardd::health::ComponentReport;
 
 #[derive(Parser)]
@@ -164,7 +167,7 @@ async fn active(addr: &str, token: Option<&str>, json: bool) -> anyhow::Result<(
             ServerMsg::Hazard { .. } if json => writeln!(out, "{raw}")?,
             ServerMsg::Subscribed { .. } => {
                 if !json {
-                    write!(out, "{}", screen.hazard_table())?;
+                    write!(out, "{}", screen.table())?;
                 }
                 return Ok(());
             }
@@ -220,19 +223,6 @@ fn position(h: &Hazard) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
-/// How long ago a stamp was, compactly: 42s, 7m, 3h.
-fn ago(utc: &str) -> String {
-    humantime::parse_rfc3339(utc)
-        .ok()
-        .and_then(|t| SystemTime::now().duration_since(t).ok())
-        .map(|d| match d.as_secs() {
-            s if s < 120 => format!("{s}s"),
-            s if s < 7200 => format!("{}m", s / 60),
-            s => format!("{}h", s / 3600),
-        })
-        .unwrap_or_else(|| "?".into())
-}
-
 fn health_table(components: &[ComponentReport]) -> String {
     let mut s = String::new();
     for c in components {
@@ -253,94 +243,13 @@ fn health_table(components: &[ComponentReport]) -> String {
     s
 }
 
-/// What the watch screen shows.
-#[derive(Default)]
-struct Screen {
-    active: BTreeMap<String, Hazard>,
-    health: Option<(String, Vec<ComponentReport>)>,
-    /// When each active hazard was last detected (from health).
-    last_detected: BTreeMap<String, String>,
-    last_seq: Option<u64>,
-    connection: String,
-    /// Whether the list is live; when not, when it last was (UTC).
-    live: bool,
-    last_heard: Option<String>,
-}
-
-impl Screen {
-    fn apply(&mut self, msg: &ServerMsg) {
-        match msg {
-            ServerMsg::Hazard { seq, hazard } => {
-                self.last_seq = Some(*seq);
-                if hazard.state == HazardState::Cleared {
-                    self.active.remove(&hazard.id);
-                } else {
-                    self.active.insert(hazard.id.clone(), hazard.clone());
-                }
-            }
-            ServerMsg::Subscribed { seq, .. } => self.last_seq = Some(*seq),
-            ServerMsg::Health {
-                status,
-                components,
-                last_detected,
-                ..
-            } => {
-                self.health = Some((status.clone(), components.clone()));
-                self.last_detected = last_detected.clone();
-            }
-            _ => {}
-        }
-    }
-
-    /// The active hazards, most severe first.
-    fn hazard_table(&self) -> String {
-        // AGE: since the hazard was raised. SEEN: since it was last
-        // detected (health carries it; a steady hazard sends no events).
-        let mut s = format!(
-            "{:<26} {:<9} {:<16} {:<18} {:<5} {:<5} {}\n",
-            "KIND", "LEVEL", "MAP (x, y) m", "VALUE", "AGE", "SEEN", "ID"
-        );
-        let mut hs: Vec<&Hazard> = self.active.values().collect();
-        hs.sort_by(|a, b| b.level.cmp(&a.level).then(a.kind.cmp(&b.kind)));
-        for h in &hs {
-            s += &format!(
-                "{:<26} {:<9} {:<16} {:<18} {:<5} {:<5} {}\n",
-                h.kind.as_str(),
-                format!("{:?}", h.level).to_lowercase(),
-                position(h),
-                value(h),
-                ago(&h.first_seen.utc),
-                ago(self.last_detected.get(&h.id).unwrap_or(&h.last_seen.utc)),
-                h.id
-            );
-        }
-        if hs.is_empty() {
-            s += "(no active hazards)\n";
-        }
-        s
-    }
-
-    fn render(&self) -> String {
-        let mut s = String::from("\x1b[H\x1b[2J");
-        s += &format!(
-            "hazardctl watch — {} — seq {}\n\n",
-            self.connection,
-            self.last_seq
-                .map(|s| s.to_string())
-                .unwrap_or_else(|| "-".into())
-        );
-        if !self.live {
-            s += &format!(
-                "*** NOT LIVE: the list below is as of {} ***\n\n",
-                self.last_heard.as_deref().unwrap_or("never")
-            );
-        }
-        s += &self.hazard_table();
-        if let Some((status, comps)) = &self.health {
-            s += &format!("\nhealth: {status}\n{}", health_table(comps));
-        }
-        s
-    }
+/// The screen for this terminal: its size (80×24 when not a terminal),
+/// colour only on a terminal and never with NO_COLOR set (no-color.org).
+fn draw(screen: &Screen) -> String {
+    use std::io::IsTerminal;
+    let (w, h) = watch::terminal_size().unwrap_or(watch::DEFAULT_SIZE);
+    let colour = std::io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    screen.frame(w, h, colour)
 }
 
 async fn watch(
@@ -371,7 +280,7 @@ async fn watch(
         if json {
             eprintln!("hazardctl: {why}; reconnecting");
         } else {
-            write!(std::io::stdout(), "{}", screen.render())?;
+            write!(std::io::stdout(), "{}", draw(&screen))?;
             let _ = std::io::stdout().flush();
         }
         let sleep = tokio::time::sleep(backoff);
@@ -433,7 +342,7 @@ async fn watch_session(
                     );
                 }
                 if dirty && !json {
-                    write!(std::io::stdout(), "{}", screen.render())?;
+                    write!(std::io::stdout(), "{}", draw(screen))?;
                     std::io::stdout().flush()?;
                     dirty = false;
                 }
