@@ -212,6 +212,7 @@ fn value(h: &Hazard) -> String {
         .map(|v| match v.unit.as_str() {
             "degC" => format!("{:.1} °C", v.value),
             "smoke_level" => format!("smoke {:.2}", v.value),
+            "LRR" => format!("LRR {:.2}", v.value),
             u => format!("{:.1} {u}", v.value),
         })
         .unwrap_or_else(|| "-".into())

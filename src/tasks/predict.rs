@@ -19,25 +19,34 @@ use crate::supervisor::TaskCtx;
 /// A region within this of the last prediction's keeps its id, metres.
 const REGION_MATCH_M: f64 = 1.0;
 
-/// The `predicted` hazard of one region.
+/// The `predicted` hazard of one region: at the earliest horizon it is
+/// past its threshold, the later ones in `later`.
 pub fn region_detection(r: &PredictedRegion) -> Detection {
     let value = (f64::from(r.value) * 100.0).round() / 100.0;
-    Detection::new(
-        HazardKind::Predicted,
-        format!("{}/T{}", r.layer, r.horizon),
-        Level::Warning,
-    )
-    .with_source("map")
-    .with_source("predict")
-    .with_value(value, &r.unit)
-    .with_detail("layer", r.layer.clone())
-    .with_detail("horizon", format!("T{}", r.horizon))
-    .with_detail("horizon_s", r.horizon_s)
-    .with_detail("predicted_value", value)
-    .with_detail("cells", r.cells as u64)
-    .with_detail("region", r.id)
-    .with_detail("frame", "map")
-    .at(Some([r.position[0], r.position[1], 0.0]))
+    let later: Vec<serde_json::Value> = r
+        .later
+        .iter()
+        .map(|h| {
+            serde_json::json!({
+                "horizon": format!("T{}", h.horizon),
+                "horizon_s": h.horizon_s,
+                "predicted_value": (f64::from(h.value) * 100.0).round() / 100.0,
+            })
+        })
+        .collect();
+    Detection::new(HazardKind::Predicted, r.layer.clone(), Level::Warning)
+        .with_source("map")
+        .with_source("predict")
+        .with_value(value, &r.unit)
+        .with_detail("layer", r.layer.clone())
+        .with_detail("horizon", format!("T{}", r.horizon))
+        .with_detail("horizon_s", r.horizon_s)
+        .with_detail("predicted_value", value)
+        .with_detail("cells", r.cells as u64)
+        .with_detail("region", r.id)
+        .with_detail("later", later)
+        .with_detail("frame", "map")
+        .at(Some([r.position[0], r.position[1], 0.0]))
 }
 
 /// The supervised prediction task.

@@ -141,13 +141,14 @@ pub fn regrid(from: &Stitched, layer: &[f32], to: &Stitched) -> Vec<f32> {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct PredictedRegion {
     /// Stable across predictions while the region moves less than the
-    /// match radius (per layer and horizon).
+    /// match radius (per layer).
     pub id: u64,
     /// The map layer.
     pub layer: String,
     /// Its unit.
     pub unit: String,
-    /// Which horizon, 1-based (T1, T2, ...).
+    /// The earliest horizon it is past the threshold at, 1-based (T1,
+    /// T2, ...).
     pub horizon: usize,
     /// The horizon, s.
     pub horizon_s: f64,
@@ -158,6 +159,19 @@ pub struct PredictedRegion {
     pub position: [f64; 2],
     /// Cells in the region.
     pub cells: usize,
+    /// The same place past the threshold at later horizons.
+    pub later: Vec<LaterHorizon>,
+}
+
+/// A region's value at a later horizon.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LaterHorizon {
+    /// Which horizon, 1-based.
+    pub horizon: usize,
+    /// The horizon, s.
+    pub horizon_s: f64,
+    /// The most hazardous value there.
+    pub value: f32,
 }
 
 /// The threshold regions of successive predictions, with their ids.
@@ -186,17 +200,28 @@ impl PredictedRegions {
         &self.regions
     }
 
-    /// The regions of `p` (made with `cfg`), largest first per layer and
-    /// horizon.
+    /// The regions of `p` (made with `cfg`), per layer largest first: a
+    /// region is found at the earliest horizon it crosses the threshold,
+    /// and the same place at a later horizon (within the match radius) is
+    /// the same region, listed in its `later` (one place, one hazard, not
+    /// one per horizon).
     pub fn update(&mut self, p: &PredictedMap, cfg: &PredictConfig) -> &[PredictedRegion] {
         let g = &p.grid;
-        let mut all = Vec::new();
+        let mut all: Vec<PredictedRegion> = Vec::new();
+        // Regions of the current layer: (index in `all` where it starts).
+        let mut layer_start = 0;
+        let mut current: Option<usize> = None;
         for (l, &(m, horizon_s)) in g.layers.iter().zip(&p.horizons) {
             let Some(model) = cfg.layers.get(m) else {
                 continue;
             };
             if model.hazard_above.is_none() && model.hazard_below.is_none() {
                 continue;
+            }
+            if current != Some(m) {
+                self.assign_ids(&mut all[layer_start..]);
+                layer_start = all.len();
+                current = Some(m);
             }
             let horizon = model
                 .horizons_s
@@ -211,21 +236,44 @@ impl PredictedRegions {
                 |cells| found.push(region(g, l, cells, model, (horizon, horizon_s))),
             );
             found.sort_by_key(|r| std::cmp::Reverse(r.cells));
-            let earlier: Vec<(u64, [f64; 2])> = self
-                .regions
-                .iter()
-                .filter(|r| r.layer == model.layer && r.horizon == horizon)
-                .map(|r| (r.id, r.position))
-                .collect();
-            let at: Vec<[f64; 2]> = found.iter().map(|r| r.position).collect();
-            let ids = match_ids(&earlier, &at, self.match_radius_m, &mut self.next_id);
-            for (r, id) in found.iter_mut().zip(ids) {
-                r.id = id;
+            for f in found {
+                let near = all[layer_start..].iter_mut().find(|r| {
+                    r.horizon < horizon
+                        && (r.position[0] - f.position[0]).hypot(r.position[1] - f.position[1])
+                            <= self.match_radius_m
+                });
+                match near {
+                    Some(r) => r.later.push(LaterHorizon {
+                        horizon,
+                        horizon_s,
+                        value: f.value,
+                    }),
+                    None => all.push(f),
+                }
             }
-            all.extend(found);
         }
+        self.assign_ids(&mut all[layer_start..]);
         self.regions = all;
         &self.regions
+    }
+
+    /// Ids for one layer's new regions, from the last update's regions of
+    /// that layer.
+    fn assign_ids(&mut self, found: &mut [PredictedRegion]) {
+        let Some(layer) = found.first().map(|r| r.layer.clone()) else {
+            return;
+        };
+        let earlier: Vec<(u64, [f64; 2])> = self
+            .regions
+            .iter()
+            .filter(|r| r.layer == layer)
+            .map(|r| (r.id, r.position))
+            .collect();
+        let at: Vec<[f64; 2]> = found.iter().map(|r| r.position).collect();
+        let ids = match_ids(&earlier, &at, self.match_radius_m, &mut self.next_id);
+        for (r, id) in found.iter_mut().zip(ids) {
+            r.id = id;
+        }
     }
 }
 
@@ -264,6 +312,7 @@ fn region(
         value: worst,
         position: [sx / n, sy / n],
         cells: cells.len(),
+        later: Vec::new(),
     }
 }
 
@@ -349,8 +398,13 @@ mod tests {
         let cfg = config(100.0);
         let mut regions = PredictedRegions::new(1.0);
         let first = regions.update(&predict_map(&st, &cfg), &cfg).to_vec();
-        assert_eq!(first.len(), 2, "one per horizon: {first:?}");
-        let r1 = first.iter().find(|r| r.horizon == 1).unwrap();
+        // One place: one region, found at T1, still past at T2.
+        assert_eq!(first.len(), 1, "{first:?}");
+        let r1 = &first[0];
+        assert_eq!(r1.horizon, 1);
+        assert_eq!(r1.later.len(), 1, "{r1:?}");
+        assert_eq!((r1.later[0].horizon, r1.later[0].horizon_s), (2, 5.0));
+        assert!(r1.later[0].value < r1.value);
         assert_eq!((r1.layer.as_str(), r1.horizon_s), ("acetone", 1.0));
         assert!(r1.value > 100.0 && r1.value < 1000.0, "{r1:?}");
         // The release's centre, map frame: origin + 11 cells.
