@@ -114,3 +114,59 @@ fn a_wrong_feed_address_says_what_is_wrong() {
         }
     }
 }
+
+/// `hazardd sim` shows a bar per stage on a terminal and nothing on a
+/// pipe (its stdout is the JSON summary either way).
+#[test]
+fn sim_shows_progress_on_a_terminal_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = |out: &str| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_hazardd"));
+        c.args([
+            "sim",
+            "config/scenarios/foggy-workshop.toml",
+            "--duration-s",
+            "1.0",
+            "--out",
+        ])
+        .arg(dir.path().join(out));
+        c
+    };
+    let piped = sim("piped").output().unwrap();
+    assert!(piped.status.success());
+    let err = String::from_utf8_lossy(&piped.stderr);
+    assert!(!err.contains("lidar") && !err.contains('%'), "{err:?}");
+    let summary: serde_json::Value = serde_json::from_slice(&piped.stdout).unwrap();
+    assert!(summary["lidar_packets"].as_u64() > Some(0), "{summary}");
+    // util-linux `script` gives the command a pseudo-terminal.
+    let cmd = format!("{:?}", sim("tty")).replace('"', "");
+    let tty = Command::new("script")
+        .args(["-qec", &cmd, "/dev/null"])
+        .output();
+    let Ok(tty) = tty else {
+        eprintln!("SKIPPED: no `script` (util-linux) for a pseudo-terminal");
+        return;
+    };
+    assert!(tty.status.success(), "{tty:?}");
+    let shown = String::from_utf8_lossy(&tty.stdout);
+    assert!(shown.contains("lidar") && shown.contains('%'), "{shown:?}");
+}
+
+#[test]
+fn sim_progress_reaches_every_packet_and_frame() {
+    use std::sync::Mutex;
+    let dir = tempfile::tempdir().unwrap();
+    let s = hazardd::sim::scenario::Scenario::load(std::path::Path::new(
+        "config/scenarios/foggy-workshop.toml",
+    ))
+    .unwrap();
+    let last = Mutex::new(std::collections::BTreeMap::new());
+    let r = hazardd::sim::run_with_progress(&s, 1, 0.5, dir.path(), &|stage, done, all| {
+        assert!(done <= all);
+        last.lock().unwrap().insert(stage.to_string(), (done, all));
+    })
+    .unwrap();
+    let last = last.into_inner().unwrap();
+    assert_eq!(last["lidar"], (r.lidar_packets, r.lidar_packets));
+    assert_eq!(last["thermal"], (r.thermal_frames, r.thermal_frames));
+}

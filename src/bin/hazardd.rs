@@ -496,7 +496,27 @@ fn main() -> ExitCode {
             seed,
         } => print_json((|| {
             let (s, seed, d) = scenario_args(&scenario, seed, duration_s)?;
-            hazardd::sim::run(&s, seed, d, &out)
+            // On a terminal, a bar per stage on stderr (stdout is the
+            // JSON); indicatif hides them when stderr is not one.
+            let bars = indicatif::MultiProgress::new();
+            let style = indicatif::ProgressStyle::with_template(
+                "{prefix:>8} [{bar:40}] {percent:>3}% {pos}/{len} ({eta} left)",
+            )?
+            .progress_chars("=> ");
+            let bar = |name: &str| {
+                bars.add(indicatif::ProgressBar::new(0))
+                    .with_style(style.clone())
+                    .with_prefix(name.to_string())
+            };
+            let (lidar, thermal) = (bar("lidar"), bar("thermal"));
+            let r = hazardd::sim::run_with_progress(&s, seed, d, &out, &|stage, done, all| {
+                let b = if stage == "lidar" { &lidar } else { &thermal };
+                b.set_length(all as u64);
+                b.set_position(done as u64);
+            });
+            lidar.finish_and_clear();
+            thermal.finish_and_clear();
+            r
         })()),
         Command::Hotspots {
             cloud,

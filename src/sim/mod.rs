@@ -54,10 +54,27 @@ pub struct SimSummary {
 /// radar run (each is about 40 % of the work; the simulator stays
 /// deterministic: every sensor has its own RNG stream).
 pub fn run(s: &Scenario, seed: u64, duration_s: f64, out: &Path) -> anyhow::Result<SimSummary> {
+    run_with_progress(s, seed, duration_s, out, &|_, _, _| {})
+}
+
+/// What [`run_with_progress`] reports: the stage (`lidar`, `thermal`),
+/// the units done and the units in all (packets, frames), from either
+/// thread.
+pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// [`run`], reporting its progress (a 60 s capture is hundreds of
+/// megabytes and seconds of work: `hazardd sim` shows it on a terminal).
+pub fn run_with_progress(
+    s: &Scenario,
+    seed: u64,
+    duration_s: f64,
+    out: &Path,
+    progress: Progress,
+) -> anyhow::Result<SimSummary> {
     std::fs::create_dir_all(out.join("thermal"))?;
     std::thread::scope(|scope| {
-        let thermal = scope.spawn(|| thermal_frames(s, duration_s, out));
-        run_lidar_radar_truth(s, seed, duration_s, out, || {
+        let thermal = scope.spawn(|| thermal_frames(s, duration_s, out, progress));
+        run_lidar_radar_truth(s, seed, duration_s, out, progress, || {
             thermal
                 .join()
                 .map_err(|_| anyhow::anyhow!("the thermal renderer panicked"))?
@@ -70,6 +87,7 @@ fn thermal_frames(
     s: &Scenario,
     duration_s: f64,
     out: &Path,
+    progress: Progress,
 ) -> anyhow::Result<(Vec<serde_json::Value>, Vec<PathBuf>)> {
     let th = &s.sensors.thermal;
     let n_frames = (duration_s * th.rate_hz).floor() as usize;
@@ -86,6 +104,7 @@ fn thermal_frames(
             "doors": r.doors.iter().map(|(n, c)| json!({"name": n, "corners": c})).collect::<Vec<_>>(),
         }));
         files.push(p);
+        progress("thermal", k + 1, n_frames);
     }
     Ok((frames, files))
 }
@@ -97,6 +116,7 @@ fn run_lidar_radar_truth(
     seed: u64,
     duration_s: f64,
     out: &Path,
+    progress: Progress,
     thermal: impl FnOnce() -> anyhow::Result<(Vec<serde_json::Value>, Vec<PathBuf>)>,
 ) -> anyhow::Result<SimSummary> {
     let mut files = Vec::new();
@@ -110,7 +130,10 @@ fn run_lidar_radar_truth(
     let mut pos = [0u8; 512];
     let mut next_pos = 0.0;
     let mut position_packets = 0;
-    for _ in 0..n_packets {
+    for k in 0..n_packets {
+        if k % 4096 == 0 {
+            progress("lidar", k, n_packets);
+        }
         let (t, bytes) = lidar.next_packet();
         pcap.write(epoch + Duration::from_secs_f64(t), sensor, 2368, bytes)?;
         if t >= next_pos {
@@ -126,6 +149,7 @@ fn run_lidar_radar_truth(
         }
     }
     pcap.close()?;
+    progress("lidar", n_packets, n_packets);
     files.push(pcap_path);
     // MPR: the byte stream of the serial line.
     let mut radar = RadarSim::new(s, seed);
