@@ -485,6 +485,11 @@ pub struct TrackerConfig {
     /// change of the smoothed value since the last event that makes an
     /// `updated` event; units not listed update on any change.
     pub deadband: std::collections::BTreeMap<String, f64>,
+    /// A change smaller than this share of the value (0..1) is within the
+    /// deadband too, whatever the unit's band: 5 °C matters at 40 °C, not
+    /// at 325 °C (the demo's door swung 322 ↔ 327 °C every 3 s with the
+    /// smoke puffs and made an event each time).
+    pub deadband_ratio: f64,
 }
 
 impl Default for TrackerConfig {
@@ -501,10 +506,12 @@ impl Default for TrackerConfig {
                 ("ppm", 5.0),
                 ("dBm", 3.0),
                 ("MiB", 50.0),
+                ("LRR", 0.05),
             ]
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect(),
+            deadband_ratio: 0.03,
         }
     }
 }

@@ -188,7 +188,8 @@ impl Tracker {
         let value_changed = match (&track.emitted.0, &h.value) {
             (Some(a), Some(b)) if a.unit == b.unit => {
                 let band = self.cfg.deadband.get(&b.unit).copied().unwrap_or(0.0);
-                (b.value - a.value).abs() > band
+                let relative = self.cfg.deadband_ratio * a.value.abs();
+                (b.value - a.value).abs() > band.max(relative)
             }
             (a, b) => a != b,
         };
@@ -430,6 +431,32 @@ mod tests {
             tr.observe(d(1.0), at(i * 10));
         }
         assert!(tr.observe(d(1.1), at(2000)).is_some());
+    }
+
+    /// The demo's door: the smoke puffs swing its value 322 ↔ 327 °C
+    /// every 3 s, slower than the smoothing; 5 °C of 325 is no news (the
+    /// relative deadband), while 6 °C at 40 °C is.
+    #[test]
+    fn a_small_share_of_a_large_value_is_no_update() {
+        let mut tr = Tracker::new(cfg(), "t");
+        for i in 0..3 {
+            tr.observe(hot(1.0, 322.0), at(i * 10));
+        }
+        let mut updates = 0;
+        for i in 0..600u64 {
+            let v = if (i / 30) % 2 == 0 { 322.0 } else { 327.2 };
+            updates += usize::from(tr.observe(hot(1.0, v), at(100 + i * 100)).is_some());
+        }
+        assert_eq!(updates, 0);
+        let mut tr = Tracker::new(cfg(), "t");
+        for i in 0..3 {
+            tr.observe(hot(1.0, 40.0), at(i * 10));
+        }
+        let mut got = None;
+        for i in 0..100u64 {
+            got = got.or(tr.observe(hot(1.0, 46.0), at(100 + i * 100)));
+        }
+        assert!(got.is_some(), "6 °C at 40 °C is news");
     }
 
     #[test]

@@ -379,3 +379,68 @@ async fn the_slam_pose_on_the_feed_follows_the_simulated_robot() {
         "the pose stays on the robot's path: {worst} m off"
     );
 }
+
+/// The operator's history stays quiet: after the demo's hazards are up
+/// (20 s), half a minute brings fewer than 50 `updated` events (a budget
+/// of 100 a minute for its seven hazards; the release build measured 17 a
+/// minute, most of them the gas rising) and no hazard raised or cleared
+/// again (nothing flaps). Before the relative deadband, the folding of an
+/// object's patches and the predicted regions' minimum size the same run
+/// made about 105 updates a minute and raised and cleared predicted ones.
+#[tokio::test]
+async fn the_demo_history_stays_within_its_event_budget() {
+    let _one = ONE_DAEMON.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = std::fs::read_to_string("config/scenarios/fire-demo.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+    let sc_path = dir.path().join("fire.toml");
+    std::fs::write(&sc_path, scenario).unwrap();
+    let d = Daemon::start(dir.path(), &demo_config(dir.path(), &sc_path));
+    let mut c = d.subscriber(None).await;
+    let start = tokio::time::Instant::now();
+    let (warm, window) = (Duration::from_secs(20), Duration::from_secs(30));
+    let mut counts = std::collections::BTreeMap::<(String, String), usize>::new();
+    let mut raised_before = 0;
+    loop {
+        let now = tokio::time::Instant::now();
+        if now >= start + warm + window {
+            break;
+        }
+        let left = start + warm + window - now;
+        let Ok(Some((_, msg))) = tokio::time::timeout(left, c.next())
+            .await
+            .map(|r| r.unwrap())
+        else {
+            break;
+        };
+        if let ServerMsg::Hazard { hazard, .. } = msg {
+            let state = serde_json::to_value(hazard.state).unwrap();
+            let state = state.as_str().unwrap().to_string();
+            if tokio::time::Instant::now() < start + warm {
+                raised_before += usize::from(state == "raised");
+                continue;
+            }
+            *counts
+                .entry((hazard.kind.as_str().to_string(), state))
+                .or_default() += 1;
+        }
+    }
+    let count = |state: &str| {
+        counts
+            .iter()
+            .filter(|((_, s), _)| s == state)
+            .map(|(_, n)| n)
+            .sum::<usize>()
+    };
+    eprintln!("raised in the warm-up: {raised_before}; then {counts:?}");
+    assert!(
+        raised_before >= 4,
+        "the demo's hazards are up: {raised_before}"
+    );
+    assert!(count("updated") < 50, "{counts:?}");
+    assert!(
+        count("raised") + count("cleared") <= 1,
+        "flapping: {counts:?}"
+    );
+}

@@ -24,7 +24,8 @@ fn start(dir: &std::path::Path, extra: &str) -> Daemon {
     Daemon::start(dir, &(demo_config(dir, &sc) + extra))
 }
 
-/// Sends `get_map` and reads its answer: a map_info, then every asked
+/// Sends `get_map` and reads its answer (within 30 s: a debug daemon on a
+/// loaded machine encodes slowly): a map_info, then every asked
 /// layer's chunks right after it (a subscribed client may get a live
 /// map_info before the answer's; the last one before the chunks is theirs).
 async fn get_map(c: &mut hazardd::feed::client::FeedClient, layers: &[&str]) -> (u64, Stitched) {
@@ -35,7 +36,7 @@ async fn get_map(c: &mut hazardd::feed::client::FeedClient, layers: &[&str]) -> 
     .unwrap();
     let mut asm: Option<(u64, MapAssembler)> = None;
     loop {
-        match wait_for(c, Duration::from_secs(10), |m| {
+        match wait_for(c, Duration::from_secs(30), |m| {
             matches!(
                 m,
                 ServerMsg::MapInfo { .. } | ServerMsg::MapLayer { .. } | ServerMsg::Error { .. }
@@ -94,7 +95,7 @@ fn ascii(st: &Stitched, layer: &str) -> String {
 }
 
 async fn error_code(c: &mut hazardd::feed::client::FeedClient) -> String {
-    match wait_for(c, Duration::from_secs(10), |m| {
+    match wait_for(c, Duration::from_secs(30), |m| {
         matches!(m, ServerMsg::Error { .. })
     })
     .await

@@ -80,6 +80,11 @@ impl Config {
         v.range("tracker.clear_after_ms", t.clear_after_ms, 1, 86_400_000);
         v.positive("tracker.association_radius_m", t.association_radius_m);
         v.non_negative("tracker.value_smoothing_s", t.value_smoothing_s);
+        v.check(
+            (0.0..1.0).contains(&t.deadband_ratio),
+            "tracker.deadband_ratio",
+            "must be within 0..1",
+        );
         for (unit, band) in &t.deadband {
             v.non_negative(&format!("tracker.deadband.{unit}"), *band);
         }

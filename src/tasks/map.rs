@@ -168,6 +168,46 @@ fn region_detection(
         .at(Some(at))
 }
 
+/// The regions folded into one per object: a region within
+/// [`SAME_OBJECT_M`] of a hotter (or larger) one joins it (cells summed,
+/// the hottest temperature, the cell-weighted centroid, the first one's
+/// id). One object seen as two patches (the demo's pile: 24 cells at its
+/// top, 13 at its side, 0.7 m apart) is otherwise two detections the
+/// tracker takes for one hazard, and its position jumps between them.
+fn same_objects(regions: &[LayerHotspot]) -> Vec<LayerHotspot> {
+    let mut out: Vec<(LayerHotspot, [f64; 2])> = Vec::new();
+    for r in regions {
+        let near = out.iter_mut().find(|(lead, _)| {
+            (lead.position[0] - r.position[0]).hypot(lead.position[1] - r.position[1])
+                <= SAME_OBJECT_M
+        });
+        match near {
+            Some((lead, sum)) => {
+                let n = r.cells as f64;
+                sum[0] += r.position[0] * n;
+                sum[1] += r.position[1] * n;
+                lead.cells += r.cells;
+                lead.probability = lead.probability.max(r.probability);
+                lead.celsius = match (lead.celsius, r.celsius) {
+                    (Some(a), Some(b)) => Some(a.max(b)),
+                    (a, b) => a.or(b),
+                };
+            }
+            None => {
+                let n = r.cells as f64;
+                out.push((r.clone(), [r.position[0] * n, r.position[1] * n]));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|(mut lead, sum)| {
+            let n = lead.cells.max(1) as f64;
+            lead.position = [sum[0] / n, sum[1] / n];
+            lead
+        })
+        .collect()
+}
+
 /// The task's state between ticks.
 struct MapState {
     map: HazardMap,
@@ -280,7 +320,7 @@ impl MapState {
             .door
             .filter(|(t, _)| newest - *t <= FEATURE_FRESH_NS)
             .map(|(_, d)| d);
-        for r in self.regions.regions() {
+        for r in &same_objects(self.regions.regions()) {
             ctx.hub.detect(region_detection(
                 r,
                 &self.features,
@@ -387,4 +427,35 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<MapInput>>>) -> anyhow::Re
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn region(id: u64, at: [f64; 2], cells: usize, celsius: f32) -> LayerHotspot {
+        LayerHotspot {
+            id,
+            position: at,
+            probability: 0.99,
+            celsius: Some(celsius),
+            cells,
+        }
+    }
+
+    #[test]
+    fn two_patches_of_one_object_are_one_region_and_far_ones_stay_apart() {
+        // The demo's pile as the map sees it, and the door 1.5 m away.
+        let merged = same_objects(&[
+            region(2, [7.95, 4.40], 24, 70.0),
+            region(3, [7.27, 4.23], 13, 68.0),
+            region(1, [7.90, 3.00], 45, 327.0),
+        ]);
+        assert_eq!(merged.len(), 2, "{merged:?}");
+        let pile = &merged[0];
+        assert_eq!((pile.id, pile.cells, pile.celsius), (2, 37, Some(70.0)));
+        let x = (7.95 * 24.0 + 7.27 * 13.0) / 37.0;
+        assert!((pile.position[0] - x).abs() < 1e-9);
+        assert_eq!(merged[1].id, 1);
+    }
 }

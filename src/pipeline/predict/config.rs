@@ -15,6 +15,10 @@ pub struct PredictConfig {
     /// A cell whose occupancy probability is above this is an obstacle
     /// (the boundary map), as map_server's occupied_thresh.
     pub occupied_above: f32,
+    /// A region past a threshold smaller than this many cells raises no
+    /// hazard (a cell or two at a wall's edge is the layer's noise, not a
+    /// place to send anyone).
+    pub min_region_cells: usize,
     /// The layers predicted, each with its model.
     pub layers: Vec<LayerModel>,
 }
@@ -79,6 +83,7 @@ impl Default for PredictConfig {
             enabled: true,
             period_ms: 5000,
             occupied_above: 0.65,
+            min_region_cells: 9,
             layers: vec![
                 // The temperature layer holds the obstacles' surface
                 // temperature (the tempered obstacle scan), which lives

@@ -236,7 +236,10 @@ impl PredictedRegions {
                 |cells| found.push(region(g, l, cells, model, (horizon, horizon_s))),
             );
             found.sort_by_key(|r| std::cmp::Reverse(r.cells));
-            for f in found {
+            for f in found
+                .into_iter()
+                .filter(|f| f.cells >= cfg.min_region_cells)
+            {
                 let near = all[layer_start..].iter_mut().find(|r| {
                     r.horizon < horizon
                         && (r.position[0] - f.position[0]).hypot(r.position[1] - f.position[1])
@@ -367,6 +370,7 @@ mod tests {
                 hazard_above: Some(above),
                 ..PredictConfig::default().layers[2].clone()
             }],
+            min_region_cells: 1,
             ..PredictConfig::default()
         }
     }
@@ -417,6 +421,12 @@ mod tests {
         );
         let none = config(2000.0);
         assert!(regions.update(&predict_map(&st, &none), &none).is_empty());
+        // Too small a region raises nothing.
+        let big = PredictConfig {
+            min_region_cells: st.width * st.height + 1,
+            ..cfg.clone()
+        };
+        assert!(regions.update(&predict_map(&st, &big), &big).is_empty());
         // A layer the map lacks is skipped, not an error.
         let mut st2 = st.clone();
         st2.layers.truncate(1);
