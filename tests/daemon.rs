@@ -391,8 +391,14 @@ async fn slow_consumer_is_cut_off_and_loses_nothing_on_reconnect() {
             wait_for(&mut p, T, |m| matches!(m, ServerMsg::Ingested { .. })).await;
         }
     }
-    // Let the hub work through the flood.
+    // Let the hub work through the flood (a flood that makes no events
+    // fails here instead of waiting for ever).
+    let flood_end = tokio::time::Instant::now() + Duration::from_secs(60);
     let target = loop {
+        assert!(
+            tokio::time::Instant::now() < flood_end,
+            "the flood made too few events"
+        );
         let mut probe = d.client().await;
         let ServerMsg::Hello { seq, .. } = probe.hello.clone() else {
             unreachable!()

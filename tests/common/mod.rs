@@ -80,6 +80,7 @@ clear_after_ms = 800
 update_interval_ms = 0
 # Every change is an event here (the flood and replay tests count them).
 value_smoothing_s = 0
+deadband_ratio = 0
 [tracker.deadband]
 [monitors.internal]
 period_ms = 100
