@@ -49,6 +49,8 @@ pub struct Config {
     pub map: crate::pipeline::map::MapConfig,
     /// The diffusion prediction of the map's layers (deliverable 3.4).
     pub predict: crate::pipeline::predict::config::PredictConfig,
+    /// MCAP recordings of raw and processed data.
+    pub record: crate::record::RecordConfig,
 }
 
 /// Where thermal frames come from.

@@ -38,6 +38,12 @@ pub const RESTART_ONLY: &[&str] = &[
     "slam.initial_pose",
     "slam.cell_m",
     "slam.bucket_m",
+    "record.enabled",
+    "record.dir",
+    "record.max_file_mib",
+    "record.max_file_s",
+    "record.queue",
+    "record.min_free_mib",
 ];
 
 /// Whether a dotted key (or a key below it) is restart-only.

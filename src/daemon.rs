@@ -174,6 +174,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
         crate::tasks::map::run(ctx, map_rx.clone())
     });
     sup.spawn("predict", ComponentKind::Task, crate::tasks::predict::run);
+    sup.spawn("record", ComponentKind::Task, crate::tasks::record::run);
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,

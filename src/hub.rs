@@ -110,6 +110,9 @@ pub struct Hub {
     pub prediction: watch::Sender<Option<Arc<crate::pipeline::predict::layers::PredictedMap>>>,
     /// The monitors' latest readings, for the map's Wi-Fi and gas layers.
     pub latest_readings: Mutex<LatestReadings>,
+    /// Where the sensor tasks hand raw and processed data to a running
+    /// recording (inactive otherwise).
+    pub record: crate::record::Tap,
 }
 
 /// The monitors' latest readings with their host times (ns).
@@ -302,6 +305,7 @@ impl Hub {
             map,
             prediction,
             latest_readings: Mutex::new(LatestReadings::default()),
+            record: crate::record::Tap::default(),
         });
         (
             hub,

@@ -20,6 +20,7 @@ pub mod offline;
 pub mod pcd;
 pub mod pipeline;
 pub mod pose;
+pub mod record;
 pub mod sim;
 pub mod supervisor;
 pub mod tasks;

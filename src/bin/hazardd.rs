@@ -48,6 +48,10 @@ enum Command {
         /// Override `feed.bind`, e.g. 127.0.0.1:0 for an ephemeral port.
         #[arg(long)]
         feed_addr: Option<String>,
+        /// Record into this directory (MCAP, docs/recording.md): sets
+        /// `record.enabled` and `record.dir`.
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
     },
     /// Validate a configuration file: exit 0 when valid, 2 when not.
     CheckConfig {
@@ -681,16 +685,24 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Run { config, feed_addr } => {
+        Command::Run {
+            config,
+            feed_addr,
+            record,
+        } => {
             hazardd::daemon::bound_malloc_arenas();
             init_logging(cli.log_format);
-            let cfg = match Config::load(&config) {
+            let mut cfg = match Config::load(&config) {
                 Ok(c) => c,
                 Err(e) => {
                     tracing::error!("{e}");
                     return ExitCode::from(2);
                 }
             };
+            if let Some(dir) = record {
+                cfg.record.enabled = true;
+                cfg.record.dir = dir;
+            }
             let rt = match tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .thread_name("hazardd")

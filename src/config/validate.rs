@@ -186,6 +186,9 @@ impl Config {
         for (key, message) in self.predict.problems() {
             v.check(false, &key, &message);
         }
+        for (key, message) in self.record.problems() {
+            v.check(false, key, &message);
+        }
         cross_keys(self, &mut v);
         v.problems
     }

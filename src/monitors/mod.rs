@@ -152,7 +152,7 @@ async fn cpu_temperature(ctx: &TaskCtx, dir: &Path) -> Option<Option<f64>> {
 }
 
 /// Free space for unprivileged users on the filesystem holding `path`.
-fn free_disk_mib(path: &Path) -> Option<f64> {
+pub(crate) fn free_disk_mib(path: &Path) -> Option<f64> {
     use std::os::unix::ffi::OsStrExt;
     let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
     let mut s = std::mem::MaybeUninit::<libc::statvfs>::uninit();

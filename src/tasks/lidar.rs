@@ -109,6 +109,9 @@ impl Driver {
 
     fn data(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.data_port, payload, host_ns);
+        ctx.hub
+            .record
+            .raw(crate::record::RawTopic::Vlp16Data, host_ns, payload);
         match DataPacket::parse(payload) {
             Ok(p) => {
                 self.silence.valid(ctx);
@@ -126,11 +129,16 @@ impl Driver {
                         rotations += 1;
                         incomplete += u64::from(!r.complete);
                         // Only complete rotations feed the pipeline.
-                        if perceive && r.complete {
-                            hub.scans.send(crate::hub::LidarScan {
-                                rotation: std::sync::Arc::new(r.clone()),
-                                host_ns: r.stamp.host_ns,
-                            });
+                        let recording = hub.record.active();
+                        if r.complete && (perceive || recording) {
+                            let rotation = std::sync::Arc::new(r.clone());
+                            hub.record.cloud(&rotation);
+                            if perceive {
+                                hub.scans.send(crate::hub::LidarScan {
+                                    rotation,
+                                    host_ns: r.stamp.host_ns,
+                                });
+                            }
                         }
                     });
                 self.rotations += rotations;
@@ -151,6 +159,9 @@ impl Driver {
 
     fn position(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.position_port, payload, host_ns);
+        ctx.hub
+            .record
+            .raw(crate::record::RawTopic::Vlp16Position, host_ns, payload);
         let p = match PositionPacket::parse(payload) {
             Ok(p) => p,
             Err(e) => {

@@ -272,6 +272,7 @@ impl MapState {
             submap,
             poses,
         } = input;
+        ctx.hub.record.scans(host_ns, robot, &part.rotation);
         let scan = part
             .rotation
             .scan((host_ns - self.start_ns) as f64 * 1e-9, robot, wifi, &gas);

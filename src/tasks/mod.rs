@@ -9,6 +9,7 @@ pub mod map;
 pub mod perception;
 pub mod predict;
 pub mod radar;
+pub mod record;
 mod silence;
 pub mod slam;
 pub mod thermal;

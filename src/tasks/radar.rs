@@ -46,6 +46,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         None => format!("radar on {}", cfg.device.display()),
     };
     let mut scan = RadarScan::default();
+    let mut wire = bytes::BytesMut::new();
     let mut silence = SilenceWatch::new("radar", "mpr", Instant::now());
     let mut plausible = Plausible::board();
     let mut link = String::from("opening");
@@ -62,6 +63,9 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
             e = src.next(Duration::from_millis(200)) => e,
             _ = ctx.shutdown.cancelled() => return Ok(()),
         };
+        if let Event::Frame(f) = &event {
+            record_frame(&ctx, f, &mut wire);
+        }
         match event {
             Event::Connected => {
                 tracing::info!("{what} connected");
@@ -250,4 +254,20 @@ impl<'s> SimSource<'s> {
             self.next_sweep += 1;
         }
     }
+}
+
+/// Hands a frame to a running recording as it was on the line: the codec
+/// only passes frames whose CRC held, so encoding one again gives back its
+/// bytes.
+fn record_frame(ctx: &TaskCtx, f: &mpr::Frame, wire: &mut bytes::BytesMut) {
+    if !ctx.hub.record.active() {
+        return;
+    }
+    wire.clear();
+    mpr::frame::encode_frame(f.ty, f.seq, &f.payload, wire);
+    ctx.hub.record.raw(
+        crate::record::RawTopic::RadarFrame,
+        vlp16::source::now_ns(),
+        wire,
+    );
 }

@@ -49,7 +49,9 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
         f.host_ns = vlp16::source::now_ns();
         f.frame_id = k;
         f.camera_id = "sim".into();
-        ctx.hub.thermal_frame.send_replace(Some(Arc::new(f)));
+        let f = Arc::new(f);
+        ctx.hub.record.thermal(&f);
+        ctx.hub.thermal_frame.send_replace(Some(f));
         ctx.health.set_expected_hz(rate);
         ctx.health.data(1);
         ctx.health
@@ -102,7 +104,9 @@ async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
                 frame.host_ns = vlp16::source::now_ns();
                 frame.frame_id = f.block_id;
                 frame.camera_id = cam.info.serial.clone();
-                ctx.hub.thermal_frame.send_replace(Some(Arc::new(frame)));
+                let frame = Arc::new(frame);
+                ctx.hub.record.thermal(&frame);
+                ctx.hub.thermal_frame.send_replace(Some(frame));
                 ctx.health.data(1);
                 silence.valid(ctx);
                 let s = stream.stats();

@@ -1,0 +1,239 @@
+//! Recording: the raw sensor data exactly as received and the processed
+//! data, into MCAP files a mission engineer scrubs in Foxglove or
+//! Lichtblick and `hazardd replay` feeds back through the pipeline
+//! (`docs/recording.md` lists the topics and their encodings).
+//!
+//! The sensor tasks hand what they receive to a [`Tap`]; it only queues
+//! (a bounded queue, newest dropped and counted when full), and one writer
+//! thread encodes and writes ([`writer::Recording`]), so a slow disk
+//! never stalls a packet path. Encoding is pure ([`encode`]).
+
+pub mod config;
+pub mod encode;
+pub mod writer;
+
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+
+pub use config::RecordConfig;
+
+use crate::feed::protocol::Topic;
+use crate::pipeline::map::rotation::MapRotation;
+use crate::pose::Pose;
+
+/// The raw channels: bytes exactly as received.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawTopic {
+    /// A VLP-16 data datagram (the UDP payload, 1206 bytes).
+    Vlp16Data,
+    /// A VLP-16 position datagram (the UDP payload, 512 bytes).
+    Vlp16Position,
+    /// One MPR frame as on the serial line (header, payload, CRC).
+    RadarFrame,
+}
+
+/// One message for the writer thread. Times are host receive times, ns
+/// since the Unix epoch (the MCAP log time).
+#[derive(Debug, Clone)]
+pub enum Item {
+    /// Raw bytes.
+    Raw {
+        /// Which channel.
+        topic: RawTopic,
+        /// Receive time.
+        log_ns: u64,
+        /// The bytes.
+        data: Vec<u8>,
+    },
+    /// A thermal frame (recorded as centi-kelvin `mono16`).
+    Thermal(Arc<thermal::ThermalFrame>),
+    /// A complete VLP-16 rotation (its decoded point cloud).
+    Cloud(Arc<vlp16::Rotation>),
+    /// One rotation's fused obstacle scan and tempered scan, with the
+    /// robot's pose.
+    Scans {
+        /// The rotation's host time.
+        log_ns: u64,
+        /// The robot in the map frame.
+        robot: Pose,
+        /// The scans.
+        rotation: Box<MapRotation>,
+    },
+    /// A feed line (hazard event, health report, pose).
+    Line {
+        /// Its topic.
+        topic: Topic,
+        /// When it was published.
+        log_ns: u64,
+        /// The JSON line.
+        line: Arc<str>,
+    },
+    /// The stitched map.
+    Map {
+        /// When it was taken.
+        log_ns: u64,
+        /// The map.
+        snapshot: Arc<crate::tasks::map::MapSnapshot>,
+    },
+}
+
+/// Counters shared by the taps, the writer thread and the record task.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Messages written.
+    pub written: AtomicU64,
+    /// Messages dropped: the queue was full (a slow disk).
+    pub dropped: AtomicU64,
+    /// Bytes of message data written.
+    pub bytes: AtomicU64,
+    /// Files opened.
+    pub files: AtomicU64,
+}
+
+/// Where the sensor tasks hand their data to the recording. Inactive (one
+/// relaxed load per call) unless a recording runs.
+#[derive(Debug, Default)]
+pub struct Tap {
+    active: AtomicBool,
+    tx: Mutex<Option<SyncSender<Item>>>,
+    /// The counters of the running (or last) recording.
+    pub stats: Arc<Stats>,
+    thermal_every: AtomicU32,
+    thermal_seen: AtomicU64,
+}
+
+impl Tap {
+    /// Whether a recording runs.
+    #[inline]
+    pub fn active(&self) -> bool {
+        self.active.load(Ordering::Relaxed)
+    }
+
+    /// Starts feeding `tx`.
+    pub fn start(&self, tx: SyncSender<Item>, thermal_every: u32) {
+        if let Ok(mut g) = self.tx.lock() {
+            *g = Some(tx);
+        }
+        self.set_thermal_every(thermal_every);
+        self.active.store(true, Ordering::Relaxed);
+    }
+
+    /// Stops feeding (the writer thread then drains and closes its file).
+    pub fn stop(&self) {
+        self.active.store(false, Ordering::Relaxed);
+        if let Ok(mut g) = self.tx.lock() {
+            *g = None;
+        }
+    }
+
+    /// `[record] thermal_every`, hot.
+    pub fn set_thermal_every(&self, n: u32) {
+        self.thermal_every.store(n.max(1), Ordering::Relaxed);
+    }
+
+    /// Queues `item`; a full queue drops it (counted).
+    pub fn send(&self, item: Item) {
+        if !self.active() {
+            return;
+        }
+        let Ok(g) = self.tx.lock() else { return };
+        let Some(tx) = g.as_ref() else { return };
+        match tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            // The writer stopped (disk full, write error): the record task
+            // reports it; nothing more to queue.
+            Err(TrySendError::Disconnected(_)) => {
+                self.active.store(false, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Raw bytes received at `host_ns`.
+    #[inline]
+    pub fn raw(&self, topic: RawTopic, host_ns: i64, data: &[u8]) {
+        if self.active() {
+            self.send(Item::Raw {
+                topic,
+                log_ns: host_ns.max(0) as u64,
+                data: data.to_vec(),
+            });
+        }
+    }
+
+    /// A thermal frame, decimated by `[record] thermal_every`.
+    pub fn thermal(&self, frame: &Arc<thermal::ThermalFrame>) {
+        if !self.active() {
+            return;
+        }
+        let k = self.thermal_seen.fetch_add(1, Ordering::Relaxed);
+        if k.is_multiple_of(u64::from(self.thermal_every.load(Ordering::Relaxed).max(1))) {
+            self.send(Item::Thermal(frame.clone()));
+        }
+    }
+
+    /// A complete rotation.
+    pub fn cloud(&self, rotation: &Arc<vlp16::Rotation>) {
+        if self.active() {
+            self.send(Item::Cloud(rotation.clone()));
+        }
+    }
+
+    /// One rotation's scans, placed.
+    pub fn scans(&self, host_ns: i64, robot: Pose, rotation: &MapRotation) {
+        if self.active() {
+            self.send(Item::Scans {
+                log_ns: host_ns.max(0) as u64,
+                robot,
+                rotation: Box::new(rotation.clone()),
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_drops_and_counts_and_never_waits() {
+        let tap = Tap::default();
+        // Off: nothing is queued, nothing counted.
+        tap.raw(RawTopic::Vlp16Data, 1, &[0; 4]);
+        assert_eq!(tap.stats.dropped.load(Ordering::Relaxed), 0);
+        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+        tap.start(tx, 1);
+        // Nobody reads: two fit, the rest are dropped at once.
+        for k in 0..10 {
+            tap.raw(RawTopic::Vlp16Data, k, &[k as u8; 4]);
+        }
+        assert_eq!(tap.stats.dropped.load(Ordering::Relaxed), 8);
+        let got: Vec<u64> = rx
+            .try_iter()
+            .map(|i| match i {
+                Item::Raw { log_ns, .. } => log_ns,
+                _ => u64::MAX,
+            })
+            .collect();
+        assert_eq!(got, [0, 1]);
+        // The writer gone (a failed disk): the tap turns itself off.
+        drop(rx);
+        tap.raw(RawTopic::Vlp16Data, 11, &[0; 4]);
+        assert!(!tap.active());
+    }
+
+    #[test]
+    fn thermal_frames_are_decimated() {
+        let tap = Tap::default();
+        let (tx, rx) = std::sync::mpsc::sync_channel(100);
+        tap.start(tx, 3);
+        let f = Arc::new(thermal::ThermalFrame::from_centikelvin(1, 1, &[29315]));
+        for _ in 0..9 {
+            tap.thermal(&f);
+        }
+        assert_eq!(rx.try_iter().count(), 3);
+    }
+}
