@@ -231,6 +231,7 @@ impl Hub {
 
     /// Records an odometry pose from `source` at host time `host_ns`.
     pub fn push_odometry(&self, p: Pose, host_ns: i64, source: &'static str) {
+        self.record.pose_input(true, host_ns, p, source);
         if let Ok(mut o) = self.odometry.lock() {
             o.history.push(host_ns, p);
             o.source = source;
@@ -240,6 +241,9 @@ impl Hub {
 
     /// Publishes the robot pose from `source`, measured at `host_ns`.
     pub fn set_pose_from(&self, p: Pose, host_ns: i64, source: &'static str) {
+        if source != "slam" {
+            self.record.pose_input(false, host_ns, p, source);
+        }
         if let Ok(mut s) = self.pose_source.lock() {
             *s = source;
         }

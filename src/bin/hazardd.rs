@@ -183,6 +183,10 @@ enum Command {
     /// The SLAM over a 2D laser log (CARMEN or g2o): TUM trajectory and
     /// the benchmark metric against a relations file.
     Slam(hazardd::offline::slam::SlamArgs),
+    /// Replay a recording (MCAP from `[record]`, or a VLP-16 pcap) through
+    /// the daemon's decoders and pipeline on its own clock; the hazard
+    /// events to `--out` (NDJSON), a summary as JSON.
+    Replay(hazardd::offline::replay::ReplayArgs),
     /// Predict the diffusion of one layer (NPY or PGM) at three horizons
     /// (the deliverable's section 3.4): h1.npy, h2.npy, ... and PNGs, a
     /// JSON summary on stdout.
@@ -622,6 +626,26 @@ fn main() -> ExitCode {
             })())
         }
         Command::Predict(a) => print_json(hazardd::offline::predict::run(&a)),
+        Command::Replay(a) => {
+            init_logging(cli.log_format);
+            if a.out.as_deref() == Some(std::path::Path::new("-")) {
+                // The events have standard output: the summary goes to
+                // standard error.
+                let r = hazardd::offline::replay::cli(&a);
+                match r {
+                    Ok(s) => {
+                        eprintln!("{}", serde_json::to_string(&s).unwrap_or_default());
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e:#}");
+                        ExitCode::FAILURE
+                    }
+                }
+            } else {
+                print_json(hazardd::offline::replay::cli(&a))
+            }
+        }
         Command::Slam(a) => {
             let cfg = match a.config.as_deref().map(Config::load) {
                 None => Config::default(),

@@ -7,6 +7,7 @@ pub mod hotspots;
 pub mod map;
 pub mod predict;
 pub mod radar_dump;
+pub mod replay;
 pub mod slam;
 pub mod thermal_grab;
 

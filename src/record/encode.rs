@@ -48,10 +48,14 @@ pub enum Channel {
     Health,
     /// `/map`: the stitched map, one field per layer.
     Map,
+    /// `/input/odometry`: odometry as given to the SLAM.
+    Odometry,
+    /// `/input/pose`: the robot's pose as given (SLAM off).
+    PoseInput,
 }
 
 /// Every channel.
-pub const CHANNELS: [Channel; 12] = [
+pub const CHANNELS: [Channel; 14] = [
     Channel::Vlp16Data,
     Channel::Vlp16Position,
     Channel::RadarFrame,
@@ -64,6 +68,8 @@ pub const CHANNELS: [Channel; 12] = [
     Channel::HazardEvents,
     Channel::Health,
     Channel::Map,
+    Channel::Odometry,
+    Channel::PoseInput,
 ];
 
 /// A channel's topic, schema and message encoding.
@@ -111,6 +117,13 @@ fn json(channel: Channel, topic: &'static str, name: &str, schema: &'static str)
     }
 }
 
+const POSE_SCHEMA: &str = r#"{"title":"hazardd.PoseInput","description":"A planar pose given to the pipeline (m, rad) and who gave it","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"yaw":{"type":"number"},"source":{"type":"string"}}}"#;
+
+/// The JSON of a pose input.
+pub fn pose_json(p: &Pose, source: &str) -> String {
+    serde_json::json!({"x": p.x, "y": p.y, "yaw": p.yaw, "source": source}).to_string()
+}
+
 /// The spec of every channel, in [`CHANNELS`] order.
 pub fn topics() -> Vec<TopicSpec> {
     CHANNELS
@@ -156,6 +169,8 @@ pub fn topics() -> Vec<TopicSpec> {
                 r#"{"title":"hazardd.Health","description":"A health report as on the feed (docs/protocol.md)","type":"object","properties":{"type":{"type":"string"},"components":{"type":"array"}}}"#,
             ),
             Channel::Map => fg::<Grid>(c, "/map"),
+            Channel::Odometry => json(c, "/input/odometry", "hazardd.PoseInput", POSE_SCHEMA),
+            Channel::PoseInput => json(c, "/input/pose", "hazardd.PoseInput", POSE_SCHEMA),
         })
         .collect()
 }
@@ -507,6 +522,19 @@ pub fn encode(item: &Item, buf: &mut Vec<u8>, out: &mut dyn FnMut(Channel, u64, 
                 }
                 Topic::Map => {}
             }
+        }
+        Item::PoseInput {
+            odometry,
+            log_ns,
+            pose,
+            source,
+        } => {
+            let ch = if *odometry {
+                Channel::Odometry
+            } else {
+                Channel::PoseInput
+            };
+            out(ch, *log_ns, pose_json(pose, source).as_bytes());
         }
         Item::Map { log_ns, snapshot } => {
             if protobuf(&grid(*log_ns, &snapshot.stitched), buf) {

@@ -69,6 +69,19 @@ pub enum Item {
         /// The JSON line.
         line: Arc<str>,
     },
+    /// A pose the pipeline was given, not one it estimated: odometry
+    /// (`odometry`), or the robot's pose from the simulator or `ingest`
+    /// with the SLAM off (`pose`). Inputs, so a replay has them.
+    PoseInput {
+        /// Odometry (true) or the robot's pose (false).
+        odometry: bool,
+        /// Its host time.
+        log_ns: u64,
+        /// The pose.
+        pose: Pose,
+        /// Who sent it (`sim`, `ingest`, `sim_truth`, ...).
+        source: &'static str,
+    },
     /// The stitched map.
     Map {
         /// When it was taken.
@@ -179,6 +192,18 @@ impl Tap {
     pub fn cloud(&self, rotation: &Arc<vlp16::Rotation>) {
         if self.active() {
             self.send(Item::Cloud(rotation.clone()));
+        }
+    }
+
+    /// A pose input (see [`Item::PoseInput`]).
+    pub fn pose_input(&self, odometry: bool, host_ns: i64, pose: Pose, source: &'static str) {
+        if self.active() {
+            self.send(Item::PoseInput {
+                odometry,
+                log_ns: host_ns.max(0) as u64,
+                pose,
+                source,
+            });
         }
     }
 

@@ -222,7 +222,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
 }
 
 /// A remote low-visibility hazard at the robot's position.
-fn smoke_detection(
+pub(crate) fn smoke_detection(
     s: &SmokeReading,
     out: &crate::pipeline::perception::PerceptionOutput,
     position: Option<[f64; 3]>,
@@ -242,7 +242,7 @@ fn smoke_detection(
 }
 
 /// A remote hotspot; `None` without a map position.
-fn hotspot_detection(m: &MapHotspot, sensor_time_s: f64) -> Option<Detection> {
+pub(crate) fn hotspot_detection(m: &MapHotspot, sensor_time_s: f64) -> Option<Detection> {
     let pos = m.map_position?;
     let h = &m.hotspot;
     let level = if m.critical {
@@ -271,7 +271,7 @@ fn hotspot_detection(m: &MapHotspot, sensor_time_s: f64) -> Option<Detection> {
 }
 
 /// A flashover warning (critical) or partial indication (info).
-fn flashover_detection(f: &FlashoverReading, flashover_c: f32) -> Detection {
+pub(crate) fn flashover_detection(f: &FlashoverReading, flashover_c: f32) -> Detection {
     let a = &f.assessment;
     let door = &a.door;
     let level = if a.verdict == Verdict::Warning {
@@ -301,6 +301,6 @@ fn flashover_detection(f: &FlashoverReading, flashover_c: f32) -> Detection {
 
 /// The rotation's sensor time, s since the Unix epoch (the device clock's
 /// hour resolved by the driver).
-fn rotation_time_s(r: &vlp16::Rotation) -> f64 {
+pub(crate) fn rotation_time_s(r: &vlp16::Rotation) -> f64 {
     r.stamp.device_ns as f64 * 1e-9
 }

@@ -64,6 +64,16 @@ impl SilenceWatch {
         }
     }
 
+    /// The sensor's hazard key (`lidar`).
+    pub fn key(&self) -> &'static str {
+        self.key
+    }
+
+    /// The source its detections name (`vlp16`).
+    pub fn source(&self) -> &'static str {
+        self.source
+    }
+
     /// Valid data arrived at `now`; true when the sensor was lost, or this
     /// is the watch's first valid data (the hazard is to be cleared).
     pub fn valid_at(&mut self, now: Instant) -> bool {

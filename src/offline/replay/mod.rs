@@ -1,0 +1,595 @@
+//! `hazardd replay FILE... [--config C] [--rate R|--fast] --out EVENTS.ndjson`:
+//! a recording (the MCAP files of `[record]`, or a pcap from any VLP-16)
+//! through the same decoders and pipeline stages as the daemon, on the
+//! recording's own clock.
+//!
+//! One loop, one thread, in receive-time order: the VLP-16 decoder and
+//! rotation assembler of the LiDAR task, the MPR codec and sweep parser of
+//! the radar task, perception, the SLAM and the tracker, each stepped as
+//! their tasks step them, with "now" the receive time of the message being
+//! processed. Nothing depends on the machine's clock or its speed, so a
+//! `--fast` replay gives the same events byte for byte every time (hazard
+//! ids start with the recording's first receive time, as the daemon's
+//! start with its start-up time).
+//!
+//! The policies of missing sensors are the daemon's: fusion falls back to
+//! LiDAR only without a recent radar scan, temperature mapping pauses
+//! without a recent frame, and a sensor the config enables that stays
+//! silent raises `sensor_lost`.
+//!
+//! Not replayed yet (the daemon's tasks own them, not pure stages): the
+//! map task's hotspot layer, so remote hotspots are raised per rotation's
+//! clusters as the daemon does with `[map] enabled = false`; the
+//! prediction; the gas, Wi-Fi and internal monitors.
+
+pub mod input;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime};
+
+use bytes::BytesMut;
+use tokio_util::codec::Decoder as _;
+use vlp16::rotation::{Assembler, AssemblerConfig, Rotation};
+use vlp16::{DataPacket, Decoder};
+
+use crate::config::Config;
+use crate::hazard::{Detection, Hazard, HazardKind, Level};
+use crate::pipeline::flashover::Verdict;
+use crate::pipeline::perception::{Perception, PerceptionInput, RadarInput, ThermalInput};
+use crate::pipeline::slam::Slam;
+use crate::pose::{Pose, PoseHistory, SweepMotion};
+use crate::tasks::{Silence, SilenceWatch};
+use crate::tracker::{Now, Tracker, keyed};
+use input::{Input, Stamped};
+
+/// How long pose and odometry histories reach back (the hub's).
+const HISTORY_NS: i64 = 5_000_000_000;
+/// Odometry older than this is not used (the SLAM and perception tasks').
+const ODOMETRY_FRESH_NS: i64 = 500_000_000;
+
+/// What a replay went through.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplaySummary {
+    /// Input messages.
+    pub messages: u64,
+    /// Rotations the assembler closed (complete or not).
+    pub rotations: u64,
+    /// Complete rotations (the pipeline's input).
+    pub complete_rotations: u64,
+    /// Radar sweeps parsed.
+    pub radar_scans: u64,
+    /// Thermal frames.
+    pub thermal_frames: u64,
+    /// Datagrams or frames that did not parse (counted, dropped).
+    pub malformed: u64,
+    /// Hazard events written.
+    pub events: u64,
+    /// Receive time covered, s.
+    pub recorded_s: f64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// How much faster than real time.
+    pub speedup: f64,
+    /// The SLAM ran (else the recorded pose inputs were used).
+    pub slam: bool,
+}
+
+/// The pipeline state of one replay.
+pub struct Replay {
+    cfg: Config,
+    decoder: Decoder,
+    assembler: Assembler,
+    codec: mpr::MprCodec,
+    wire: BytesMut,
+    radar: Option<Arc<mpr::RadarScan>>,
+    scan: mpr::RadarScan,
+    thermal: Option<Arc<thermal::ThermalFrame>>,
+    perception: Perception,
+    slam: Option<Slam>,
+    slam_points: Vec<crate::pipeline::slam::ScanPoint>,
+    poses: PoseHistory,
+    /// The newest pose (the hub's `pose`).
+    latest_pose: Option<Pose>,
+    odometry: PoseHistory,
+    odometry_ns: i64,
+    tracker: Tracker,
+    seq: u64,
+    t0_ns: i64,
+    now_ns: i64,
+    next_tick_ns: i64,
+    base: Instant,
+    watches: Vec<(SilenceWatch, Duration)>,
+    pending: Vec<Arc<Rotation>>,
+    /// Counters so far.
+    pub summary: ReplaySummary,
+}
+
+impl Replay {
+    /// A replay with `cfg` whose clock starts at `t0_ns` (the first
+    /// message's receive time).
+    pub fn new(cfg: Config, t0_ns: i64) -> anyhow::Result<Replay> {
+        let pcfg = if cfg.perception.extrinsics_from_sim {
+            let s = crate::sim::scenario::Scenario::load(&cfg.sim.scenario)?;
+            crate::sim::extrinsics::perception_config(&s, &cfg.perception)
+        } else {
+            cfg.perception.clone()
+        };
+        let base = Instant::now();
+        let mut watches = Vec::new();
+        for (on, key, source, ms) in [
+            (true, "lidar", "vlp16", cfg.lidar.timeout_ms),
+            (cfg.radar.enabled, "radar", "mpr", cfg.radar.timeout_ms),
+            (
+                cfg.thermal.enabled,
+                "thermal",
+                "thermal",
+                cfg.thermal.timeout_ms,
+            ),
+        ] {
+            if on {
+                watches.push((
+                    SilenceWatch::new(key, source, base),
+                    Duration::from_millis(ms),
+                ));
+            }
+        }
+        Ok(Replay {
+            decoder: Decoder::new(cfg.lidar.decoder_config()),
+            assembler: Assembler::new(AssemblerConfig {
+                cut_angle_deg: cfg.lidar.cut_angle_deg,
+                ..Default::default()
+            }),
+            codec: mpr::MprCodec::new(cfg.radar.max_frame_bytes),
+            wire: BytesMut::new(),
+            radar: None,
+            scan: mpr::RadarScan::default(),
+            thermal: None,
+            perception: Perception::new(&pcfg),
+            slam: None,
+            slam_points: Vec::new(),
+            poses: PoseHistory::new(HISTORY_NS),
+            latest_pose: None,
+            odometry: PoseHistory::new(HISTORY_NS),
+            odometry_ns: 0,
+            tracker: Tracker::new(cfg.tracker.clone(), format!("{:x}", t0_ns / 1_000_000)),
+            seq: 0,
+            t0_ns,
+            now_ns: t0_ns,
+            next_tick_ns: t0_ns,
+            base,
+            watches,
+            pending: Vec::new(),
+            summary: ReplaySummary {
+                slam: cfg.slam_running(),
+                ..Default::default()
+            },
+            cfg,
+        })
+    }
+
+    fn instant(&self, ns: i64) -> Instant {
+        self.base + Duration::from_nanos((ns - self.t0_ns).max(0) as u64)
+    }
+
+    fn now(&self) -> Now {
+        Now {
+            mono: Duration::from_nanos((self.now_ns - self.t0_ns).max(0) as u64),
+            utc: SystemTime::UNIX_EPOCH + Duration::from_nanos(self.now_ns.max(0) as u64),
+        }
+    }
+
+    /// Valid data from sensor `key` now; true when its `sensor_lost` is to
+    /// be cleared.
+    fn alive(&mut self, key: &str) -> bool {
+        let now = self.instant(self.now_ns);
+        let mut cleared = false;
+        if let Some((w, _)) = self.watches.iter_mut().find(|(w, _)| w.key() == key) {
+            cleared = w.valid_at(now);
+        }
+        cleared
+    }
+
+    /// [`Replay::alive`], clearing the sensor's `sensor_lost` at once.
+    fn back(&mut self, key: &'static str, out: &mut dyn FnMut(u64, &Hazard)) {
+        if self.alive(key) {
+            let e = self.tracker.clear_key(HazardKind::SensorLost, key);
+            self.emit_opt(e, out);
+        }
+    }
+
+    fn emit_opt(&mut self, h: Option<Hazard>, out: &mut dyn FnMut(u64, &Hazard)) {
+        if let Some(h) = h {
+            self.seq += 1;
+            self.summary.events += 1;
+            out(self.seq, &h);
+        }
+    }
+
+    fn detect(&mut self, d: Detection, out: &mut dyn FnMut(u64, &Hazard)) {
+        let e = self.tracker.observe(keyed(d), self.now());
+        self.emit_opt(e, out);
+    }
+
+    /// Ticks the tracker and the silence watches up to `ns` (every
+    /// [`crate::hub::TICK`], as the hub task does).
+    fn advance(&mut self, ns: i64, out: &mut dyn FnMut(u64, &Hazard)) {
+        let tick = crate::hub::TICK.as_nanos() as i64;
+        while self.next_tick_ns <= ns {
+            self.now_ns = self.next_tick_ns;
+            let now = self.instant(self.now_ns);
+            let position = self.poses.at(self.now_ns).map(|p| [p.x, p.y, 0.0]);
+            let mut lost = Vec::new();
+            for (w, timeout) in &mut self.watches {
+                if let Silence::Lost { quiet, invalid, .. } = w.poll_at(now, *timeout) {
+                    lost.push((w.key(), w.source(), quiet, invalid));
+                }
+            }
+            for (key, source, quiet, invalid) in lost {
+                let d = Detection::new(HazardKind::SensorLost, key, Level::Critical)
+                    .with_source(source)
+                    .with_detail("silent_ms", quiet.as_millis() as u64)
+                    .with_detail(
+                        "cause",
+                        if invalid > 0 {
+                            "only_invalid_data"
+                        } else {
+                            "silent"
+                        },
+                    )
+                    .with_detail("invalid_items", invalid)
+                    .at(position);
+                self.detect(d, out);
+            }
+            for h in self.tracker.tick(self.now()) {
+                self.emit_opt(Some(h), out);
+            }
+            self.next_tick_ns += tick;
+        }
+        self.now_ns = ns;
+    }
+
+    /// Processes one message; hazard events go to `out` as (seq, hazard).
+    pub fn push(&mut self, m: &Stamped, out: &mut dyn FnMut(u64, &Hazard)) {
+        self.advance(m.log_ns, out);
+        self.summary.messages += 1;
+        self.summary.recorded_s = (m.log_ns - self.t0_ns) as f64 * 1e-9;
+        match &m.input {
+            Input::Vlp16Data(b) => match DataPacket::parse(b) {
+                Ok(p) => {
+                    self.back("lidar", out);
+                    let (mut closed, pending) = (0, &mut self.pending);
+                    self.assembler
+                        .push(&self.decoder, &p, m.log_ns, &mut |r: &Rotation| {
+                            closed += 1;
+                            if r.complete {
+                                pending.push(Arc::new(r.clone()));
+                            }
+                        });
+                    self.summary.rotations += closed;
+                    let ready = std::mem::take(&mut self.pending);
+                    for r in ready {
+                        self.summary.complete_rotations += 1;
+                        self.rotation(&r, out);
+                    }
+                }
+                Err(_) => self.summary.malformed += 1,
+            },
+            Input::Vlp16Position(b) => match vlp16::position::PositionPacket::parse(b) {
+                Ok(p) => {
+                    if let (vlp16::position::PpsStatus::Locked, Some(Ok(t))) =
+                        (p.pps(), p.nmea().map(vlp16::position::parse_nmea))
+                        && let Some(s) = t.unix_s()
+                    {
+                        self.assembler
+                            .set_reference_offset_ns((s * 1e9) as i64 - m.log_ns);
+                    }
+                }
+                Err(_) => self.summary.malformed += 1,
+            },
+            Input::RadarFrame(b) => {
+                self.wire.clear();
+                self.wire.extend_from_slice(b);
+                while let Ok(Some(f)) = self.codec.decode(&mut self.wire) {
+                    if f.ty != mpr::FrameType::Sweep {
+                        continue;
+                    }
+                    match mpr::SweepView::parse(&f.payload) {
+                        Ok(s) => {
+                            let r = &self.cfg.radar;
+                            let sc = mpr::ScanConfig {
+                                threshold_db: r.threshold_db,
+                                min_range_m: r.min_range_m,
+                                max_range_m: r.max_range_m,
+                            };
+                            self.scan.from_sweep(&s, &sc, m.log_ns);
+                            self.radar = Some(Arc::new(self.scan.clone()));
+                            self.summary.radar_scans += 1;
+                            self.back("radar", out);
+                        }
+                        Err(_) => self.summary.malformed += 1,
+                    }
+                }
+            }
+            Input::Thermal {
+                width,
+                height,
+                pixels,
+            } => {
+                let mut f = thermal::ThermalFrame::from_centikelvin(*width, *height, pixels);
+                f.host_ns = m.log_ns;
+                f.frame_id = self.summary.thermal_frames;
+                self.thermal = Some(Arc::new(f));
+                self.summary.thermal_frames += 1;
+                self.back("thermal", out);
+            }
+            Input::Odometry(p, _) => {
+                self.odometry.push(m.log_ns, *p);
+                self.odometry_ns = m.log_ns;
+            }
+            Input::Pose(p, _) => {
+                if !self.cfg.slam_running() {
+                    self.poses.push(m.log_ns, *p);
+                    self.latest_pose = Some(*p);
+                }
+            }
+        }
+    }
+
+    /// The start pose as the SLAM task takes it.
+    fn start_pose(&self, device_s: f64) -> anyhow::Result<Pose> {
+        if self.cfg.lidar.source == crate::config::LidarSource::Sim {
+            let s = crate::sim::scenario::Scenario::load(&self.cfg.sim.scenario)?;
+            return Ok(crate::sim::sensors::pose_at(&s, device_s));
+        }
+        let [x, y, yaw_deg] = self.cfg.slam.initial_pose;
+        Ok(Pose::new(x, y, yaw_deg.to_radians()))
+    }
+
+    /// One complete rotation, as the perception and SLAM tasks take it.
+    fn rotation(&mut self, rotation: &Arc<Rotation>, out: &mut dyn FnMut(u64, &Hazard)) {
+        let now = self.now_ns;
+        let age_ms = |t: i64| (now - t).max(0) as u64 / 1_000_000;
+        let cfg = self.perception.config().clone();
+        let radar = self
+            .radar
+            .clone()
+            .filter(|r| age_ms(r.host_ns) <= cfg.max_radar_age_ms);
+        let frame = self
+            .thermal
+            .clone()
+            .filter(|f| age_ms(f.host_ns) <= cfg.max_thermal_age_ms && f.radiometric);
+        let host_ns = rotation.stamp.host_ns;
+        let rotation_ns = (60e9 / self.cfg.lidar.rpm.max(1.0)) as i64;
+        let mid_ns = host_ns + rotation_ns / 2;
+        if self.cfg.slam_running() && self.slam.is_none() {
+            let device_s =
+                rotation.stamp.device_us_past_hour as f64 * 1e-6 + rotation_ns as f64 * 0.5e-9;
+            match self.start_pose(device_s) {
+                Ok(p) => {
+                    self.poses.push(host_ns, p);
+                    self.latest_pose = Some(p);
+                    self.slam = Some(Slam::new(self.cfg.slam, p));
+                }
+                Err(e) => tracing::warn!("the SLAM's start pose: {e:#}; SLAM off"),
+            }
+        }
+        // As the perception task: the pose at the rotation's middle, else
+        // the newest (the SLAM's step for this rotation comes after).
+        let robot = self.poses.at(mid_ns).or(self.latest_pose);
+        let fresh_odometry = self.odometry_ns != 0
+            && (mid_ns - self.odometry_ns).abs() <= ODOMETRY_FRESH_NS
+            && self.odometry.at(mid_ns).is_some();
+        let motion_source = if fresh_odometry {
+            &self.odometry
+        } else {
+            &self.poses
+        };
+        let motion = |then_ns: i64| motion_source.motion(then_ns, mid_ns);
+        let radar_input = radar.as_deref().map(|r| RadarInput {
+            scan: r,
+            motion: motion(r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2),
+        });
+        let thermal_input = frame.as_deref().map(|f| ThermalInput {
+            frame: f,
+            motion: motion(f.host_ns),
+        });
+        let sweep = motion_source.at(mid_ns).map(|mid| {
+            SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
+                motion_source
+                    .at(host_ns + (t_us * 1e3) as i64)
+                    .map(|p| p.relative_to(&mid))
+                    .unwrap_or_default()
+            })
+        });
+        let input = PerceptionInput {
+            rotation,
+            sweep: sweep.as_ref(),
+            radar: radar_input,
+            thermal: thermal_input,
+            robot,
+        };
+        self.perception.step(&input);
+        let out_p = self.perception.output();
+        let position = robot.map(|p| [p.x, p.y, 0.0]);
+        let mut dets = Vec::new();
+        if let Some(smoke) = out_p.smoke.filter(|s| s.raised) {
+            dets.push(crate::tasks::perception::smoke_detection(
+                &smoke, out_p, position,
+            ));
+        }
+        if let Some(f) = out_p
+            .flashover
+            .as_ref()
+            .filter(|f| f.assessment.verdict != Verdict::None)
+        {
+            dets.push(crate::tasks::perception::flashover_detection(
+                f,
+                cfg.flashover.flashover_c,
+            ));
+        }
+        let sensor_time = crate::tasks::perception::rotation_time_s(rotation);
+        for h in &out_p.hotspots {
+            if let Some(d) = crate::tasks::perception::hotspot_detection(h, sensor_time) {
+                dets.push(d);
+            }
+        }
+        for d in dets {
+            self.detect(d, out);
+        }
+        if let Some(slam) = self.slam.as_mut() {
+            self.perception.slam_scan(&mut self.slam_points);
+            let odom = fresh_odometry.then(|| self.odometry.at(mid_ns)).flatten();
+            let o = slam.step(mid_ns as f64 * 1e-9, &self.slam_points, odom.as_ref());
+            tracing::debug!(
+                t_s = (mid_ns - self.t0_ns) as f64 * 1e-9,
+                x = o.pose.x,
+                y = o.pose.y,
+                yaw = o.pose.yaw,
+                matched = o.matched,
+                points = self.slam_points.len(),
+                "slam"
+            );
+            self.poses.push(mid_ns, o.pose);
+            self.latest_pose = Some(o.pose);
+        }
+    }
+
+    /// Ends the replay: the end of a recording is not a rotation
+    /// boundary, the assembler's partial rotation is dropped (as the LiDAR
+    /// task drops it at the end of a pcap).
+    pub fn finish(&mut self) {
+        self.assembler.flush(&mut |_| {});
+    }
+}
+
+/// How fast to go.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pace {
+    /// As fast as the machine allows.
+    Fast,
+    /// At this multiple of the recorded pacing.
+    Rate(f64),
+}
+
+/// Replays `inputs` with `cfg`, writing each hazard event as the feed's
+/// line (`{"type":"hazard","seq":N,"hazard":{...}}`) to `out`.
+pub fn run(
+    inputs: &input::Inputs,
+    cfg: Config,
+    pace: Pace,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<ReplaySummary> {
+    let Some(first) = inputs.messages.first() else {
+        anyhow::bail!("nothing to replay: no VLP-16, radar or thermal messages");
+    };
+    let t_start = Instant::now();
+    let mut r = Replay::new(cfg, first.log_ns)?;
+    // The first write error ends the replay (a full disk, a closed pipe).
+    let failed: std::cell::RefCell<Option<std::io::Error>> = Default::default();
+    let mut write = |seq: u64, h: &Hazard| {
+        if failed.borrow().is_some() {
+            return;
+        }
+        let line = crate::feed::protocol::ServerMsg::Hazard {
+            seq,
+            hazard: h.clone(),
+        }
+        .to_line();
+        if let Err(e) = out.write_all(line.as_bytes()) {
+            *failed.borrow_mut() = Some(e);
+        }
+    };
+    for m in &inputs.messages {
+        if let Pace::Rate(rate) = pace
+            && rate > 0.0
+        {
+            let due = Duration::from_nanos((m.log_ns - first.log_ns).max(0) as u64).div_f64(rate);
+            if let Some(wait) = due.checked_sub(t_start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        r.push(m, &mut write);
+        if let Some(e) = failed.borrow_mut().take() {
+            return Err(e.into());
+        }
+    }
+    r.finish();
+    out.flush()?;
+    let mut s = r.summary.clone();
+    s.wall_s = t_start.elapsed().as_secs_f64();
+    s.speedup = if s.wall_s > 0.0 {
+        s.recorded_s / s.wall_s
+    } else {
+        0.0
+    };
+    Ok(s)
+}
+
+/// `hazardd replay`'s arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording: its MCAP files in order (`[record]`), or a pcap or
+    /// pcapng of a VLP-16.
+    #[arg(required = true)]
+    pub files: Vec<std::path::PathBuf>,
+    /// The daemon config to replay with (default: the one embedded in the
+    /// MCAP recording, else the built-in defaults).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Pace: this multiple of the recorded pacing.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
+    pub rate: f64,
+    /// As fast as the machine allows (the events are the same either way).
+    #[arg(long)]
+    pub fast: bool,
+    /// Write the hazard events here, NDJSON (`-`: standard output), and
+    /// exit at the end of the recording.
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+    /// Only the first this many seconds of the recording.
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+/// Runs `hazardd replay`; the summary is printed as JSON.
+pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
+    let Some(out) = &a.out else {
+        anyhow::bail!(
+            "serving the feed from a replay is not available yet: give --out EVENTS.ndjson (or --out - for standard output)"
+        );
+    };
+    let preset = match &a.config {
+        Some(p) => Some(Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?),
+        None => None,
+    };
+    let port = preset
+        .as_ref()
+        .map_or(Config::default().lidar.position_port, |c| {
+            c.lidar.position_port
+        });
+    let mut inputs = input::read(&a.files, port)?;
+    if let (Some(d), Some(first)) = (a.duration_s, inputs.messages.first()) {
+        let end = first.log_ns + (d.max(0.0) * 1e9) as i64;
+        inputs.messages.retain(|m| m.log_ns < end);
+    }
+    let cfg = match (preset, &inputs.config_toml) {
+        (Some(c), _) => c,
+        (None, Some(text)) => Config::from_str_at(text, std::path::Path::new("config.toml"))
+            .map_err(|e| anyhow::anyhow!("the recording's embedded config: {e}"))?,
+        (None, None) => Config::default(),
+    };
+    let pace = if a.fast {
+        Pace::Fast
+    } else {
+        Pace::Rate(a.rate)
+    };
+    if out.as_os_str() == "-" {
+        let mut w = std::io::BufWriter::new(std::io::stdout().lock());
+        run(&inputs, cfg, pace, &mut w)
+    } else {
+        let f =
+            std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        run(&inputs, cfg, pace, &mut w)
+    }
+}
