@@ -126,10 +126,10 @@ impl SweepMotion {
 
     /// The pose nearest `t_us` after the sweep's start (clamped to it).
     pub fn at(&self, t_us: f32) -> Pose {
-        let k = (t_us / self.step_us)
-            .round()
-            .clamp(0.0, (SWEEP_SAMPLES - 1) as f32);
-        self.poses[k as usize]
+        // Half up by truncation (t ≥ 0 after the clamp): `round` is a libm
+        // call on the x86-64 baseline, and this runs once per point.
+        let k = ((t_us / self.step_us).max(0.0) + 0.5) as usize;
+        self.poses[k.min(SWEEP_SAMPLES - 1)]
     }
 }
 

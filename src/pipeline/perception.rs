@@ -136,6 +136,10 @@ pub struct Perception {
     hot_index: Vec<usize>,
     lrr: Vec<f32>,
     flashover: FlashoverMonitor,
+    /// The doors of the last frame (its host time and id): a 9 Hz camera
+    /// gives a 10 Hz LiDAR the same frame twice, and the doors are the
+    /// frame's alone.
+    doors: Option<((i64, u64), Vec<super::doors::DoorRect>)>,
     out: PerceptionOutput,
     /// Hotspots from the pure LiDAR scan even when radar is fused (the
     /// paper's Fig. 9b comparison; eval's `--lidar-only`). Fusion still
@@ -159,6 +163,7 @@ impl Perception {
             hot_index: Vec::new(),
             lrr: Vec::new(),
             flashover: FlashoverMonitor::new(&cfg.flashover),
+            doors: None,
             out: PerceptionOutput::default(),
             lidar_only: false,
         }
@@ -171,6 +176,7 @@ impl Perception {
             self.flashover = FlashoverMonitor::new(&cfg.flashover);
         }
         self.proj = Projector::new(cfg.camera);
+        self.doors = None;
         self.cfg = cfg.clone();
     }
 
@@ -342,10 +348,14 @@ impl Perception {
             Projector::new(cfg.camera.compensated(&motion, &mount))
         };
         // Flashover first: it needs only the frame and the rotation.
-        let doors = detect_doors(frame, &cfg.doors);
+        let key = (frame.host_ns, frame.frame_id);
+        if self.doors.as_ref().is_none_or(|(k, _)| *k != key) {
+            self.doors = Some((key, detect_doors(frame, &cfg.doors)));
+        }
+        let doors = self.doors.as_ref().map_or(&[][..], |(_, d)| &d[..]);
         if let Some(a) =
             self.flashover
-                .step(&doors, input.rotation, &self.frame_proj, &cfg.flashover)
+                .step(doors, input.rotation, &self.frame_proj, &cfg.flashover)
         {
             // The door itself, not the middle of the box (which the smoke
             // in front of it pulls towards the robot).

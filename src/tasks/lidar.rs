@@ -131,7 +131,7 @@ impl Driver {
                         // Only complete rotations feed the pipeline.
                         let recording = hub.record.active();
                         if r.complete && (perceive || recording) {
-                            let rotation = std::sync::Arc::new(r.clone());
+                            let rotation = std::sync::Arc::new(r.snapshot());
                             hub.record.cloud(&rotation);
                             if perceive {
                                 hub.scans.send(crate::hub::LidarScan {

@@ -117,6 +117,28 @@ pub struct Rotation {
 pub const SLOTS: usize = 2;
 
 impl Rotation {
+    /// A copy of what the rotation holds, its used columns only: what a
+    /// consumer keeps. `clone` copies the whole preallocated grid (4096
+    /// columns, 3 MB) where a 600 rpm rotation uses about 1800; the copy
+    /// has no room to grow.
+    pub fn snapshot(&self) -> Rotation {
+        let used = self.columns();
+        Rotation {
+            cells: self.cells[..used * LASERS * SLOTS].to_vec(),
+            column_azimuth: self.column_azimuth[..used].to_vec(),
+            max_columns: used,
+            columns: used,
+            points: self.points,
+            seq: self.seq,
+            stamp: self.stamp,
+            packets: self.packets,
+            lost_packets: self.lost_packets,
+            overflow_points: self.overflow_points,
+            complete: self.complete,
+            started_at_cut: self.started_at_cut,
+        }
+    }
+
     /// A rotation with room for `max_columns` columns.
     pub fn new(max_columns: usize) -> Rotation {
         Rotation {
@@ -677,6 +699,31 @@ mod tests {
         // A full rotation at 600 rpm: 36000 / 20 per sequence = 1800 columns.
         assert_eq!(rots[1].4, 1800);
         assert_eq!(rots[1].0, 1800 * 16);
+    }
+
+    #[test]
+    fn a_snapshot_holds_every_cell_of_the_rotation_and_no_more() {
+        let d = Decoder::new(DecoderConfig::default());
+        let mut a = Assembler::new(AssemblerConfig::default());
+        let mut checked = 0;
+        for p in &stream(76 * 3, 18000, 0, &[]) {
+            let p = DataPacket::parse(p).unwrap();
+            a.push(&d, &p, 0, &mut |r| {
+                let s = r.snapshot();
+                assert_eq!(s.columns(), r.columns());
+                assert_eq!(s.points(), r.points());
+                assert_eq!((s.seq, s.complete, s.stamp), (r.seq, r.complete, r.stamp));
+                assert!(s.iter().eq(r.iter()));
+                for col in [0, r.columns() / 2, r.columns().saturating_sub(1)] {
+                    assert_eq!(s.column_azimuth(col), r.column_azimuth(col));
+                    assert_eq!(s.cell(3, col, 0), r.cell(3, col, 0));
+                }
+                assert_eq!(s.cell(0, r.columns(), 0), None);
+                assert!(s.cells.len() < r.cells.len());
+                checked += 1;
+            });
+        }
+        assert_eq!(checked, 3);
     }
 
     #[test]

@@ -344,7 +344,7 @@ pub fn eval_with_map(
         let use_frame = t_done - ft <= pcfg.max_thermal_age_ms as f64 / 1e3;
         let frame = use_frame.then(|| frames.get(fk));
         with_frame += usize::from(frame.is_some());
-        let rotation = Arc::new(r.clone());
+        let rotation = Arc::new(r.snapshot());
         // The scoring's own geometry is the truth's.
         let truth_robot = pose_at(s, t_mid);
         let lidar_pose = truth_robot.compose(&lidar_mount.pose());

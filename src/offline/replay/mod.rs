@@ -262,7 +262,7 @@ impl Replay {
                         .push(&self.decoder, &p, m.log_ns, &mut |r: &Rotation| {
                             closed += 1;
                             if r.complete {
-                                pending.push(Arc::new(r.clone()));
+                                pending.push(Arc::new(r.snapshot()));
                             }
                         });
                     self.summary.rotations += closed;
