@@ -134,6 +134,10 @@ fn the_slam_holds_on_every_scenario() {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test eval_scenarios"
+)]
 fn fused_precision_and_recall_on_every_scenario_and_seed() {
     let mut paths = scenarios();
     assert!(paths.len() >= 7, "the shipped scenarios: {paths:?}");
@@ -174,6 +178,10 @@ fn fused_precision_and_recall_on_every_scenario_and_seed() {
 /// The paper's Fig. 9b on floor plans of our own: without the radar, fog
 /// echoes in front of hot targets become hotspots.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test eval_scenarios"
+)]
 fn lidar_only_is_worse_in_the_fog() {
     let names: &[&str] = if full() {
         &["l-office", "corridor-doorways", "kitchen-corners"]
@@ -209,6 +217,10 @@ fn lidar_only_is_worse_in_the_fog() {
 /// A target the camera never faces is reported as never in view and does
 /// not count as a miss; one it faces is found.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test eval_scenarios"
+)]
 fn a_target_never_in_view_is_not_a_miss() {
     let path = PathBuf::from("config/scenarios/kitchen-corners.toml");
     let e = eval(&path, 1, false);

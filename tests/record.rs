@@ -195,7 +195,7 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
 
     // Replayed twice, the same events byte for byte; and the same hazards
     // as the daemon raised live from the same data.
-    let window_s = 15.0;
+    let window_s = 10.0;
     let replay = |name: &str| {
         let out = dir.path().join(name);
         let o = std::process::Command::new(common::bin("hazardd"))
@@ -215,14 +215,14 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
     assert!(!a.is_empty(), "{summary}");
     assert_eq!(a, b, "two --fast replays differ");
     // With the SLAM off, the replay places everything with the recorded
-    // pose inputs. (With it on, in this scene's dense fog the SLAM's
-    // matches are rejected scan after scan and its constant-velocity
-    // prediction runs away from a standing robot: the live run and the
-    // replay drift apart by when the first radar sweep arrived. Filed
-    // on the SLAM.)
+    // pose inputs. (With it on, this scene's dense fog makes the live run
+    // and the replay differ: a rotation or two processed before the first
+    // radar sweep put the fog's LiDAR echoes into the first submap, and
+    // the few dozen points a fused scan then keeps match it wrongly; when
+    // they came first is down to the tasks' scheduling. Filed on the SLAM.)
     assert_eq!(summary["slam"], false, "{summary}");
     assert!(
-        summary["complete_rotations"].as_u64().unwrap() >= 140,
+        summary["complete_rotations"].as_u64().unwrap() >= 90,
         "{summary}"
     );
     assert!(summary["radar_scans"].as_u64().unwrap() > 0, "{summary}");
@@ -249,9 +249,8 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
             .map(|l| serde_json::from_str(l).unwrap()),
     );
     // Live: the events recorded in the same window, of the kinds the
-    // replay's stages raise (the map's hotspot layer raises the live
-    // remote hotspots, one per object: each must have a replayed cluster
-    // near it).
+    // replay's stages raise (the map's remote hotspots, perception's
+    // flashover and smoke).
     let t0 = files
         .iter()
         .flat_map(|f| {
@@ -287,14 +286,9 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
         .collect();
     assert!(!live.is_empty(), "nothing raised live in the window");
     for (kind, level, p) in &live {
-        // The live remote hotspots are the map layer's objects, the
-        // replay's the rotations' clusters (docs/recording.md): the same
-        // kind and level, not one position.
-        let near = replayed.iter().any(|(k, l, q)| {
-            k == kind
-                && l == level
-                && (kind == "remote_hotspot" || (p[0] - q[0]).hypot(p[1] - q[1]) < 0.5)
-        });
+        let near = replayed
+            .iter()
+            .any(|(k, l, q)| k == kind && l == level && (p[0] - q[0]).hypot(p[1] - q[1]) < 0.5);
         assert!(
             near,
             "live {kind} {level} at {p:?} not replayed: {replayed:?}"

@@ -23,7 +23,7 @@ use crate::feed::protocol::{ServerMsg, Topic};
 use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
 use crate::hub::{MapInput, blocking};
-use crate::pipeline::map::hotspots::{HotspotRegions, LayerHotspot};
+use crate::pipeline::map::hotspots::{HotspotRegions, LayerHotspot, objects};
 use crate::pipeline::map::info::{MapJson, map_json};
 use crate::pipeline::map::stitch::{Stitched, StitchedLayer};
 use crate::pipeline::map::{HazardMap, MapConfig};
@@ -39,7 +39,7 @@ const REGION_PROBABILITY: f32 = 0.5;
 /// A region within this of the last update's keeps its id, metres.
 const REGION_MATCH_M: f64 = 0.5;
 /// A feature or a door this close to a region is the same object, metres.
-const SAME_OBJECT_M: f64 = 1.0;
+const SAME_OBJECT_M: f64 = crate::pipeline::map::hotspots::OBJECT_RADIUS_M;
 
 /// One stitched map as the feed serves it.
 #[derive(Debug)]
@@ -168,48 +168,9 @@ fn region_detection(
         .at(Some(at))
 }
 
-/// The regions folded into one per object: a region within
-/// [`SAME_OBJECT_M`] of a hotter (or larger) one joins it (cells summed,
-/// the hottest temperature, the cell-weighted centroid, the first one's
-/// id). One object seen as two patches (the demo's pile: 24 cells at its
-/// top, 13 at its side, 0.7 m apart) is otherwise two detections the
-/// tracker takes for one hazard, and its position jumps between them.
-fn same_objects(regions: &[LayerHotspot]) -> Vec<LayerHotspot> {
-    let mut out: Vec<(LayerHotspot, [f64; 2])> = Vec::new();
-    for r in regions {
-        let near = out.iter_mut().find(|(lead, _)| {
-            (lead.position[0] - r.position[0]).hypot(lead.position[1] - r.position[1])
-                <= SAME_OBJECT_M
-        });
-        match near {
-            Some((lead, sum)) => {
-                let n = r.cells as f64;
-                sum[0] += r.position[0] * n;
-                sum[1] += r.position[1] * n;
-                lead.cells += r.cells;
-                lead.probability = lead.probability.max(r.probability);
-                lead.celsius = match (lead.celsius, r.celsius) {
-                    (Some(a), Some(b)) => Some(a.max(b)),
-                    (a, b) => a.or(b),
-                };
-            }
-            None => {
-                let n = r.cells as f64;
-                out.push((r.clone(), [r.position[0] * n, r.position[1] * n]));
-            }
-        }
-    }
-    out.into_iter()
-        .map(|(mut lead, sum)| {
-            let n = lead.cells.max(1) as f64;
-            lead.position = [sum[0] / n, sum[1] / n];
-            lead
-        })
-        .collect()
-}
-
-/// The task's state between ticks.
-struct MapState {
+/// The task's state between ticks; `hazardd replay` keeps one too, fed
+/// on the recording's clock (so nothing here reads the machine's).
+pub(crate) struct MapState {
     map: HazardMap,
     regions: HotspotRegions,
     features: Vec<(i64, Detection)>,
@@ -232,7 +193,8 @@ struct MapState {
 }
 
 impl MapState {
-    fn new(cfg: MapConfig) -> MapState {
+    /// An empty map whose clock starts at `start_ns` (host time).
+    pub(crate) fn new(cfg: MapConfig, start_ns: i64) -> MapState {
         MapState {
             map: HazardMap::new(cfg),
             regions: HotspotRegions::new(REGION_PROBABILITY, REGION_MATCH_M),
@@ -245,7 +207,7 @@ impl MapState {
             prediction: None,
             snapshots: 0,
             size: (0, 0),
-            start_ns: vlp16::source::now_ns(),
+            start_ns,
         }
     }
 
@@ -263,6 +225,20 @@ impl MapState {
             ),
             Err(_) => (None, Vec::new()),
         };
+        ctx.hub
+            .record
+            .scans(input.host_ns, input.robot, &input.part.rotation);
+        self.insert_at(input, wifi, gas);
+    }
+
+    /// One placed rotation into the map, with the Wi-Fi and gas readings
+    /// at the robot then.
+    pub(crate) fn insert_at(
+        &mut self,
+        input: MapInput,
+        wifi: Option<f32>,
+        gas: Vec<(String, f32)>,
+    ) {
         self.gas = gas;
         let gas: Vec<(&str, f32)> = self.gas.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         let MapInput {
@@ -272,7 +248,6 @@ impl MapState {
             submap,
             poses,
         } = input;
-        ctx.hub.record.scans(host_ns, robot, &part.rotation);
         let scan = part
             .rotation
             .scan((host_ns - self.start_ns) as f64 * 1e-9, robot, wifi, &gas);
@@ -294,40 +269,15 @@ impl MapState {
 
     /// Re-stitches, raises the regions' hazards, publishes the snapshot.
     fn update(&mut self, ctx: &TaskCtx) {
-        if self.map.submaps().is_empty() {
-            return;
-        }
         let cfg = ctx.config();
-        let t0 = Instant::now();
-        let before = self.map.restitches();
         let prediction = ctx.hub.prediction.borrow().clone();
-        let predicted = !same_arc(&prediction, &self.prediction);
-        self.prediction = prediction;
-        let (map, regions) = (&mut self.map, &mut self.regions);
-        let snapshot = blocking(|| {
-            let changed = {
-                map.stitched();
-                map.restitches() != before || predicted
-            };
-            let st = map.stitched();
-            regions.update(st);
-            changed.then(|| st.cropped())
-        });
-        if snapshot.is_some() {
-            self.stitch_ms = ema(self.stitch_ms, t0.elapsed().as_secs_f64() * 1e3);
-        }
-        let newest = vlp16::source::now_ns();
-        let door = self
-            .door
-            .filter(|(t, _)| newest - *t <= FEATURE_FRESH_NS)
-            .map(|(_, d)| d);
-        for r in &same_objects(self.regions.regions()) {
-            ctx.hub.detect(region_detection(
-                r,
-                &self.features,
-                door,
-                cfg.perception.hotspot_critical_c,
-            ));
+        let (detections, snapshot) = self.update_at(
+            cfg.perception.hotspot_critical_c,
+            vlp16::source::now_ns(),
+            prediction,
+        );
+        for d in detections {
+            ctx.hub.detect(d);
         }
         if let Some(mut st) = snapshot {
             self.snapshots += 1;
@@ -355,6 +305,46 @@ impl MapState {
             }
             ctx.hub.map.send_replace(Some(snap));
         }
+    }
+
+    /// Re-stitches (when the graph or the prediction changed) and gives
+    /// the remote hotspots of the hotspot layer's regions at `now_ns`,
+    /// with the cropped map when it changed.
+    pub(crate) fn update_at(
+        &mut self,
+        critical_c: f64,
+        now_ns: i64,
+        prediction: Option<Arc<PredictedMap>>,
+    ) -> (Vec<Detection>, Option<Stitched>) {
+        if self.map.submaps().is_empty() {
+            return (Vec::new(), None);
+        }
+        let t0 = Instant::now();
+        let before = self.map.restitches();
+        let predicted = !same_arc(&prediction, &self.prediction);
+        self.prediction = prediction;
+        let (map, regions) = (&mut self.map, &mut self.regions);
+        let snapshot = blocking(|| {
+            let changed = {
+                map.stitched();
+                map.restitches() != before || predicted
+            };
+            let st = map.stitched();
+            regions.update(st);
+            changed.then(|| st.cropped())
+        });
+        if snapshot.is_some() {
+            self.stitch_ms = ema(self.stitch_ms, t0.elapsed().as_secs_f64() * 1e3);
+        }
+        let door = self
+            .door
+            .filter(|(t, _)| now_ns - *t <= FEATURE_FRESH_NS)
+            .map(|(_, d)| d);
+        let detections = objects(self.regions.regions(), SAME_OBJECT_M)
+            .iter()
+            .map(|r| region_detection(r, &self.features, door, critical_c))
+            .collect();
+        (detections, snapshot)
     }
 
     fn health(&self) -> String {
@@ -395,7 +385,7 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<MapInput>>>) -> anyhow::Re
     // Switched off and on by the config: each time on, an empty map.
     while ctx.wait_enabled(|c| c.map.enabled).await {
         let loaded = ctx.config().map.clone();
-        let mut state = MapState::new(loaded.clone());
+        let mut state = MapState::new(loaded.clone(), vlp16::source::now_ns());
         let mut update = tokio::time::interval(Duration::from_millis(loaded.update_period_ms));
         update.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         ctx.health.set(State::Ok, "waiting for the first rotation");
@@ -428,35 +418,4 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<MapInput>>>) -> anyhow::Re
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn region(id: u64, at: [f64; 2], cells: usize, celsius: f32) -> LayerHotspot {
-        LayerHotspot {
-            id,
-            position: at,
-            probability: 0.99,
-            celsius: Some(celsius),
-            cells,
-        }
-    }
-
-    #[test]
-    fn two_patches_of_one_object_are_one_region_and_far_ones_stay_apart() {
-        // The demo's pile as the map sees it, and the door 1.5 m away.
-        let merged = same_objects(&[
-            region(2, [7.95, 4.40], 24, 70.0),
-            region(3, [7.27, 4.23], 13, 68.0),
-            region(1, [7.90, 3.00], 45, 327.0),
-        ]);
-        assert_eq!(merged.len(), 2, "{merged:?}");
-        let pile = &merged[0];
-        assert_eq!((pile.id, pile.cells, pile.celsius), (2, 37, Some(70.0)));
-        let x = (7.95 * 24.0 + 7.27 * 13.0) / 37.0;
-        assert!((pile.position[0] - x).abs() < 1e-9);
-        assert_eq!(merged[1].id, 1);
-    }
 }

@@ -37,8 +37,9 @@ pub struct MapOut {
     pub stitch_ms: f64,
     /// Bytes the submaps hold.
     pub bytes: usize,
-    /// The hot regions of the hotspot layer (probability ≥ 0.5, 8-connected):
-    /// what would be the remote-hotspot hazards.
+    /// The hot regions of the hotspot layer (probability ≥ 0.5, 8-connected),
+    /// those within a metre of each other folded into one object: the
+    /// remote-hotspot hazards the daemon would raise.
     pub hotspots: Vec<crate::pipeline::map::hotspots::LayerHotspot>,
     /// The SLAM's trajectory error, when it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -108,9 +109,11 @@ pub fn run(s: &Scenario, cfg: &Config, o: &EvalOptions, dir: &Path) -> anyhow::R
         core_ms: (m.insert_s + stitch_s) * 1e3,
         stitch_ms: stitch_s * 1e3,
         bytes: m.map.bytes(),
-        hotspots: crate::pipeline::map::hotspots::HotspotRegions::new(0.5, 0.5)
-            .update(&st)
-            .to_vec(),
+        // One per object, as the daemon raises them.
+        hotspots: crate::pipeline::map::hotspots::objects(
+            crate::pipeline::map::hotspots::HotspotRegions::new(0.5, 0.5).update(&st),
+            crate::pipeline::map::hotspots::OBJECT_RADIUS_M,
+        ),
         ate_rmse_m: ev.slam.as_ref().map(|s| s.ate_rmse_m),
         out: dir.to_path_buf(),
     })

@@ -17,10 +17,12 @@
 //! without a recent frame, and a sensor the config enables that stays
 //! silent raises `sensor_lost`.
 //!
-//! Not replayed yet (the daemon's tasks own them, not pure stages): the
-//! map task's hotspot layer, so remote hotspots are raised per rotation's
-//! clusters as the daemon does with `[map] enabled = false`; the
-//! prediction; the gas, Wi-Fi and internal monitors.
+//! With `[map] enabled` the placed rotations go into the map task's own
+//! state ([`crate::tasks::map::MapState`]), re-stitched every `[map]
+//! update_period_ms` of the recording's time, and the remote hotspots are
+//! its hotspot layer's objects, as live. Not replayed yet: the
+//! prediction, and the gas, Wi-Fi and internal monitors (their readings
+//! are not recorded).
 
 pub mod input;
 
@@ -100,6 +102,9 @@ pub struct Replay {
     base: Instant,
     watches: Vec<(SilenceWatch, Duration)>,
     pending: Vec<Arc<Rotation>>,
+    /// The map task's state, with `[map] enabled`.
+    map: Option<crate::tasks::map::MapState>,
+    next_map_ns: i64,
     /// Counters so far.
     pub summary: ReplaySummary,
 }
@@ -159,6 +164,11 @@ impl Replay {
             base,
             watches,
             pending: Vec::new(),
+            map: cfg
+                .map
+                .enabled
+                .then(|| crate::tasks::map::MapState::new(cfg.map.clone(), t0_ns)),
+            next_map_ns: t0_ns,
             summary: ReplaySummary {
                 slam: cfg.slam_running(),
                 ..Default::default()
@@ -242,6 +252,16 @@ impl Replay {
             }
             for h in self.tracker.tick(self.now()) {
                 self.emit_opt(Some(h), out);
+            }
+            if self.next_tick_ns >= self.next_map_ns
+                && let Some(map) = self.map.as_mut()
+            {
+                self.next_map_ns += (self.cfg.map.update_period_ms.max(1) * 1_000_000) as i64;
+                let (dets, _) =
+                    map.update_at(self.cfg.perception.hotspot_critical_c, self.now_ns, None);
+                for d in dets {
+                    self.detect(d, out);
+                }
             }
             self.next_tick_ns += tick;
         }
@@ -428,11 +448,27 @@ impl Replay {
             ));
         }
         let sensor_time = crate::tasks::perception::rotation_time_s(rotation);
+        // With the map on, the map raises the remote hotspots (from its
+        // hotspot layer) and the rotation's clusters are its features.
+        let mut features = Vec::new();
         for h in &out_p.hotspots {
             if let Some(d) = crate::tasks::perception::hotspot_detection(h, sensor_time) {
-                dets.push(d);
+                if self.map.is_some() {
+                    features.push(d);
+                } else {
+                    dets.push(d);
+                }
             }
         }
+        let map_part = self.map.is_some().then(|| {
+            let mut r = crate::pipeline::map::rotation::MapRotation::default();
+            r.fill(&self.perception);
+            Box::new(crate::hub::MapPart {
+                rotation: r,
+                features,
+                door: out_p.flashover.as_ref().and_then(|f| f.map_position),
+            })
+        });
         for d in dets {
             self.detect(d, out);
         }
@@ -451,6 +487,35 @@ impl Replay {
             );
             self.poses.push(mid_ns, o.pose);
             self.latest_pose = Some(o.pose);
+            if let (Some(part), Some(map)) = (map_part, self.map.as_mut()) {
+                map.insert_at(
+                    crate::hub::MapInput {
+                        part,
+                        host_ns: mid_ns,
+                        robot: o.pose,
+                        submap: slam
+                            .submaps()
+                            .last()
+                            .map_or((0, Pose::default()), |s| (s.id, s.pose)),
+                        poses: slam.submaps().iter().map(|s| (s.id, s.pose)).collect(),
+                    },
+                    None,
+                    Vec::new(),
+                );
+            }
+        } else if let (Some(part), Some(robot), Some(map)) = (map_part, robot, self.map.as_mut()) {
+            // No SLAM: the given pose, one submap in the map frame.
+            map.insert_at(
+                crate::hub::MapInput {
+                    part,
+                    host_ns: mid_ns,
+                    robot,
+                    submap: (0, Pose::default()),
+                    poses: Vec::new(),
+                },
+                None,
+                Vec::new(),
+            );
         }
     }
 

@@ -110,6 +110,48 @@ impl HotspotRegions {
     }
 }
 
+/// Regions (and features, doors) this close are one object, metres.
+pub const OBJECT_RADIUS_M: f64 = 1.0;
+
+/// The regions folded into one per object: a region within
+/// `within_m` of a hotter (or larger) one joins it (cells summed,
+/// the hottest temperature, the cell-weighted centroid, the first one's
+/// id). One object seen as two patches (the demo's pile: 24 cells at its
+/// top, 13 at its side, 0.7 m apart) is otherwise two detections the
+/// tracker takes for one hazard, and its position jumps between them.
+pub fn objects(regions: &[LayerHotspot], within_m: f64) -> Vec<LayerHotspot> {
+    let mut out: Vec<(LayerHotspot, [f64; 2])> = Vec::new();
+    for r in regions {
+        let near = out.iter_mut().find(|(lead, _)| {
+            (lead.position[0] - r.position[0]).hypot(lead.position[1] - r.position[1]) <= within_m
+        });
+        match near {
+            Some((lead, sum)) => {
+                let n = r.cells as f64;
+                sum[0] += r.position[0] * n;
+                sum[1] += r.position[1] * n;
+                lead.cells += r.cells;
+                lead.probability = lead.probability.max(r.probability);
+                lead.celsius = match (lead.celsius, r.celsius) {
+                    (Some(a), Some(b)) => Some(a.max(b)),
+                    (a, b) => a.or(b),
+                };
+            }
+            None => {
+                let n = r.cells as f64;
+                out.push((r.clone(), [r.position[0] * n, r.position[1] * n]));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|(mut lead, sum)| {
+            let n = lead.cells.max(1) as f64;
+            lead.position = [sum[0] / n, sum[1] / n];
+            lead
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::stitch::StitchedLayer;
@@ -171,5 +213,34 @@ mod tests {
         let far = back.iter().find(|r| r.cells == 1).expect("far object");
         assert!(first.iter().all(|r| r.id != far.id));
         assert!(back.iter().any(|r| r.id == obj.id));
+    }
+
+    fn region(id: u64, at: [f64; 2], cells: usize, celsius: f32) -> LayerHotspot {
+        LayerHotspot {
+            id,
+            position: at,
+            probability: 0.99,
+            celsius: Some(celsius),
+            cells,
+        }
+    }
+
+    #[test]
+    fn two_patches_of_one_object_are_one_region_and_far_ones_stay_apart() {
+        // The demo's pile as the map sees it, and the door 1.5 m away.
+        let merged = objects(
+            &[
+                region(2, [7.95, 4.40], 24, 70.0),
+                region(3, [7.27, 4.23], 13, 68.0),
+                region(1, [7.90, 3.00], 45, 327.0),
+            ],
+            1.0,
+        );
+        assert_eq!(merged.len(), 2, "{merged:?}");
+        let pile = &merged[0];
+        assert_eq!((pile.id, pile.cells, pile.celsius), (2, 37, Some(70.0)));
+        let x = (7.95 * 24.0 + 7.27 * 13.0) / 37.0;
+        assert!((pile.position[0] - x).abs() < 1e-9);
+        assert_eq!(merged[1].id, 1);
     }
 }

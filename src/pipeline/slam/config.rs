@@ -201,6 +201,10 @@ impl SlamConfig {
                 "slam.kalman.angular_accel_radps2",
                 self.kalman.angular_accel_radps2,
             ),
+            (
+                "slam.kalman.unmatched_velocity_decay_s",
+                self.kalman.unmatched_velocity_decay_s,
+            ),
             ("slam.icp.weight_lidar", self.icp.weight_lidar),
             ("slam.icp.weight_radar", self.icp.weight_radar),
             (

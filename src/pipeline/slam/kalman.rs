@@ -39,6 +39,9 @@ pub struct KalmanConfig {
     /// Innovation gate: Mahalanobis distance² beyond which a match is
     /// rejected (χ² with 3 degrees of freedom; 16.3 is the 99.9 % quantile).
     pub gate_chi2: f64,
+    /// Without odometry, a scan whose match is rejected lets the velocity
+    /// relax towards rest with this time constant (s); 0 keeps it.
+    pub unmatched_velocity_decay_s: f64,
 }
 
 impl Default for KalmanConfig {
@@ -52,6 +55,7 @@ impl Default for KalmanConfig {
             accel_mps2: 1.0,
             angular_accel_radps2: 2.0,
             gate_chi2: 16.3,
+            unmatched_velocity_decay_s: 0.5,
         }
     }
 }
@@ -175,6 +179,33 @@ impl Kalman {
         self.p = f * self.p * f.transpose() + q;
     }
 
+    /// Lets the velocity relax towards rest by `factor` (in [0, 1]), its
+    /// covariance with it (x ← D x, P ← D P D, D = diag(1, 1, 1, f, f, f)).
+    ///
+    /// Beyond the paper, whose linear model keeps the velocity until a
+    /// match corrects it: with no odometry and every match rejected (a
+    /// standing robot in dense fog, whose fused scan keeps a few dozen
+    /// points), the last speed an early match gave would carry the pose
+    /// away without bound, and every hazard with it. Relaxing by
+    /// e^(−dt/τ) per rejected scan (a mean-reverting velocity, Singer's
+    /// manoeuvre model) bounds that drift to about speed × τ.
+    pub fn decay_velocity(&mut self, factor: f64) {
+        let f = if factor.is_finite() {
+            factor.clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let d = |i: usize| if i >= 3 { f } else { 1.0 };
+        for i in 3..6 {
+            self.x[i] *= f;
+        }
+        for i in 0..6 {
+            for j in 0..6 {
+                self.p[(i, j)] *= d(i) * d(j);
+            }
+        }
+    }
+
     /// The Mahalanobis distance² of a measurement, without taking it.
     pub fn innovation_chi2(&self, z: &Pose, r: &Matrix3<f64>) -> f64 {
         let (y, s) = self.innovation(z, r);
@@ -225,6 +256,30 @@ impl Kalman {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_decayed_velocity_bounds_the_drift_of_unconfirmed_predictions() {
+        let cfg = KalmanConfig::default();
+        let mut kf = Kalman::new(Pose::default());
+        kf.x[3] = 0.3;
+        let tau = 0.5;
+        for _ in 0..100 {
+            kf.predict_constant_velocity(0.1, &cfg);
+            kf.decay_velocity((-0.1f64 / tau).exp());
+        }
+        // 10 s at 0.3 m/s would be 3 m; relaxing, the steps sum to
+        // v dt / (1 − e^(−dt/τ)) ≈ v (τ + dt/2) = 0.165 m.
+        let x = kf.pose().x;
+        let bound = 0.3 * 0.1 / (1.0 - (-0.1f64 / tau).exp());
+        assert!(x > 0.1 && x <= bound + 1e-9, "{x} > {bound}");
+        assert!(kf.velocity()[0].abs() < 1e-9);
+        let p = kf.pose_covariance();
+        assert!(p[(0, 0)].is_finite() && p[(0, 0)] > 0.0);
+        // Not finite: nothing changes.
+        kf.x[3] = 1.0;
+        kf.decay_velocity(f64::NAN);
+        assert_eq!(kf.velocity()[0], 1.0);
+    }
 
     #[test]
     fn without_odometry_the_prediction_keeps_the_velocity() {

@@ -277,8 +277,8 @@ impl Slam {
         }));
         // Prediction.
         self.odometry_predicted = false;
-        if let Some(t0) = self.last_t {
-            let dt = (t_s - t0).max(0.0);
+        let dt = self.last_t.map(|t0| (t_s - t0).max(0.0));
+        if let Some(dt) = dt {
             match (odometry, self.last_odom) {
                 (Some(now), Some(then)) => {
                     let delta = now.relative_to(&then);
@@ -310,6 +310,12 @@ impl Slam {
             self.unmatched = 0;
         } else {
             self.unmatched += 1;
+            // Nothing confirmed the constant-velocity prediction: the
+            // velocity relaxes towards rest ([`Kalman::decay_velocity`]).
+            let tau = self.cfg.kalman.unmatched_velocity_decay_s;
+            if let (false, Some(dt), true) = (self.odometry_predicted, dt, tau > 0.0) {
+                self.kf.decay_velocity((-dt / tau).exp());
+            }
         }
         let pose = self.kf.pose();
         // A rejected scan is not inserted (it would smear the submap),
