@@ -101,29 +101,14 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             .ok()
             .filter(|o| o.at(mid_ns, 500_000_000).is_some());
         let motion_source = odometry.as_ref().map(|o| &o.history).or(history.as_deref());
-        let motion = |then_ns: i64| {
-            motion_source
-                .map(|h| h.motion(then_ns, mid_ns))
-                .unwrap_or_default()
-        };
         let flashover_c = cfg.flashover.flashover_c;
-        let radar_input = radar.as_deref().map(|r| RadarInput {
-            scan: r,
-            motion: motion(r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2),
-        });
-        let thermal_input = frame.as_deref().map(|f| ThermalInput {
-            frame: f,
-            motion: motion(f.host_ns),
-        });
-        // The robot's motion across the rotation (10 Hz), for de-skewing.
-        let sweep = motion_source.and_then(|h| {
-            let mid = h.at(mid_ns)?;
-            Some(SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
-                h.at(host_ns + (t_us * 1e3) as i64)
-                    .map(|p| p.relative_to(&mid))
-                    .unwrap_or_default()
-            }))
-        });
+        let (radar_input, thermal_input, sweep) = motion_inputs(
+            motion_source,
+            host_ns,
+            rotation_ns,
+            radar.as_deref(),
+            frame.as_deref(),
+        );
         drop(odometry);
         drop(history);
         let bins = perception.config().virtual_scan.bins;
@@ -219,6 +204,45 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             });
         }
     }
+}
+
+/// The radar scan and the frame with the robot's motion since they were
+/// taken, and the motion across the rotation (for de-skewing), all
+/// relative to the rotation's middle, from the pose history `h` (the
+/// odometry's when fresh): what the perception task and `hazardd
+/// replay` give perception.
+pub(crate) fn motion_inputs<'a>(
+    h: Option<&crate::pose::PoseHistory>,
+    host_ns: i64,
+    rotation_ns: i64,
+    radar: Option<&'a mpr::RadarScan>,
+    frame: Option<&'a thermal::ThermalFrame>,
+) -> (
+    Option<RadarInput<'a>>,
+    Option<ThermalInput<'a>>,
+    Option<SweepMotion>,
+) {
+    let mid_ns = host_ns + rotation_ns / 2;
+    let motion = |then_ns: i64| h.map(|h| h.motion(then_ns, mid_ns)).unwrap_or_default();
+    let radar = radar.map(|r| RadarInput {
+        scan: r,
+        // Mid-sweep: a scan arrives when complete.
+        motion: motion(r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2),
+    });
+    let thermal = frame.map(|f| ThermalInput {
+        frame: f,
+        motion: motion(f.host_ns),
+    });
+    // The robot's motion across the rotation (10 Hz), for de-skewing.
+    let sweep = h.and_then(|h| {
+        let mid = h.at(mid_ns)?;
+        Some(SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
+            h.at(host_ns + (t_us * 1e3) as i64)
+                .map(|p| p.relative_to(&mid))
+                .unwrap_or_default()
+        }))
+    });
+    (radar, thermal, sweep)
 }
 
 /// A remote low-visibility hazard at the robot's position.

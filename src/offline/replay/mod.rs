@@ -37,9 +37,9 @@ use vlp16::{DataPacket, Decoder};
 use crate::config::Config;
 use crate::hazard::{Detection, Hazard, HazardKind, Level};
 use crate::pipeline::flashover::Verdict;
-use crate::pipeline::perception::{Perception, PerceptionInput, RadarInput, ThermalInput};
+use crate::pipeline::perception::{Perception, PerceptionInput};
 use crate::pipeline::slam::Slam;
-use crate::pose::{Pose, PoseHistory, SweepMotion};
+use crate::pose::{Pose, PoseHistory};
 use crate::tasks::{Silence, SilenceWatch};
 use crate::tracker::{Now, Tracker, keyed};
 use input::{Input, Stamped};
@@ -404,23 +404,13 @@ impl Replay {
         } else {
             &self.poses
         };
-        let motion = |then_ns: i64| motion_source.motion(then_ns, mid_ns);
-        let radar_input = radar.as_deref().map(|r| RadarInput {
-            scan: r,
-            motion: motion(r.host_ns - (r.t_end_us.saturating_sub(r.t_start_us) as i64) * 1000 / 2),
-        });
-        let thermal_input = frame.as_deref().map(|f| ThermalInput {
-            frame: f,
-            motion: motion(f.host_ns),
-        });
-        let sweep = motion_source.at(mid_ns).map(|mid| {
-            SweepMotion::new(rotation_ns as f32 * 1e-3, |t_us| {
-                motion_source
-                    .at(host_ns + (t_us * 1e3) as i64)
-                    .map(|p| p.relative_to(&mid))
-                    .unwrap_or_default()
-            })
-        });
+        let (radar_input, thermal_input, sweep) = crate::tasks::perception::motion_inputs(
+            Some(motion_source),
+            host_ns,
+            rotation_ns,
+            radar.as_deref(),
+            frame.as_deref(),
+        );
         let input = PerceptionInput {
             rotation,
             sweep: sweep.as_ref(),
