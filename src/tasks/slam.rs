@@ -28,7 +28,11 @@ const ODOMETRY_FRESH_NS: i64 = 500_000_000;
 /// The start pose: on the simulator the scenario's at `device_s` (the
 /// first scan's time).
 fn start_pose(ctx: &TaskCtx, device_s: f64) -> anyhow::Result<Pose> {
-    let c = ctx.config();
+    start_pose_for(&ctx.config(), device_s)
+}
+
+/// [`start_pose`] for a config (`hazardd replay` starts its SLAM so too).
+pub(crate) fn start_pose_for(c: &crate::config::Config, device_s: f64) -> anyhow::Result<Pose> {
     if c.lidar.source == crate::config::LidarSource::Sim {
         let s = crate::sim::scenario::Scenario::load(&c.sim.scenario)?;
         return Ok(crate::sim::sensors::pose_at(&s, device_s));

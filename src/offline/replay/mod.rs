@@ -355,16 +355,6 @@ impl Replay {
         }
     }
 
-    /// The start pose as the SLAM task takes it.
-    fn start_pose(&self, device_s: f64) -> anyhow::Result<Pose> {
-        if self.cfg.lidar.source == crate::config::LidarSource::Sim {
-            let s = crate::sim::scenario::Scenario::load(&self.cfg.sim.scenario)?;
-            return Ok(crate::sim::sensors::pose_at(&s, device_s));
-        }
-        let [x, y, yaw_deg] = self.cfg.slam.initial_pose;
-        Ok(Pose::new(x, y, yaw_deg.to_radians()))
-    }
-
     /// One complete rotation, as the perception and SLAM tasks take it.
     fn rotation(&mut self, rotation: &Arc<Rotation>, out: &mut dyn FnMut(u64, &Hazard)) {
         let now = self.now_ns;
@@ -384,7 +374,7 @@ impl Replay {
         if self.cfg.slam_running() && self.slam.is_none() {
             let device_s =
                 rotation.stamp.device_us_past_hour as f64 * 1e-6 + rotation_ns as f64 * 0.5e-9;
-            match self.start_pose(device_s) {
+            match crate::tasks::slam::start_pose_for(&self.cfg, device_s) {
                 Ok(p) => {
                     self.poses.push(host_ns, p);
                     self.latest_pose = Some(p);
