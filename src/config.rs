@@ -51,6 +51,8 @@ pub struct Config {
     pub predict: crate::pipeline::predict::config::PredictConfig,
     /// MCAP recordings of raw and processed data.
     pub record: crate::record::RecordConfig,
+    /// The Foxglove WebSocket live view.
+    pub viz: crate::viz::VizConfig,
 }
 
 /// Where thermal frames come from.

@@ -44,6 +44,10 @@ pub const RESTART_ONLY: &[&str] = &[
     "record.max_file_s",
     "record.queue",
     "record.min_free_mib",
+    "viz.enabled",
+    "viz.bind",
+    "viz.queue",
+    "viz.client_backlog",
 ];
 
 /// Whether a dotted key (or a key below it) is restart-only.

@@ -175,6 +175,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     });
     sup.spawn("predict", ComponentKind::Task, crate::tasks::predict::run);
     sup.spawn("record", ComponentKind::Task, crate::tasks::record::run);
+    sup.spawn("viz", ComponentKind::Task, crate::tasks::viz::run);
     sup.spawn(
         "monitor.internal",
         ComponentKind::Monitor,
@@ -334,7 +335,9 @@ fn log_health(ctx: &TaskCtx, st: &crate::hazlog::LogStatus, failing: &mut bool) 
     *failing = now_failing;
 }
 
-async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
+/// Publishes the health report every `daemon.health_period_ms` (and the
+/// systemd status line on change); `hazardd replay` serves it too.
+pub(crate) async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
     ctx.health.set(State::Ok, "");
     let mut last_status = String::new();
     loop {

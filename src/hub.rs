@@ -111,8 +111,8 @@ pub struct Hub {
     /// The monitors' latest readings, for the map's Wi-Fi and gas layers.
     pub latest_readings: Mutex<LatestReadings>,
     /// Where the sensor tasks hand raw and processed data to a running
-    /// recording (inactive otherwise).
-    pub record: crate::record::Tap,
+    /// recording and live view (inactive otherwise).
+    pub tap: crate::record::Tap,
 }
 
 /// The monitors' latest readings with their host times (ns).
@@ -231,7 +231,7 @@ impl Hub {
 
     /// Records an odometry pose from `source` at host time `host_ns`.
     pub fn push_odometry(&self, p: Pose, host_ns: i64, source: &'static str) {
-        self.record.pose_input(true, host_ns, p, source);
+        self.tap.pose_input(true, host_ns, p, source);
         if let Ok(mut o) = self.odometry.lock() {
             o.history.push(host_ns, p);
             o.source = source;
@@ -242,7 +242,7 @@ impl Hub {
     /// Publishes the robot pose from `source`, measured at `host_ns`.
     pub fn set_pose_from(&self, p: Pose, host_ns: i64, source: &'static str) {
         if source != "slam" {
-            self.record.pose_input(false, host_ns, p, source);
+            self.tap.pose_input(false, host_ns, p, source);
         }
         if let Ok(mut s) = self.pose_source.lock() {
             *s = source;
@@ -309,7 +309,7 @@ impl Hub {
             map,
             prediction,
             latest_readings: Mutex::new(LatestReadings::default()),
-            record: crate::record::Tap::default(),
+            tap: crate::record::Tap::default(),
         });
         (
             hub,

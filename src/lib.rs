@@ -25,3 +25,4 @@ pub mod sim;
 pub mod supervisor;
 pub mod tasks;
 pub mod tracker;
+pub mod viz;

@@ -642,6 +642,16 @@ fn main() -> ExitCode {
                         ExitCode::FAILURE
                     }
                 }
+            } else if a.out.is_none() {
+                // Serving the feed: the summary was printed when the
+                // recording ended.
+                match hazardd::offline::replay::cli(&a) {
+                    Ok(_) => ExitCode::SUCCESS,
+                    Err(e) => {
+                        eprintln!("error: {e:#}");
+                        ExitCode::FAILURE
+                    }
+                }
             } else {
                 print_json(hazardd::offline::replay::cli(&a))
             }

@@ -189,6 +189,9 @@ impl Config {
         for (key, message) in self.record.problems() {
             v.check(false, key, &message);
         }
+        for (key, message) in self.viz.problems() {
+            v.check(false, key, &message);
+        }
         cross_keys(self, &mut v);
         v.problems
     }

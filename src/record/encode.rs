@@ -361,9 +361,16 @@ pub fn raw_image(f: &thermal::ThermalFrame) -> RawImage {
 /// A rotation's valid points, LiDAR frame: x, y, z as f32, intensity and
 /// ring as u8 (14 bytes a point: the clouds are most of a recording).
 pub fn lidar_points(r: &vlp16::Rotation) -> PointCloud {
+    lidar_points_every(r, 1)
+}
+
+/// [`lidar_points`] with every `step`-th point only (the live view's
+/// thinning).
+pub fn lidar_points_every(r: &vlp16::Rotation, step: usize) -> PointCloud {
     const STRIDE: usize = 14;
-    let mut data = Vec::with_capacity(r.points() * STRIDE);
-    for c in r.iter_firing_order() {
+    let step = step.max(1);
+    let mut data = Vec::with_capacity(r.points().div_ceil(step) * STRIDE);
+    for c in r.iter_firing_order().step_by(step) {
         push_f32(&mut data, &[c.x, c.y, c.z]);
         data.extend_from_slice(&[c.intensity, c.ring]);
     }
@@ -460,7 +467,8 @@ pub fn grid(log_ns: u64, st: &crate::pipeline::map::stitch::Stitched) -> Grid {
     }
 }
 
-fn protobuf<T: Encode>(m: &T, buf: &mut Vec<u8>) -> bool {
+/// Encodes `m` into `buf` (cleared first); false if it could not be.
+pub fn protobuf<T: Encode>(m: &T, buf: &mut Vec<u8>) -> bool {
     buf.clear();
     m.encode(buf).is_ok()
 }

@@ -104,45 +104,37 @@ pub struct Stats {
     pub files: AtomicU64,
 }
 
-/// Where the sensor tasks hand their data to the recording. Inactive (one
-/// relaxed load per call) unless a recording runs.
+/// One consumer of the tapped data (the recording, the live view): a
+/// bounded queue to its own thread, and its counters.
 #[derive(Debug, Default)]
-pub struct Tap {
+pub struct Sink {
     active: AtomicBool,
     tx: Mutex<Option<SyncSender<Item>>>,
-    /// The counters of the running (or last) recording.
+    /// The counters of the running (or last) consumer.
     pub stats: Arc<Stats>,
-    thermal_every: AtomicU32,
-    thermal_seen: AtomicU64,
 }
 
-impl Tap {
-    /// Whether a recording runs.
+impl Sink {
+    /// Whether it is fed.
     #[inline]
     pub fn active(&self) -> bool {
         self.active.load(Ordering::Relaxed)
     }
 
     /// Starts feeding `tx`.
-    pub fn start(&self, tx: SyncSender<Item>, thermal_every: u32) {
+    pub fn start(&self, tx: SyncSender<Item>) {
         if let Ok(mut g) = self.tx.lock() {
             *g = Some(tx);
         }
-        self.set_thermal_every(thermal_every);
         self.active.store(true, Ordering::Relaxed);
     }
 
-    /// Stops feeding (the writer thread then drains and closes its file).
+    /// Stops feeding (the consumer's thread then drains its queue).
     pub fn stop(&self) {
         self.active.store(false, Ordering::Relaxed);
         if let Ok(mut g) = self.tx.lock() {
             *g = None;
         }
-    }
-
-    /// `[record] thermal_every`, hot.
-    pub fn set_thermal_every(&self, n: u32) {
-        self.thermal_every.store(n.max(1), Ordering::Relaxed);
     }
 
     /// Queues `item`; a full queue drops it (counted).
@@ -157,19 +149,74 @@ impl Tap {
             Err(TrySendError::Full(_)) => {
                 self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             }
-            // The writer stopped (disk full, write error): the record task
+            // The consumer stopped (disk full, write error): its task
             // reports it; nothing more to queue.
             Err(TrySendError::Disconnected(_)) => {
                 self.active.store(false, Ordering::Relaxed);
             }
         }
     }
+}
+
+/// Where the sensor tasks hand their data to the recording and the live
+/// view. Inactive (two relaxed loads per call) unless one of them runs.
+/// The raw datagrams go to the recording only: the live view shows
+/// processed data.
+#[derive(Debug, Default)]
+pub struct Tap {
+    /// The MCAP recording.
+    pub record: Sink,
+    /// The Foxglove WebSocket live view.
+    pub viz: Sink,
+    thermal_every: AtomicU32,
+    thermal_seen: AtomicU64,
+}
+
+impl Tap {
+    /// Whether a recording or a live view runs.
+    #[inline]
+    pub fn active(&self) -> bool {
+        self.record.active() || self.viz.active()
+    }
+
+    /// Starts the recording into `tx`.
+    pub fn start(&self, tx: SyncSender<Item>, thermal_every: u32) {
+        self.set_thermal_every(thermal_every);
+        self.record.start(tx);
+    }
+
+    /// Stops the recording (the writer thread then drains and closes its
+    /// file).
+    pub fn stop(&self) {
+        self.record.stop();
+    }
+
+    /// `[record] thermal_every`, hot.
+    pub fn set_thermal_every(&self, n: u32) {
+        self.thermal_every.store(n.max(1), Ordering::Relaxed);
+    }
+
+    /// Queues an item to every running consumer (`make` is called once
+    /// per consumer, so an item is only built when someone takes it).
+    pub fn send_with(&self, make: impl Fn() -> Item) {
+        if self.record.active() {
+            self.record.send(make());
+        }
+        if self.viz.active() {
+            self.viz.send(make());
+        }
+    }
+
+    /// Queues `item` to the recording.
+    pub fn send(&self, item: Item) {
+        self.record.send(item);
+    }
 
     /// Raw bytes received at `host_ns`.
     #[inline]
     pub fn raw(&self, topic: RawTopic, host_ns: i64, data: &[u8]) {
-        if self.active() {
-            self.send(Item::Raw {
+        if self.record.active() {
+            self.record.send(Item::Raw {
                 topic,
                 log_ns: host_ns.max(0) as u64,
                 data: data.to_vec(),
@@ -177,45 +224,43 @@ impl Tap {
         }
     }
 
-    /// A thermal frame, decimated by `[record] thermal_every`.
+    /// A thermal frame: to the recording decimated by `[record]
+    /// thermal_every`, to the live view all (it decimates by time).
     pub fn thermal(&self, frame: &Arc<thermal::ThermalFrame>) {
-        if !self.active() {
-            return;
+        if self.record.active() {
+            let k = self.thermal_seen.fetch_add(1, Ordering::Relaxed);
+            if k.is_multiple_of(u64::from(self.thermal_every.load(Ordering::Relaxed).max(1))) {
+                self.record.send(Item::Thermal(frame.clone()));
+            }
         }
-        let k = self.thermal_seen.fetch_add(1, Ordering::Relaxed);
-        if k.is_multiple_of(u64::from(self.thermal_every.load(Ordering::Relaxed).max(1))) {
-            self.send(Item::Thermal(frame.clone()));
+        if self.viz.active() {
+            self.viz.send(Item::Thermal(frame.clone()));
         }
     }
 
     /// A complete rotation.
     pub fn cloud(&self, rotation: &Arc<vlp16::Rotation>) {
-        if self.active() {
-            self.send(Item::Cloud(rotation.clone()));
-        }
+        self.send_with(|| Item::Cloud(rotation.clone()));
     }
 
     /// A pose input (see [`Item::PoseInput`]).
     pub fn pose_input(&self, odometry: bool, host_ns: i64, pose: Pose, source: &'static str) {
-        if self.active() {
-            self.send(Item::PoseInput {
-                odometry,
-                log_ns: host_ns.max(0) as u64,
-                pose,
-                source,
-            });
-        }
+        // The live view draws the estimated pose (`/tf`), not the inputs.
+        self.record.send(Item::PoseInput {
+            odometry,
+            log_ns: host_ns.max(0) as u64,
+            pose,
+            source,
+        });
     }
 
     /// One rotation's scans, placed.
     pub fn scans(&self, host_ns: i64, robot: Pose, rotation: &MapRotation) {
-        if self.active() {
-            self.send(Item::Scans {
-                log_ns: host_ns.max(0) as u64,
-                robot,
-                rotation: Box::new(rotation.clone()),
-            });
-        }
+        self.send_with(|| Item::Scans {
+            log_ns: host_ns.max(0) as u64,
+            robot,
+            rotation: Box::new(rotation.clone()),
+        });
     }
 }
 
@@ -228,14 +273,14 @@ mod tests {
         let tap = Tap::default();
         // Off: nothing is queued, nothing counted.
         tap.raw(RawTopic::Vlp16Data, 1, &[0; 4]);
-        assert_eq!(tap.stats.dropped.load(Ordering::Relaxed), 0);
+        assert_eq!(tap.record.stats.dropped.load(Ordering::Relaxed), 0);
         let (tx, rx) = std::sync::mpsc::sync_channel(2);
         tap.start(tx, 1);
         // Nobody reads: two fit, the rest are dropped at once.
         for k in 0..10 {
             tap.raw(RawTopic::Vlp16Data, k, &[k as u8; 4]);
         }
-        assert_eq!(tap.stats.dropped.load(Ordering::Relaxed), 8);
+        assert_eq!(tap.record.stats.dropped.load(Ordering::Relaxed), 8);
         let got: Vec<u64> = rx
             .try_iter()
             .map(|i| match i {

@@ -110,7 +110,7 @@ impl Driver {
     fn data(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.data_port, payload, host_ns);
         ctx.hub
-            .record
+            .tap
             .raw(crate::record::RawTopic::Vlp16Data, host_ns, payload);
         match DataPacket::parse(payload) {
             Ok(p) => {
@@ -129,10 +129,10 @@ impl Driver {
                         rotations += 1;
                         incomplete += u64::from(!r.complete);
                         // Only complete rotations feed the pipeline.
-                        let recording = hub.record.active();
+                        let recording = hub.tap.active();
                         if r.complete && (perceive || recording) {
                             let rotation = std::sync::Arc::new(r.snapshot());
-                            hub.record.cloud(&rotation);
+                            hub.tap.cloud(&rotation);
                             if perceive {
                                 hub.scans.send(crate::hub::LidarScan {
                                     rotation,
@@ -160,7 +160,7 @@ impl Driver {
     fn position(&mut self, ctx: &TaskCtx, from: SocketAddr, payload: &[u8], host_ns: i64) {
         self.record(ctx, from, self.cfg.position_port, payload, host_ns);
         ctx.hub
-            .record
+            .tap
             .raw(crate::record::RawTopic::Vlp16Position, host_ns, payload);
         let p = match PositionPacket::parse(payload) {
             Ok(p) => p,

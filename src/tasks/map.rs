@@ -226,7 +226,7 @@ impl MapState {
             Err(_) => (None, Vec::new()),
         };
         ctx.hub
-            .record
+            .tap
             .scans(input.host_ns, input.robot, &input.part.rotation);
         self.insert_at(input, wifi, gas);
     }

@@ -260,12 +260,12 @@ impl<'s> SimSource<'s> {
 /// only passes frames whose CRC held, so encoding one again gives back its
 /// bytes.
 fn record_frame(ctx: &TaskCtx, f: &mpr::Frame, wire: &mut bytes::BytesMut) {
-    if !ctx.hub.record.active() {
+    if !ctx.hub.tap.record.active() {
         return;
     }
     wire.clear();
     mpr::frame::encode_frame(f.ty, f.seq, &f.payload, wire);
-    ctx.hub.record.raw(
+    ctx.hub.tap.raw(
         crate::record::RawTopic::RadarFrame,
         vlp16::source::now_ns(),
         wire,

@@ -123,7 +123,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         embedded(&cfg),
     )
     .map_err(|e| anyhow::anyhow!("record.dir {}: {e}", rc.dir.display()))?;
-    let stats = ctx.hub.record.stats.clone();
+    let stats = ctx.hub.tap.record.stats.clone();
     let (tx, rx) = std::sync::mpsc::sync_channel(rc.queue.max(1));
     let writer = {
         let stats = stats.clone();
@@ -131,7 +131,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
             .name("hazardd-record".into())
             .spawn(move || write_all(rec, rx, stats))?
     };
-    ctx.hub.record.start(tx, rc.thermal_every);
+    ctx.hub.tap.start(tx, rc.thermal_every);
     tracing::info!(dir = %rc.dir.display(), "recording");
     let mut lines = ctx.hub.subscribe();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
@@ -141,7 +141,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
         tokio::select! {
             _ = ctx.shutdown.cancelled() => break End::Shutdown,
             l = lines.recv() => match l {
-                Ok(o) if o.topic != Topic::Map => ctx.hub.record.send(Item::Line {
+                Ok(o) if o.topic != Topic::Map => ctx.hub.tap.send(Item::Line {
                     topic: o.topic,
                     log_ns: vlp16::source::now_ns().max(0) as u64,
                     line: o.line,
@@ -156,12 +156,12 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
                 ctx.health.beat();
                 let now_cfg = ctx.config();
                 let r = &now_cfg.record;
-                ctx.hub.record.set_thermal_every(r.thermal_every);
+                ctx.hub.tap.set_thermal_every(r.thermal_every);
                 if map_mark.1.elapsed() >= Duration::from_millis(r.map_period_ms) {
                     let snap = ctx.hub.map.borrow().clone();
                     if let Some(s) = snap.filter(|s| Some(s.version) != map_mark.0) {
                         map_mark = (Some(s.version), Instant::now());
-                        ctx.hub.record.send(Item::Map {
+                        ctx.hub.tap.send(Item::Map {
                             log_ns: vlp16::source::now_ns().max(0) as u64,
                             snapshot: s,
                         });
@@ -199,7 +199,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
             }
         }
     };
-    ctx.hub.record.stop();
+    ctx.hub.tap.stop();
     // The queue is closed: the writer drains it and closes its file.
     let (rec, failure) = tokio::task::spawn_blocking(move || writer.join())
         .await?

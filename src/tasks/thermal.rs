@@ -50,7 +50,7 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
         f.frame_id = k;
         f.camera_id = "sim".into();
         let f = Arc::new(f);
-        ctx.hub.record.thermal(&f);
+        ctx.hub.tap.thermal(&f);
         ctx.hub.thermal_frame.send_replace(Some(f));
         ctx.health.set_expected_hz(rate);
         ctx.health.data(1);
@@ -105,7 +105,7 @@ async fn run_gige(ctx: &TaskCtx) -> anyhow::Result<()> {
                 frame.frame_id = f.block_id;
                 frame.camera_id = cam.info.serial.clone();
                 let frame = Arc::new(frame);
-                ctx.hub.record.thermal(&frame);
+                ctx.hub.tap.thermal(&frame);
                 ctx.hub.thermal_frame.send_replace(Some(frame));
                 ctx.health.data(1);
                 silence.valid(ctx);

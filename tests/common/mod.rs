@@ -109,7 +109,10 @@ pub fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String 
         .replace(
             "scenario = \"scenarios/fire-demo.toml\"",
             &format!("scenario = \"{}\"", scenario.display()),
-        );
+        )
+        // Tests run side by side: each live view on a port of its own
+        // (the daemon logs the one it got).
+        .replace("bind = \"127.0.0.1:8765\"", "bind = \"127.0.0.1:0\"");
     assert!(
         cfg.contains(&scenario.display().to_string()),
         "the demo's [sim] scenario line changed"

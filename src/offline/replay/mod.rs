@@ -1,5 +1,5 @@
-//! `hazardd replay FILE... [--config C] [--rate R|--fast] --out EVENTS.ndjson`:
-//! a recording (the MCAP files of `[record]`, or a pcap from any VLP-16)
+//! `hazardd replay FILE... [--config C] [--rate R|--fast] [--out
+//! EVENTS.ndjson | --feed ADDR]`: a recording (the MCAP files of `[record]`, or a pcap from any VLP-16)
 //! through the same decoders and pipeline stages as the daemon, on the
 //! recording's own clock.
 //!
@@ -17,6 +17,10 @@
 //! without a recent frame, and a sensor the config enables that stays
 //! silent raises `sensor_lost`.
 //!
+//! The events go to a file, or (without `--out`) to the feed, served like
+//! the daemon's ([`serve`]) so an operator station or `hazardctl` can
+//! watch a mission again.
+//!
 //! With `[map] enabled` the placed rotations go into the map task's own
 //! state ([`crate::tasks::map::MapState`]), re-stitched every `[map]
 //! update_period_ms` of the recording's time, and the remote hotspots are
@@ -25,6 +29,7 @@
 //! are not recorded).
 
 pub mod input;
+mod serve;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
@@ -524,27 +529,50 @@ pub fn run(
     pace: Pace,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<ReplaySummary> {
+    let s = run_with(
+        inputs,
+        cfg,
+        pace,
+        &mut |seq, h| {
+            let line = crate::feed::protocol::ServerMsg::Hazard {
+                seq,
+                hazard: h.clone(),
+            }
+            .to_line();
+            out.write_all(line.as_bytes())
+        },
+        &mut |_| true,
+    )?;
+    out.flush()?;
+    Ok(s)
+}
+
+/// Replays `inputs` with `cfg`, handing each hazard event to `events`
+/// (its first error ends the replay: a full disk, a closed pipe) and the
+/// receive time reached, s into the recording, to `progress` now and
+/// then (false from it stops the replay there).
+pub fn run_with(
+    inputs: &input::Inputs,
+    cfg: Config,
+    pace: Pace,
+    events: &mut dyn FnMut(u64, &Hazard) -> std::io::Result<()>,
+    progress: &mut dyn FnMut(f64) -> bool,
+) -> anyhow::Result<ReplaySummary> {
     let Some(first) = inputs.messages.first() else {
         anyhow::bail!("nothing to replay: no VLP-16, radar or thermal messages");
     };
     let t_start = Instant::now();
     let mut r = Replay::new(cfg, first.log_ns)?;
-    // The first write error ends the replay (a full disk, a closed pipe).
     let failed: std::cell::RefCell<Option<std::io::Error>> = Default::default();
     let mut write = |seq: u64, h: &Hazard| {
         if failed.borrow().is_some() {
             return;
         }
-        let line = crate::feed::protocol::ServerMsg::Hazard {
-            seq,
-            hazard: h.clone(),
-        }
-        .to_line();
-        if let Err(e) = out.write_all(line.as_bytes()) {
+        if let Err(e) = events(seq, h) {
             *failed.borrow_mut() = Some(e);
         }
     };
-    for m in &inputs.messages {
+    for (k, m) in inputs.messages.iter().enumerate() {
         if let Pace::Rate(rate) = pace
             && rate > 0.0
         {
@@ -557,10 +585,13 @@ pub fn run(
         if let Some(e) = failed.borrow_mut().take() {
             return Err(e.into());
         }
+        if k % 256 == 0 && !progress((m.log_ns - first.log_ns) as f64 * 1e-9) {
+            break;
+        }
     }
     r.finish();
-    out.flush()?;
     let mut s = r.summary.clone();
+    progress(s.recorded_s);
     s.wall_s = t_start.elapsed().as_secs_f64();
     s.speedup = if s.wall_s > 0.0 {
         s.recorded_s / s.wall_s
@@ -588,9 +619,13 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub fast: bool,
     /// Write the hazard events here, NDJSON (`-`: standard output), and
-    /// exit at the end of the recording.
+    /// exit at the end of the recording. Without it the replay serves the
+    /// feed like the daemon, until stopped.
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
+    /// Serving the feed: listen here (default: the config's `feed.bind`).
+    #[arg(long, conflicts_with = "out")]
+    pub feed: Option<String>,
     /// Only the first this many seconds of the recording.
     #[arg(long)]
     pub duration_s: Option<f64>,
@@ -598,11 +633,6 @@ pub struct ReplayArgs {
 
 /// Runs `hazardd replay`; the summary is printed as JSON.
 pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
-    let Some(out) = &a.out else {
-        anyhow::bail!(
-            "serving the feed from a replay is not available yet: give --out EVENTS.ndjson (or --out - for standard output)"
-        );
-    };
     let preset = match &a.config {
         Some(p) => Some(Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?),
         None => None,
@@ -627,6 +657,9 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         Pace::Fast
     } else {
         Pace::Rate(a.rate)
+    };
+    let Some(out) = &a.out else {
+        return serve::serve(&inputs, cfg, pace, a.feed.as_deref());
     };
     if out.as_os_str() == "-" {
         let mut w = std::io::BufWriter::new(std::io::stdout().lock());
