@@ -14,7 +14,7 @@
 use std::sync::Arc;
 
 use super::doors::DoorRect;
-use super::sqme::{Box3, SmokeDetector, box_from_rect, sqme};
+use super::sqme::{Box3, SmokeDetector, box_from_rect, points_in_rect, sqme};
 use super::temperature_mapping::Projector;
 
 /// Thresholds.
@@ -103,6 +103,9 @@ pub struct FlashoverMonitor {
     smoke: SmokeDetector,
     /// Rotations since SQME last indicated smoke.
     since_smoke: Option<usize>,
+    /// The last rotation's points behind the assessed door's rectangle
+    /// (reused: no allocation per rotation).
+    door_points: Vec<[f32; 3]>,
 }
 
 impl FlashoverMonitor {
@@ -112,7 +115,14 @@ impl FlashoverMonitor {
             prev: None,
             smoke: SmokeDetector::new(cfg.baseline_rotations),
             since_smoke: None,
+            door_points: Vec::new(),
         }
+    }
+
+    /// The LiDAR points behind the door the last [`Self::step`] assessed
+    /// (empty when it found none).
+    pub fn door_points(&self) -> &[[f32; 3]] {
+        &self.door_points
     }
 
     /// Assesses the hottest of `doors` (detected in the frame nearest the
@@ -125,10 +135,12 @@ impl FlashoverMonitor {
         cfg: &FlashoverConfig,
     ) -> Option<Assessment> {
         let prev = self.prev.replace(rotation.clone());
+        self.door_points.clear();
         let door = doors
             .iter()
             .max_by(|a, b| a.hottest_c().total_cmp(&b.hottest_c()))?;
-        let bbox = box_from_rect(rotation, proj, &door.corners, cfg.box_margin_m);
+        points_in_rect(rotation, proj, &door.corners, &mut self.door_points);
+        let bbox = box_from_rect(&self.door_points, cfg.box_margin_m);
         let q = match (&prev, &bbox) {
             (Some(p), Some(b)) => sqme(p, rotation, b).map(|q| q.sqme),
             _ => None,

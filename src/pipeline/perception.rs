@@ -359,9 +359,8 @@ impl Perception {
         {
             // The door itself, not the middle of the box (which the smoke
             // in front of it pulls towards the robot).
-            let map_position =
-                super::sqme::door_position(input.rotation, &self.frame_proj, &a.door.corners)
-                    .and_then(|[x, y]| to_map(x as f64, y as f64));
+            let map_position = super::sqme::door_position(self.flashover.door_points())
+                .and_then(|[x, y]| to_map(x as f64, y as f64));
             out.flashover = Some(FlashoverReading {
                 assessment: a,
                 map_position,

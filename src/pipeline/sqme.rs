@@ -48,49 +48,59 @@ fn inside(q: &[[f64; 2]; 4], x: f64, y: f64) -> bool {
     true
 }
 
-/// The 3D box around the LiDAR points that project inside the image
-/// rectangle, enlarged by `margin_m`; `None` when no point falls inside.
-pub fn box_from_rect(
+/// The LiDAR points (x, y, z) of `r` that project inside the image
+/// quadrilateral `corners`, into `out` (cleared first). Computed once per
+/// rotation for both [`box_from_rect`] and [`door_position`]; a test
+/// against the corners' bounding box comes before the exact one, as most
+/// points project far from the door.
+pub fn points_in_rect(
     r: &Rotation,
     proj: &Projector,
     corners: &[[f64; 2]; 4],
-    margin_m: f32,
-) -> Option<Box3> {
-    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    let mut n = 0;
+    out: &mut Vec<[f32; 3]>,
+) {
+    out.clear();
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for c in corners {
+        for k in 0..2 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
     for c in r.iter() {
         let Some((u, v)) = proj.project([c.x as f64, c.y as f64, c.z as f64]) else {
             continue;
         };
-        if inside(corners, u, v) {
-            for (k, x) in [c.x, c.y, c.z].into_iter().enumerate() {
-                lo[k] = lo[k].min(x);
-                hi[k] = hi[k].max(x);
-            }
-            n += 1;
+        if u >= lo[0] && u <= hi[0] && v >= lo[1] && v <= hi[1] && inside(corners, u, v) {
+            out.push([c.x, c.y, c.z]);
         }
     }
-    (n > 0).then(|| Box3 {
+}
+
+/// The 3D box around `points` (those of [`points_in_rect`]), enlarged by
+/// `margin_m`; `None` without points.
+pub fn box_from_rect(points: &[[f32; 3]], margin_m: f32) -> Option<Box3> {
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (!points.is_empty()).then(|| Box3 {
         lo: lo.map(|x| x - margin_m),
         hi: hi.map(|x| x + margin_m),
     })
 }
 
-/// Where the door is, LiDAR frame (x, y): the mean of the points behind
-/// its rectangle on the farthest surface (within 0.3 m of the 90th
-/// percentile of their ranges). Smoke pours out in front of a door, so the
-/// box's centre moves towards the robot as it thickens; the door's own
-/// surface does not. `None` when no point falls inside.
-pub fn door_position(r: &Rotation, proj: &Projector, corners: &[[f64; 2]; 4]) -> Option<[f32; 2]> {
-    let mut pts: Vec<(f32, f32, f32)> = Vec::new();
-    for c in r.iter() {
-        let Some((u, v)) = proj.project([c.x as f64, c.y as f64, c.z as f64]) else {
-            continue;
-        };
-        if inside(corners, u, v) {
-            pts.push((c.x.hypot(c.y), c.x, c.y));
-        }
-    }
+/// Where the door is, LiDAR frame (x, y), from the points behind its
+/// rectangle ([`points_in_rect`]): the mean of those on the farthest
+/// surface (within 0.3 m of the 90th percentile of their ranges). Smoke
+/// pours out in front of a door, so the box's centre moves towards the
+/// robot as it thickens; the door's own surface does not. `None` without
+/// points.
+pub fn door_position(points: &[[f32; 3]]) -> Option<[f32; 2]> {
+    let mut pts: Vec<(f32, f32, f32)> = points.iter().map(|p| (p[0].hypot(p[1]), p[0], p[1])).collect();
     if pts.is_empty() {
         return None;
     }
@@ -122,10 +132,16 @@ pub fn sqme(prev: &Rotation, cur: &Rotation, b: &Box3) -> Option<Sqme> {
     let cols = prev.columns().min(cur.columns());
     let (mut sum, mut pairs, mut appeared) = (0.0f64, 0usize, 0usize);
     for col in 0..cols {
-        for ring in 0..16 {
-            let (Some(a), Some(c)) = (prev.cell(ring, col, 0), cur.cell(ring, col, 0)) else {
+        // The first return of each ring (slot 0 of every SLOTS cells).
+        let (ca, cc) = (prev.column_cells(col), cur.column_cells(col));
+        for (a, c) in ca
+            .iter()
+            .step_by(vlp16::rotation::SLOTS)
+            .zip(cc.iter().step_by(vlp16::rotation::SLOTS))
+        {
+            if !a.valid && !c.valid {
                 continue;
-            };
+            }
             let (pa, pc) = ([a.x, a.y, a.z], [c.x, c.y, c.z]);
             match (a.valid && b.contains(pa), c.valid && b.contains(pc)) {
                 (true, true) => {

@@ -321,6 +321,18 @@ pub fn scene_update(log_ns: u64, line: &str) -> Option<SceneUpdate> {
     })
 }
 
+/// base_link → lidar: where the LiDAR sits on the robot (planar).
+pub fn mount_transform(log_ns: u64, mount: &Pose) -> FrameTransform {
+    let fp = planar(mount, 0.0);
+    FrameTransform {
+        timestamp: stamp(log_ns),
+        parent_frame_id: "base_link".into(),
+        child_frame_id: "lidar".into(),
+        translation: fp.position,
+        rotation: fp.orientation,
+    }
+}
+
 /// map → base_link from a feed pose line.
 pub fn frame_transform(log_ns: u64, line: &str) -> Option<FrameTransform> {
     let v: serde_json::Value = serde_json::from_str(line).ok()?;
@@ -498,6 +510,11 @@ pub fn encode(item: &Item, buf: &mut Vec<u8>, out: &mut dyn FnMut(Channel, u64, 
             rotation,
         } => {
             let (fused, tempered) = scans(*log_ns, robot, rotation);
+            // base_link → lidar, so a viewer places `/lidar/points` (in
+            // the LiDAR's frame) under the robot's pose.
+            if protobuf(&mount_transform(*log_ns, &rotation.lidar_mount), buf) {
+                out(Channel::Tf, *log_ns, buf);
+            }
             if protobuf(&fused, buf) {
                 out(Channel::ScanFused, *log_ns, buf);
             }

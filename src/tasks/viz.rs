@@ -213,7 +213,9 @@ mod server {
             match item {
                 Item::Thermal(_) => on(Channel::Thermal),
                 Item::Cloud(_) => on(Channel::LidarPoints),
-                Item::Scans { .. } => on(Channel::ScanFused) || on(Channel::ScanTempered),
+                Item::Scans { .. } => {
+                    on(Channel::ScanFused) || on(Channel::ScanTempered) || on(Channel::Tf)
+                }
                 Item::Line { .. } => {
                     on(Channel::Tf)
                         || on(Channel::Hazards)

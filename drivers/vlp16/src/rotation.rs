@@ -208,6 +208,17 @@ impl Rotation {
         self.cells.get((column * LASERS + ring) * SLOTS + slot)
     }
 
+    /// A column's cells, ring by ring, [`SLOTS`] per ring (valid or not);
+    /// empty past the used columns. For loops over whole columns without
+    /// a bounds check per cell.
+    pub fn column_cells(&self, column: usize) -> &[Cell] {
+        if column >= self.columns() {
+            return &[];
+        }
+        let n = LASERS * SLOTS;
+        self.cells.get(column * n..(column + 1) * n).unwrap_or(&[])
+    }
+
     /// Every valid cell in firing order (column, then laser id, then
     /// slot): the order of the packets themselves, as VeloView lists points.
     pub fn iter_firing_order(&self) -> impl Iterator<Item = &Cell> + '_ {
