@@ -166,7 +166,7 @@ pub fn topics() -> Vec<TopicSpec> {
                 c,
                 "/health",
                 "hazardd.Health",
-                r#"{"title":"hazardd.Health","description":"A health report as on the feed (docs/protocol.md)","type":"object","properties":{"type":{"type":"string"},"components":{"type":"array"}}}"#,
+                r#"{"title":"hazardd.Health","description":"A health report as on the feed (docs/protocol.md)","type":"object","properties":{"type":{"type":"string"},"components":{"type":"array","items":{"type":"object"}}}}"#,
             ),
             Channel::Map => fg::<Grid>(c, "/map"),
             Channel::Odometry => json(c, "/input/odometry", "hazardd.PoseInput", POSE_SCHEMA),
@@ -573,6 +573,36 @@ pub fn encode(item: &Item, buf: &mut Vec<u8>, out: &mut dyn FnMut(Channel, u64, 
 mod tests {
     use super::*;
     use foxglove::Decode;
+
+    /// Viewers build their message tree from the schema: Lichtblick
+    /// rejects a channel whose array has no `items` ("Failed to parse
+    /// channel schema").
+    #[test]
+    fn every_json_schema_is_complete_enough_for_a_viewer() {
+        fn walk(v: &serde_json::Value, at: &str) {
+            if v.get("type").and_then(|t| t.as_str()) == Some("array") {
+                assert!(v.get("items").is_some(), "{at}: an array without items");
+            }
+            if let Some(props) = v.get("properties").and_then(|p| p.as_object()) {
+                for (k, p) in props {
+                    assert!(p.get("type").is_some(), "{at}.{k}: no type");
+                    walk(p, &format!("{at}.{k}"));
+                }
+            }
+            if let Some(items) = v.get("items") {
+                walk(items, &format!("{at}[]"));
+            }
+        }
+        let json: Vec<_> = topics()
+            .into_iter()
+            .filter(|t| t.schema.encoding == "jsonschema")
+            .collect();
+        assert!(json.len() >= 3);
+        for t in json {
+            let v: serde_json::Value = serde_json::from_slice(&t.schema.data).unwrap();
+            walk(&v, t.topic);
+        }
+    }
 
     #[test]
     fn every_channel_has_a_schema_and_a_unique_topic() {
