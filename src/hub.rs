@@ -50,8 +50,8 @@ pub struct Outbound {
 pub struct IngestBatch {
     /// The readings.
     pub readings: Vec<Reading>,
-    /// When they arrived.
-    pub received: Instant,
+    /// When they arrived, host clock, ns since the Unix epoch.
+    pub received_ns: i64,
 }
 
 #[derive(Debug, Default)]
@@ -331,6 +331,19 @@ impl Hub {
     /// A live receiver of everything broadcast from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<Outbound> {
         self.out.subscribe()
+    }
+
+    /// Hands a batch of auxiliary readings (gas: the feed's `ingest`, the
+    /// simulated gas sensor) to the monitors, and to a running recording
+    /// (`/input/readings`: they are inputs, so a replay has them). A full
+    /// queue drops the batch (counted by the gas monitor's health).
+    pub fn push_readings(&self, readings: Vec<Reading>) {
+        let received_ns = vlp16::source::now_ns();
+        self.tap.readings(received_ns, &readings);
+        self.readings.send(IngestBatch {
+            readings,
+            received_ns,
+        });
     }
 
     /// Broadcasts a non-hazard line (health). Nobody listening is fine.

@@ -250,7 +250,7 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
     );
     // Live: the events recorded in the same window, of the kinds the
     // replay's stages raise (the map's remote hotspots, perception's
-    // flashover and smoke).
+    // flashover and smoke, the gas monitor on the recorded readings).
     let t0 = files
         .iter()
         .flat_map(|f| {
@@ -279,6 +279,8 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
         "remote_hotspot",
         "flashover_warning",
         "remote_low_visibility",
+        "harmful_gas",
+        "gas_low_visibility",
     ];
     let live: Vec<_> = live
         .into_iter()

@@ -29,7 +29,7 @@ use crate::feed::auth_limit::AuthLimiter;
 use crate::feed::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg, Topic};
 use crate::hazard::utc_string;
 use crate::health::{Component, State};
-use crate::hub::{Hub, IngestBatch};
+use crate::hub::Hub;
 
 /// Lines read from the log per replay chunk.
 const REPLAY_CHUNK: usize = 10_000;
@@ -450,10 +450,7 @@ impl Client {
                 });
                 let accepted = ok.len();
                 if !ok.is_empty() {
-                    self.hub.readings.send(IngestBatch {
-                        readings: ok,
-                        received: std::time::Instant::now(),
-                    });
+                    self.hub.push_readings(ok);
                 }
                 if !bad.is_empty() {
                     let names: Vec<String> = bad.iter().filter_map(|r| r.species.clone()).collect();

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use tokio::sync::Mutex;
 
@@ -61,6 +61,64 @@ pub fn classify(
     out
 }
 
+/// The gas monitor's state over all sensors and species, on a clock the
+/// caller gives (ns): the daemon's task runs it on the host clock, `hazardd
+/// replay` on the recording's, so both classify a batch the same way.
+#[derive(Debug, Default)]
+pub struct GasMonitor {
+    /// Per `sensor/species`: the thresholds' state and when it was last
+    /// read.
+    states: BTreeMap<String, (GasState, i64)>,
+    /// The latest concentration per `sensor/species`, for health.
+    pub latest: BTreeMap<String, f64>,
+}
+
+impl GasMonitor {
+    /// Forgets sensors silent for `stale_ns` (a sensor that comes back
+    /// starts its hysteresis afresh).
+    pub fn expire(&mut self, now_ns: i64, stale_ns: i64) {
+        self.states.retain(|_, (_, t)| now_ns - *t < stale_ns);
+        let states = &self.states;
+        self.latest.retain(|k, _| states.contains_key(k));
+    }
+
+    /// Classifies one batch received at `now_ns` with the robot at
+    /// `robot`; `at_robot(species, ppm)` is told each reading taken at the
+    /// robot (the map's gas layer). Readings of species not configured
+    /// are ignored.
+    pub fn push(
+        &mut self,
+        species: &[GasSpecies],
+        readings: &[Reading],
+        now_ns: i64,
+        robot: Option<[f64; 3]>,
+        at_robot: &mut dyn FnMut(&str, f64),
+    ) -> Vec<Detection> {
+        let mut out = Vec::new();
+        for r in readings {
+            let Some(sp) = species.iter().find(|s| Some(&s.name) == r.species.as_ref()) else {
+                continue;
+            };
+            let key = format!("{}/{}", r.sensor, sp.name);
+            if let Some(ppm) = r.ppm {
+                self.latest.insert(key.clone(), ppm);
+                // Readings measured elsewhere (`position`) are not the
+                // robot's: the map places gas at the robot.
+                if r.position.is_none() {
+                    at_robot(&sp.name, ppm);
+                }
+            }
+            let (st, seen) = self
+                .states
+                .entry(key)
+                .or_insert_with(|| (GasState::default(), now_ns));
+            *seen = now_ns;
+            out.extend(classify(st, sp, r, robot));
+        }
+        out
+    }
+}
+
 const WAITING: &str = "waiting for readings (feed ingest or the simulated gas sensor)";
 
 /// Health's one line: the latest reading of each sensor and species.
@@ -82,9 +140,7 @@ fn summary(latest: &BTreeMap<String, f64>) -> String {
 /// The gas task; the receiver is shared so a restarted task picks it up.
 pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow::Result<()> {
     let mut rx = rx.lock().await;
-    let mut states: BTreeMap<String, (GasState, Instant)> = BTreeMap::new();
-    // The latest concentration per sensor/species, for health.
-    let mut latest: BTreeMap<String, f64> = BTreeMap::new();
+    let mut monitor = GasMonitor::default();
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported = rx.dropped();
     ctx.health.set(State::Ok, WAITING);
@@ -93,10 +149,9 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow:
             _ = ctx.shutdown.cancelled() => return Ok(()),
             _ = tick.tick() => {
                 ctx.health.beat();
-                let stale = Duration::from_millis(ctx.config().monitors.gas.stale_after_ms);
-                states.retain(|_, (_, t)| t.elapsed() < stale);
-                latest.retain(|k, _| states.contains_key(k));
-                ctx.health.set(State::Ok, summary(&latest));
+                let stale_ms = ctx.config().monitors.gas.stale_after_ms;
+                monitor.expire(vlp16::source::now_ns(), stale_ms.saturating_mul(1_000_000) as i64);
+                ctx.health.set(State::Ok, summary(&monitor.latest));
                 let d = rx.dropped();
                 ctx.health.dropped(d.saturating_sub(reported));
                 reported = d;
@@ -104,27 +159,20 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<IngestBatch>>>) -> anyhow:
             batch = rx.recv() => {
                 let Some(batch) = batch else { return Ok(()) };
                 let cfg = ctx.config();
-                let robot = ctx.hub.position();
-                for r in &batch.readings {
-                    let Some(species) = cfg.monitors.gas.species.iter().find(|s| Some(&s.name) == r.species.as_ref()) else {
-                        continue;
-                    };
-                    let key = format!("{}/{}", r.sensor, species.name);
-                    if let Some(ppm) = r.ppm {
-                        latest.insert(key.clone(), ppm);
-                        // Readings measured elsewhere (`position`) are not
-                        // the robot's: the map places gas at the robot.
-                        if r.position.is_none()
-                            && let Ok(mut l) = ctx.hub.latest_readings.lock()
-                        {
-                            l.gas_ppm.insert(species.name.clone(), (vlp16::source::now_ns(), ppm as f32));
+                let now = batch.received_ns;
+                let detections = monitor.push(
+                    &cfg.monitors.gas.species,
+                    &batch.readings,
+                    now,
+                    ctx.hub.position(),
+                    &mut |species, ppm| {
+                        if let Ok(mut l) = ctx.hub.latest_readings.lock() {
+                            l.gas_ppm.insert(species.to_string(), (now, ppm as f32));
                         }
-                    }
-                    let (st, seen) = states.entry(key).or_insert_with(|| (GasState::default(), batch.received));
-                    *seen = batch.received;
-                    for d in classify(st, species, r, robot) {
-                        ctx.hub.detect(d);
-                    }
+                    },
+                );
+                for d in detections {
+                    ctx.hub.detect(d);
                 }
                 ctx.health.data(batch.readings.len() as u64);
             }
@@ -170,6 +218,42 @@ mod tests {
             position: None,
             sensor_time_s: None,
         }
+    }
+
+    #[test]
+    fn the_monitor_classifies_batches_tells_the_map_and_forgets_silent_sensors() {
+        let mut m = GasMonitor::default();
+        let mut elsewhere = reading(70.0);
+        elsewhere.sensor = "far".into();
+        elsewhere.position = Some([9.0, 9.0, 0.0]);
+        let mut at_robot = Vec::new();
+        let d = m.push(
+            &[co()],
+            &[reading(60.0), elsewhere],
+            1_000,
+            Some([1.0, 2.0, 0.0]),
+            &mut |s, ppm| at_robot.push((s.to_string(), ppm)),
+        );
+        assert_eq!(d.len(), 2);
+        assert_eq!(d[0].position, Some([1.0, 2.0, 0.0]));
+        assert_eq!(
+            d[1].position,
+            Some([9.0, 9.0, 0.0]),
+            "where it was measured"
+        );
+        assert_eq!(at_robot, [("CO".to_string(), 60.0)], "only the robot's own");
+        assert_eq!(m.latest.len(), 2);
+        // A species nobody configured is ignored.
+        let mut h2 = reading(1e6);
+        h2.species = Some("H2".into());
+        assert!(
+            m.push(&[co()], &[h2], 2_000, None, &mut |_, _| {})
+                .is_empty()
+        );
+        m.expire(1_000 + 10, 100);
+        assert_eq!(m.latest.len(), 2);
+        m.expire(1_000 + 100, 100);
+        assert!(m.latest.is_empty(), "silent for the stale time");
     }
 
     #[test]

@@ -100,7 +100,10 @@ pub fn box_from_rect(points: &[[f32; 3]], margin_m: f32) -> Option<Box3> {
 /// robot as it thickens; the door's own surface does not. `None` without
 /// points.
 pub fn door_position(points: &[[f32; 3]]) -> Option<[f32; 2]> {
-    let mut pts: Vec<(f32, f32, f32)> = points.iter().map(|p| (p[0].hypot(p[1]), p[0], p[1])).collect();
+    let mut pts: Vec<(f32, f32, f32)> = points
+        .iter()
+        .map(|p| (p[0].hypot(p[1]), p[0], p[1]))
+        .collect();
     if pts.is_empty() {
         return None;
     }

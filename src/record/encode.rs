@@ -52,10 +52,12 @@ pub enum Channel {
     Odometry,
     /// `/input/pose`: the robot's pose as given (SLAM off).
     PoseInput,
+    /// `/input/readings`: the gas readings as the monitors got them.
+    Readings,
 }
 
 /// Every channel.
-pub const CHANNELS: [Channel; 14] = [
+pub const CHANNELS: [Channel; 15] = [
     Channel::Vlp16Data,
     Channel::Vlp16Position,
     Channel::RadarFrame,
@@ -70,6 +72,7 @@ pub const CHANNELS: [Channel; 14] = [
     Channel::Map,
     Channel::Odometry,
     Channel::PoseInput,
+    Channel::Readings,
 ];
 
 /// A channel's topic, schema and message encoding.
@@ -171,6 +174,12 @@ pub fn topics() -> Vec<TopicSpec> {
             Channel::Map => fg::<Grid>(c, "/map"),
             Channel::Odometry => json(c, "/input/odometry", "hazardd.PoseInput", POSE_SCHEMA),
             Channel::PoseInput => json(c, "/input/pose", "hazardd.PoseInput", POSE_SCHEMA),
+            Channel::Readings => json(
+                c,
+                "/input/readings",
+                "hazardd.Readings",
+                r#"{"title":"hazardd.Readings","description":"A batch of gas readings as the monitors got it (the feed's ingest readings, docs/protocol.md)","type":"object","properties":{"readings":{"type":"array","items":{"type":"object","properties":{"sensor":{"type":"string"},"species":{"type":"string"},"ppm":{"type":"number"},"position":{"type":"array","items":{"type":"number"}},"sensor_time_s":{"type":"number"}}}}}}"#,
+            ),
         })
         .collect()
 }
@@ -561,6 +570,7 @@ pub fn encode(item: &Item, buf: &mut Vec<u8>, out: &mut dyn FnMut(Channel, u64, 
             };
             out(ch, *log_ns, pose_json(pose, source).as_bytes());
         }
+        Item::Readings { log_ns, json } => out(Channel::Readings, *log_ns, json.as_bytes()),
         Item::Map { log_ns, snapshot } => {
             if protobuf(&grid(*log_ns, &snapshot.stitched), buf) {
                 out(Channel::Map, *log_ns, buf);

@@ -82,6 +82,14 @@ pub enum Item {
         /// Who sent it (`sim`, `ingest`, `sim_truth`, ...).
         source: &'static str,
     },
+    /// A batch of auxiliary readings (gas), as the monitors got it: an
+    /// input, so a replay has it.
+    Readings {
+        /// When it arrived.
+        log_ns: u64,
+        /// The readings as JSON (`{"readings":[...]}`).
+        json: String,
+    },
     /// The stitched map.
     Map {
         /// When it was taken.
@@ -252,6 +260,16 @@ impl Tap {
             pose,
             source,
         });
+    }
+
+    /// A batch of auxiliary readings (to the recording only).
+    pub fn readings(&self, host_ns: i64, readings: &[crate::feed::protocol::Reading]) {
+        if self.record.active() {
+            self.record.send(Item::Readings {
+                log_ns: host_ns.max(0) as u64,
+                json: serde_json::json!({ "readings": readings }).to_string(),
+            });
+        }
     }
 
     /// One rotation's scans, placed.

@@ -443,10 +443,7 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
                         ),
                     })
                     .collect();
-                ctx.hub.readings.send(crate::hub::IngestBatch {
-                    readings,
-                    received: Instant::now(),
-                });
+                ctx.hub.push_readings(readings);
             }
         }
         if last_report.elapsed() >= Duration::from_millis(250) {

@@ -31,7 +31,7 @@ use crate::pipeline::predict::layers::{PredictedMap, regrid};
 use crate::supervisor::TaskCtx;
 
 /// A Wi-Fi or gas reading older than this is not the robot's here.
-const READING_FRESH_NS: i64 = 2_000_000_000;
+pub(crate) const READING_FRESH_NS: i64 = 2_000_000_000;
 /// Hotspot features this recent give a region their details.
 const FEATURE_FRESH_NS: i64 = 2_000_000_000;
 /// A hot region's cells reach at least this probability.

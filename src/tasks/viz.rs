@@ -223,7 +223,7 @@ mod server {
                         || on(Channel::Health)
                 }
                 Item::Map { .. } => on(Channel::Map),
-                Item::Raw { .. } | Item::PoseInput { .. } => false,
+                Item::Raw { .. } | Item::PoseInput { .. } | Item::Readings { .. } => false,
             }
         }
     }

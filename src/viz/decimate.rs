@@ -34,7 +34,7 @@ impl Decimator {
     /// Whether `item` goes to the viewers.
     pub fn admit(&mut self, cfg: &VizConfig, item: &Item) -> bool {
         match item {
-            Item::Raw { .. } | Item::PoseInput { .. } => false,
+            Item::Raw { .. } | Item::PoseInput { .. } | Item::Readings { .. } => false,
             Item::Cloud(r) => due(
                 &mut self.last_cloud_ns,
                 r.stamp.host_ns.max(0) as u64,

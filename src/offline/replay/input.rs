@@ -31,6 +31,8 @@ pub enum Input {
     Odometry(Pose, String),
     /// The robot's pose as given to the daemon (SLAM off).
     Pose(Pose, String),
+    /// A batch of gas readings as the monitors got it.
+    Readings(Vec<crate::feed::protocol::Reading>),
 }
 
 /// A message with its receive time, ns since the Unix epoch.
@@ -114,6 +116,19 @@ pub fn read_mcap(path: &Path, into: &mut Inputs) -> anyhow::Result<()> {
                     continue;
                 }
             },
+            "/input/readings" => {
+                #[derive(serde::Deserialize)]
+                struct Batch {
+                    readings: Vec<crate::feed::protocol::Reading>,
+                }
+                match serde_json::from_slice::<Batch>(data) {
+                    Ok(b) => Input::Readings(b.readings),
+                    Err(_) => {
+                        into.skipped += 1;
+                        continue;
+                    }
+                }
+            }
             _ => {
                 into.skipped += 1;
                 continue;
@@ -204,13 +219,28 @@ mod tests {
         r.write(Channel::Odometry, 10, pose_json(&odo, "sim").as_bytes())
             .expect("write");
         r.write(Channel::Health, 15, b"{}").expect("write");
+        let reading = crate::feed::protocol::Reading {
+            sensor: "gas0".into(),
+            species: Some("CO".into()),
+            ppm: Some(120.0),
+            position: None,
+            sensor_time_s: Some(1.5),
+        };
+        let item = crate::record::Item::Readings {
+            log_ns: 30,
+            json: serde_json::json!({ "readings": [reading.clone()] }).to_string(),
+        };
+        crate::record::encode::encode(&item, &mut Vec::new(), &mut |c, t, d| {
+            r.write(c, t, d).expect("write");
+        });
         r.finish().expect("finish");
         let got = read(&r.files, 8308).expect("read");
         assert_eq!(got.config_toml.as_deref(), Some("[robot]\nname = \"r\"\n"));
         assert_eq!(got.skipped, 1, "health is not an input");
-        assert_eq!(got.messages.len(), 2);
+        assert_eq!(got.messages.len(), 3);
         assert_eq!(got.messages[0].log_ns, 10);
         assert_eq!(got.messages[0].input, Input::Odometry(odo, "sim".into()));
         assert_eq!(got.messages[1].input, Input::Vlp16Data(vec![1; 1206]));
+        assert_eq!(got.messages[2].input, Input::Readings(vec![reading]));
     }
 }

@@ -24,9 +24,11 @@
 //! With `[map] enabled` the placed rotations go into the map task's own
 //! state ([`crate::tasks::map::MapState`]), re-stitched every `[map]
 //! update_period_ms` of the recording's time, and the remote hotspots are
-//! its hotspot layer's objects, as live. Not replayed yet: the
-//! prediction, and the gas, Wi-Fi and internal monitors (their readings
-//! are not recorded).
+//! its hotspot layer's objects, as live. The recorded gas readings go
+//! through the gas monitor's own thresholds ([`crate::monitors::gas::
+//! GasMonitor`]) and into the map's gas layers. Not replayed yet: the
+//! prediction, and the Wi-Fi, ambient and internal monitors (they read
+//! the robot's own files, which are not recorded).
 
 pub mod input;
 mod serve;
@@ -107,6 +109,11 @@ pub struct Replay {
     base: Instant,
     watches: Vec<(SilenceWatch, Duration)>,
     pending: Vec<Arc<Rotation>>,
+    /// The gas monitor, on the recorded readings.
+    gas: crate::monitors::gas::GasMonitor,
+    /// The latest gas reading at the robot per species (time, ppm), for
+    /// the map's gas layers.
+    gas_at_robot: std::collections::BTreeMap<String, (i64, f32)>,
     /// The map task's state, with `[map] enabled`.
     map: Option<crate::tasks::map::MapState>,
     next_map_ns: i64,
@@ -174,6 +181,8 @@ impl Replay {
                 .enabled
                 .then(|| crate::tasks::map::MapState::new(cfg.map.clone(), t0_ns)),
             next_map_ns: t0_ns,
+            gas: Default::default(),
+            gas_at_robot: Default::default(),
             summary: ReplaySummary {
                 slam: cfg.slam_running(),
                 ..Default::default()
@@ -357,6 +366,31 @@ impl Replay {
                     self.latest_pose = Some(*p);
                 }
             }
+            Input::Readings(readings) => {
+                // As the gas task: classified with the robot where the
+                // pipeline has it now (the hub's position).
+                let stale_ns = self
+                    .cfg
+                    .monitors
+                    .gas
+                    .stale_after_ms
+                    .saturating_mul(1_000_000) as i64;
+                self.gas.expire(m.log_ns, stale_ns);
+                let robot = self.latest_pose.map(|p| [p.x, p.y, 0.0]);
+                let at_robot = &mut self.gas_at_robot;
+                let detections = self.gas.push(
+                    &self.cfg.monitors.gas.species,
+                    readings,
+                    m.log_ns,
+                    robot,
+                    &mut |species, ppm| {
+                        at_robot.insert(species.to_string(), (m.log_ns, ppm as f32));
+                    },
+                );
+                for d in detections {
+                    self.detect(d, out);
+                }
+            }
         }
     }
 
@@ -457,6 +491,14 @@ impl Replay {
         for d in dets {
             self.detect(d, out);
         }
+        // The map task's gas readings at the robot: the fresh ones.
+        let now = self.now_ns;
+        let gas: Vec<(String, f32)> = self
+            .gas_at_robot
+            .iter()
+            .filter(|(_, (t, _))| now - t <= crate::tasks::map::READING_FRESH_NS)
+            .map(|(k, (_, v))| (k.clone(), *v))
+            .collect();
         if let Some(slam) = self.slam.as_mut() {
             self.perception.slam_scan(&mut self.slam_points);
             let odom = fresh_odometry.then(|| self.odometry.at(mid_ns)).flatten();
@@ -485,7 +527,7 @@ impl Replay {
                         poses: slam.submaps().iter().map(|s| (s.id, s.pose)).collect(),
                     },
                     None,
-                    Vec::new(),
+                    gas,
                 );
             }
         } else if let (Some(part), Some(robot), Some(map)) = (map_part, robot, self.map.as_mut()) {
@@ -499,7 +541,7 @@ impl Replay {
                     poses: Vec::new(),
                 },
                 None,
-                Vec::new(),
+                gas,
             );
         }
     }
@@ -669,5 +711,62 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
         let mut w = std::io::BufWriter::new(f);
         run(&inputs, cfg, pace, &mut w)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Recorded gas readings raise `harmful_gas` in a replay as the gas
+    /// task raises it live, at the robot's pose the replay has then.
+    #[test]
+    fn recorded_gas_readings_raise_harmful_gas() {
+        let mut cfg = Config::default();
+        cfg.slam.enabled = false;
+        cfg.tracker.raise_after = 1;
+        let co = cfg
+            .monitors
+            .gas
+            .species
+            .iter()
+            .find(|s| s.harmful_ppm.is_some())
+            .expect("a species with a harmful threshold in the defaults")
+            .clone();
+        let ppm = co.harmful_ppm.unwrap_or(0.0) * 2.0;
+        let t0 = 1_700_000_000_000_000_000i64;
+        let mut r = Replay::new(cfg, t0).expect("replay");
+        let mut events = Vec::new();
+        let mut out = |_: u64, h: &Hazard| events.push(h.clone());
+        r.push(
+            &Stamped {
+                log_ns: t0,
+                input: Input::Pose(Pose::new(3.0, 4.0, 0.0), "sim_truth".into()),
+            },
+            &mut out,
+        );
+        for k in 0..5 {
+            let reading = crate::feed::protocol::Reading {
+                sensor: "gas0".into(),
+                species: Some(co.name.clone()),
+                ppm: Some(ppm),
+                position: None,
+                sensor_time_s: None,
+            };
+            r.push(
+                &Stamped {
+                    log_ns: t0 + (k + 1) * 200_000_000,
+                    input: Input::Readings(vec![reading]),
+                },
+                &mut out,
+            );
+        }
+        let gas: Vec<_> = events
+            .iter()
+            .filter(|h| h.kind == HazardKind::HarmfulGas)
+            .collect();
+        assert!(!gas.is_empty(), "{events:?}");
+        assert_eq!(gas[0].position, Some([3.0, 4.0, 0.0]));
+        assert_eq!(gas[0].value.as_ref().map(|v| v.value), Some(ppm));
     }
 }
