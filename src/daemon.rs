@@ -132,20 +132,7 @@ pub async fn run(cfg: Config, opts: RunOptions, shutdown: CancellationToken) -> 
     sup.spawn("hub", ComponentKind::Task, move |ctx| {
         hub_task(ctx, hub_state.clone())
     });
-    sup.spawn("feed", ComponentKind::Task, move |ctx| {
-        let l = listener.clone();
-        async move {
-            crate::feed::server::serve(
-                l,
-                ctx.hub.clone(),
-                ctx.cfg.clone(),
-                ctx.shutdown.clone(),
-                ctx.health.clone(),
-            )
-            .await
-        }
-    });
-    sup.spawn("health", ComponentKind::Task, health_task);
+    spawn_feed(&sup, listener);
     sup.spawn("lidar", ComponentKind::Sensor, crate::tasks::lidar::run);
     sup.spawn("radar", ComponentKind::Sensor, crate::tasks::radar::run);
     sup.spawn("thermal", ComponentKind::Sensor, crate::tasks::thermal::run);
@@ -335,9 +322,28 @@ fn log_health(ctx: &TaskCtx, st: &crate::hazlog::LogStatus, failing: &mut bool) 
     *failing = now_failing;
 }
 
+/// Spawns the feed's server on `listener` and the health report's task:
+/// what an operator station talks to, the daemon's and `hazardd replay`'s.
+pub(crate) fn spawn_feed(sup: &Supervisor, listener: Arc<TcpListener>) {
+    sup.spawn("feed", ComponentKind::Task, move |ctx| {
+        let l = listener.clone();
+        async move {
+            crate::feed::server::serve(
+                l,
+                ctx.hub.clone(),
+                ctx.cfg.clone(),
+                ctx.shutdown.clone(),
+                ctx.health.clone(),
+            )
+            .await
+        }
+    });
+    sup.spawn("health", ComponentKind::Task, health_task);
+}
+
 /// Publishes the health report every `daemon.health_period_ms` (and the
-/// systemd status line on change); `hazardd replay` serves it too.
-pub(crate) async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
+/// systemd status line on change).
+async fn health_task(ctx: TaskCtx) -> anyhow::Result<()> {
     ctx.health.set(State::Ok, "");
     let mut last_status = String::new();
     loop {

@@ -326,9 +326,9 @@ async fn the_slam_pose_on_the_feed_follows_the_simulated_robot() {
         .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
     let sc_path = dir.path().join("workshop.toml");
     std::fs::write(&sc_path, &scenario).unwrap();
-    let line = format!("scenario = \"{}\"", sc_path.display());
-    let cfg =
-        demo_config(dir.path(), &sc_path).replace(&line, &format!("{line}\npose = \"odometry\""));
+    // The demo gives the SLAM the simulated wheel odometry.
+    let cfg = demo_config(dir.path(), &sc_path);
+    assert!(cfg.contains("pose = \"odometry\""), "the demo's [sim] pose");
     let d = Daemon::start(dir.path(), &cfg);
     let mut c = d.client().await;
     c.send(&ClientMsg::Subscribe {

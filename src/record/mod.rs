@@ -112,6 +112,25 @@ pub struct Stats {
     pub files: AtomicU64,
 }
 
+impl Stats {
+    /// Written and dropped since `reported` into `health`'s counters;
+    /// gives (written, dropped) so far.
+    pub fn report(
+        &self,
+        health: &crate::health::Component,
+        reported: &mut (u64, u64),
+    ) -> (u64, u64) {
+        let (w, d) = (
+            self.written.load(Ordering::Relaxed),
+            self.dropped.load(Ordering::Relaxed),
+        );
+        health.data(w.saturating_sub(reported.0));
+        health.dropped(d.saturating_sub(reported.1));
+        *reported = (w, d);
+        (w, d)
+    }
+}
+
 /// One consumer of the tapped data (the recording, the live view): a
 /// bounded queue to its own thread, and its counters.
 #[derive(Debug, Default)]

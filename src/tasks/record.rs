@@ -180,13 +180,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
                 if writer.is_finished() {
                     break End::Failed("the writer stopped".into());
                 }
-                let (w, d) = (
-                    stats.written.load(Ordering::Relaxed),
-                    stats.dropped.load(Ordering::Relaxed),
-                );
-                ctx.health.data(w - reported.0);
-                ctx.health.dropped(d - reported.1);
-                reported = (w, d);
+                let (w, d) = stats.report(&ctx.health, &mut reported);
                 ctx.health.set(
                     if d > 0 { State::Degraded } else { State::Ok },
                     format!(

@@ -128,13 +128,7 @@ async fn serve(ctx: TaskCtx) -> anyhow::Result<()> {
                 if publisher.is_finished() {
                     anyhow::bail!("the live view's thread stopped");
                 }
-                let (w, d) = (
-                    stats.written.load(Ordering::Relaxed),
-                    stats.dropped.load(Ordering::Relaxed),
-                );
-                ctx.health.data(w - reported.0);
-                ctx.health.dropped(d - reported.1);
-                reported = (w, d);
+                let (w, d) = stats.report(&ctx.health, &mut reported);
                 ctx.health.set(
                     State::Ok,
                     format!(

@@ -83,20 +83,7 @@ pub fn serve(
     );
     {
         let _guard = rt.enter();
-        sup.spawn("feed", ComponentKind::Task, move |ctx| {
-            let l = listener.clone();
-            async move {
-                crate::feed::server::serve(
-                    l,
-                    ctx.hub.clone(),
-                    ctx.cfg.clone(),
-                    ctx.shutdown.clone(),
-                    ctx.health.clone(),
-                )
-                .await
-            }
-        });
-        sup.spawn("health", ComponentKind::Task, crate::daemon::health_task);
+        crate::daemon::spawn_feed(&sup, listener);
     }
     let progress = health.component("replay", ComponentKind::Task);
     let total_s = match (inputs.messages.first(), inputs.messages.last()) {
