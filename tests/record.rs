@@ -10,24 +10,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{Daemon, demo_config};
+use common::{Daemon, demo_config, workshop};
 use foxglove::Decode;
 use foxglove::messages::{Grid, PointCloud, RawImage, SceneUpdate};
 use hazardd::record::encode::{CHANNELS, topics};
 
 /// One simulating daemon at a time (see tests/demo.rs).
 static ONE_DAEMON: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-/// The workshop at a quarter of the thermal pixels: debug builds render
-/// slowly.
-fn workshop(dir: &Path) -> PathBuf {
-    let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
-        .unwrap()
-        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
-    let p = dir.join("workshop.toml");
-    std::fs::write(&p, scenario).unwrap();
-    p
-}
 
 fn mcap_files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)

@@ -8,10 +8,9 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use common::{Daemon, demo_config};
+use common::{Daemon, demo_config, workshop};
 use foxglove::Decode;
 use foxglove::messages::{PointCloud, SceneUpdate};
 use futures_util::{SinkExt, StreamExt};
@@ -20,15 +19,6 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
 /// One simulating daemon at a time (see tests/demo.rs).
 static ONE_DAEMON: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn workshop(dir: &Path) -> PathBuf {
-    let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
-        .unwrap()
-        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
-    let p = dir.join("workshop.toml");
-    std::fs::write(&p, scenario).unwrap();
-    p
-}
 
 /// The live view's address, from the daemon's log.
 fn viz_url(d: &Daemon) -> String {

@@ -164,6 +164,30 @@ impl Sink {
         }
     }
 
+    /// Hands one line of the hub's broadcast to this consumer (its map
+    /// topic is taken from the hub's map instead, at the consumer's own
+    /// rate); a broadcast this consumer fell behind counts as dropped.
+    /// False once the broadcast has closed.
+    pub fn feed_line(
+        &self,
+        received: Result<crate::hub::Outbound, tokio::sync::broadcast::error::RecvError>,
+    ) -> bool {
+        use tokio::sync::broadcast::error::RecvError;
+        match received {
+            Ok(o) if o.topic != Topic::Map => self.send(Item::Line {
+                topic: o.topic,
+                log_ns: vlp16::source::now_ns().max(0) as u64,
+                line: o.line,
+            }),
+            Ok(_) => {}
+            Err(RecvError::Lagged(n)) => {
+                self.stats.dropped.fetch_add(n, Ordering::Relaxed);
+            }
+            Err(RecvError::Closed) => return false,
+        }
+        true
+    }
+
     /// Queues `item`; a full queue drops it (counted).
     pub fn send(&self, item: Item) {
         if !self.active() {

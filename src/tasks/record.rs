@@ -14,10 +14,7 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
-use tokio::sync::broadcast::error::RecvError;
-
 use crate::config::Config;
-use crate::feed::protocol::Topic;
 use crate::hazard::{Detection, HazardKind, Level};
 use crate::health::State;
 use crate::record::writer::{Embedded, Limits, Recording, WriteError};
@@ -140,17 +137,8 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
     let end = loop {
         tokio::select! {
             _ = ctx.shutdown.cancelled() => break End::Shutdown,
-            l = lines.recv() => match l {
-                Ok(o) if o.topic != Topic::Map => ctx.hub.tap.send(Item::Line {
-                    topic: o.topic,
-                    log_ns: vlp16::source::now_ns().max(0) as u64,
-                    line: o.line,
-                }),
-                Ok(_) => {}
-                Err(RecvError::Lagged(n)) => {
-                    stats.dropped.fetch_add(n, Ordering::Relaxed);
-                }
-                Err(RecvError::Closed) => break End::Shutdown,
+            l = lines.recv() => if !ctx.hub.tap.record.feed_line(l) {
+                break End::Shutdown;
             },
             _ = tick.tick() => {
                 ctx.health.beat();

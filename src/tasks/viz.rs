@@ -48,9 +48,6 @@ async fn serve(ctx: TaskCtx) -> anyhow::Result<()> {
     use std::sync::atomic::Ordering;
     use std::time::Instant;
 
-    use tokio::sync::broadcast::error::RecvError;
-
-    use crate::feed::protocol::Topic;
     use crate::record::Item;
 
     let cfg = ctx.config().viz.clone();
@@ -97,17 +94,8 @@ async fn serve(ctx: TaskCtx) -> anyhow::Result<()> {
     loop {
         tokio::select! {
             _ = ctx.shutdown.cancelled() => break,
-            l = lines.recv() => match l {
-                Ok(o) if o.topic != Topic::Map => ctx.hub.tap.viz.send(Item::Line {
-                    topic: o.topic,
-                    log_ns: vlp16::source::now_ns().max(0) as u64,
-                    line: o.line,
-                }),
-                Ok(_) => {}
-                Err(RecvError::Lagged(n)) => {
-                    stats.dropped.fetch_add(n, Ordering::Relaxed);
-                }
-                Err(RecvError::Closed) => break,
+            l = lines.recv() => if !ctx.hub.tap.viz.feed_line(l) {
+                break;
             },
             _ = tick.tick() => {
                 ctx.health.beat();

@@ -98,6 +98,17 @@ period_ms = 100
     }
 }
 
+/// The foggy workshop at a quarter of the thermal pixels (debug builds
+/// render slowly), written into `dir`.
+pub fn workshop(dir: &Path) -> PathBuf {
+    let scenario = std::fs::read_to_string("config/scenarios/foggy-workshop.toml")
+        .unwrap()
+        .replace("width = 640\nheight = 480", "width = 320\nheight = 240");
+    let p = dir.join("workshop.toml");
+    std::fs::write(&p, scenario).unwrap();
+    p
+}
+
 /// config/demo.toml with its state in `dir` and its scenario at `scenario`.
 pub fn demo_config(dir: &std::path::Path, scenario: &std::path::Path) -> String {
     let demo = std::fs::read_to_string("config/demo.toml").unwrap();
