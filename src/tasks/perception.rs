@@ -49,7 +49,6 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut reported_drops = rx.dropped();
     let mut slam_points = Vec::new();
-    let mut gate = RadarGate::default();
     loop {
         let item = tokio::select! {
             _ = ctx.shutdown.cancelled() => return Ok(()),
@@ -133,16 +132,6 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
         if !out.thermal_used {
             notes.push("temperature mapping paused: no recent thermal frame".into());
         }
-        let radar_cfg = &ctx.config().radar;
-        let to_slam = gate.admit(
-            radar_cfg.enabled,
-            out.radar_fused,
-            host_ns,
-            radar_cfg.timeout_ms.saturating_mul(1_000_000) as i64,
-        );
-        if !to_slam {
-            notes.push("slam: waiting for the first radar sweep".into());
-        }
         let position = robot.map(|p| [p.x, p.y, 0.0]);
         if let Some(smoke) = out.smoke.filter(|s| s.raised) {
             ctx.hub.detect(smoke_detection(&smoke, out, position));
@@ -195,9 +184,6 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
             msg,
         );
         if ctx.config().slam.enabled {
-            if !to_slam {
-                continue;
-            }
             perception.slam_scan(&mut slam_points);
             ctx.hub.slam_scans.send(crate::hub::SlamScan {
                 host_ns: mid_ns,
@@ -217,38 +203,6 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<LidarScan>>>) -> anyhow::R
                 poses: Vec::new(),
             });
         }
-    }
-}
-
-/// At start-up, with the radar enabled, the SLAM waits for the first
-/// rotation fused with a radar sweep (for at most the radar's silence
-/// timeout). The LiDAR task starts faster than the radar's first sweep
-/// arrives (0.4 s at 2.5 Hz); in fog, LiDAR-only rotations before it put
-/// the fog's echoes into the first submap as walls, and the fused scans
-/// after it (fewer points, the real walls) then matched those: the SLAM
-/// diverged, timing-dependent, in the foggy workshop. Once a sweep has
-/// been fused, LiDAR-only rotations go on as the fusion's fallback policy
-/// (a radar that stops later is `sensor_lost`, not a stopped SLAM).
-/// Beyond the paper, which starts with the radar running.
-#[derive(Debug, Default, Clone)]
-pub(crate) struct RadarGate {
-    first_ns: Option<i64>,
-    fused: bool,
-}
-
-impl RadarGate {
-    /// Whether the rotation at `t_ns` (`fused` with a sweep or not) goes
-    /// to the SLAM.
-    pub(crate) fn admit(
-        &mut self,
-        radar_enabled: bool,
-        fused: bool,
-        t_ns: i64,
-        grace_ns: i64,
-    ) -> bool {
-        let first = *self.first_ns.get_or_insert(t_ns);
-        self.fused |= fused;
-        !radar_enabled || self.fused || t_ns - first >= grace_ns
     }
 }
 
@@ -373,25 +327,4 @@ pub(crate) fn flashover_detection(f: &FlashoverReading, flashover_c: f32) -> Det
 /// hour resolved by the driver).
 pub(crate) fn rotation_time_s(r: &vlp16::Rotation) -> f64 {
     r.stamp.device_ns as f64 * 1e-9
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_slam_waits_for_the_first_radar_sweep_at_start_up_only() {
-        let mut g = RadarGate::default();
-        let ms = 1_000_000;
-        assert!(!g.admit(true, false, 0, 1500 * ms), "LiDAR only at start");
-        assert!(!g.admit(true, false, 300 * ms, 1500 * ms));
-        assert!(g.admit(true, true, 400 * ms, 1500 * ms), "the first sweep");
-        assert!(g.admit(true, false, 500 * ms, 1500 * ms), "fallback after");
-        // No radar at all: LiDAR only once the radar's silence timeout is over.
-        let mut g = RadarGate::default();
-        assert!(!g.admit(true, false, 10 * ms, 1500 * ms));
-        assert!(g.admit(true, false, 1510 * ms, 1500 * ms));
-        // Radar disabled: no wait.
-        assert!(RadarGate::default().admit(false, false, 0, 1500 * ms));
-    }
 }

@@ -109,8 +109,6 @@ pub struct Replay {
     base: Instant,
     watches: Vec<(SilenceWatch, Duration)>,
     pending: Vec<Arc<Rotation>>,
-    /// The SLAM's start-up wait for the radar (the perception task's).
-    gate: crate::tasks::perception::RadarGate,
     /// The gas monitor, on the recorded readings.
     gas: crate::monitors::gas::GasMonitor,
     /// The latest gas reading at the robot per species (time, ppm), for
@@ -183,7 +181,6 @@ impl Replay {
                 .enabled
                 .then(|| crate::tasks::map::MapState::new(cfg.map.clone(), t0_ns)),
             next_map_ns: t0_ns,
-            gate: Default::default(),
             gas: Default::default(),
             gas_at_robot: Default::default(),
             summary: ReplaySummary {
@@ -413,15 +410,7 @@ impl Replay {
         let host_ns = rotation.stamp.host_ns;
         let rotation_ns = (60e9 / self.cfg.lidar.rpm.max(1.0)) as i64;
         let mid_ns = host_ns + rotation_ns / 2;
-        // The perception task's start-up wait for the radar (its radar
-        // input is `radar` as filtered here).
-        let to_slam = self.gate.admit(
-            self.cfg.radar.enabled,
-            radar.is_some(),
-            host_ns,
-            self.cfg.radar.timeout_ms.saturating_mul(1_000_000) as i64,
-        );
-        if self.cfg.slam_running() && self.slam.is_none() && to_slam {
+        if self.cfg.slam_running() && self.slam.is_none() {
             let device_s =
                 rotation.stamp.device_us_past_hour as f64 * 1e-6 + rotation_ns as f64 * 0.5e-9;
             match crate::tasks::slam::start_pose_for(&self.cfg, device_s) {
@@ -510,7 +499,7 @@ impl Replay {
             .filter(|(_, (t, _))| now - t <= crate::tasks::map::READING_FRESH_NS)
             .map(|(k, (_, v))| (k.clone(), *v))
             .collect();
-        if let Some(slam) = self.slam.as_mut().filter(|_| to_slam) {
+        if let Some(slam) = self.slam.as_mut() {
             self.perception.slam_scan(&mut self.slam_points);
             let odom = fresh_odometry.then(|| self.odometry.at(mid_ns)).flatten();
             let o = slam.step(mid_ns as f64 * 1e-9, &self.slam_points, odom.as_ref());
