@@ -116,6 +116,41 @@ fn bench(c: &mut Criterion) {
     g.bench_function("restitch_100_submaps_20m_5cm", |b| {
         b.iter(|| stitch(black_box(&submaps), &layers, 0.05, &mut out))
     });
+    // As a mission's submaps also hold them: the Wi-Fi level and the two
+    // gases at the robot, a reading every 5 cm along a 10 m path per
+    // submap, announced as the map's insertion does (LayerCells::widen),
+    // so that stitching reads only their part; and the same unannounced
+    // (the whole grid read for each, as before the bounds).
+    let named = |n: &str| layers.iter().position(|l| l.name == n).expect("layer");
+    let readings = [named("wifi"), named("acetone"), named("propanol")];
+    let mut with_readings = submaps.clone();
+    for sm in &mut with_readings {
+        for &k in &readings {
+            for step in 0..200 {
+                let c = [-100 + step, (step / 4) - 25];
+                let Some(i) = sm.grid.index(c) else { continue };
+                let l = &mut sm.grid.layers[k];
+                l.value[i] = -50.0;
+                l.count[i] = 1;
+                l.last_s[i] = 1.0;
+                l.observed += 1;
+                l.widen(c, c);
+            }
+        }
+    }
+    let mut unannounced = with_readings.clone();
+    for sm in &mut unannounced {
+        for l in &mut sm.grid.layers {
+            l.bounds = None;
+        }
+    }
+    g.bench_function("restitch_100_submaps_20m_5cm_with_readings", |b| {
+        b.iter(|| stitch(black_box(&with_readings), &layers, 0.05, &mut out))
+    });
+    g.bench_function(
+        "restitch_100_submaps_20m_5cm_with_readings_whole_grids",
+        |b| b.iter(|| stitch(black_box(&unannounced), &layers, 0.05, &mut out)),
+    );
     g.finish();
 }
 

@@ -271,6 +271,17 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
         "harmful_gas",
         "gas_low_visibility",
     ];
+    // The prediction's regions too, but not where: the prediction runs on
+    // whichever stitched map is the newest at its one-second tick, and
+    // which one that is depends on the tasks' phases, not on the data
+    // (with the robot moving, a second's difference is a region half a
+    // metre or more further on).
+    if live.iter().any(|h| h.0 == "predicted") {
+        assert!(
+            replayed.iter().any(|h| h.0 == "predicted"),
+            "live predicted, the replay did not: {replayed:?}"
+        );
+    }
     let live: Vec<_> = live
         .into_iter()
         .filter(|h| replayable.contains(&h.0.as_str()))

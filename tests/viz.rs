@@ -1,8 +1,9 @@
 //! The live view over a real WebSocket: a client negotiates Foxglove's
 //! subprotocol with the daemon running the simulated workshop, gets
 //! `serverInfo` and the advertised channels, subscribes to the point cloud
-//! and the hazards and decodes what comes; a second viewer that never
-//! reads does not slow the pipeline.
+//! and the hazards and decodes what comes; a viewer offering only the
+//! protocol's old name (`foxglove.websocket.v1`) is served too; a viewer
+//! that never reads does not slow the pipeline.
 #![cfg(feature = "viz")]
 
 mod common;
@@ -35,15 +36,20 @@ type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 async fn connect(url: &str) -> Ws {
+    connect_offering(url, "foxglove.sdk.v1").await
+}
+
+/// Connects offering only `protocol`, which the server must pick.
+async fn connect_offering(url: &str, protocol: &str) -> Ws {
     let mut req = url.into_client_request().unwrap();
     req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        .insert("Sec-WebSocket-Protocol", protocol.parse().unwrap());
     let (ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
     assert_eq!(
         resp.headers()
             .get("Sec-WebSocket-Protocol")
             .and_then(|v| v.to_str().ok()),
-        Some("foxglove.sdk.v1"),
+        Some(protocol),
         "the server picks Foxglove's subprotocol"
     );
     ws
@@ -138,6 +144,17 @@ async fn a_foxglove_client_sees_the_point_cloud_and_the_hazards_and_a_stuck_one_
         info["name"].as_str().unwrap_or("").starts_with("hazardd"),
         "{info}"
     );
+    // A viewer that offers only the protocol's old name (Lichtblick,
+    // older Foxglove) is answered under it, with the same channels.
+    {
+        let mut old = connect_offering(&url, "foxglove.websocket.v1").await;
+        let (old_info, old_channels) = handshake(&mut old).await;
+        assert_eq!(old_info["name"], info["name"]);
+        for topic in ["/lidar/points", "/hazards"] {
+            assert_eq!(old_channels.get(topic), channels.get(topic), "{topic}");
+        }
+        old.close(None).await.unwrap();
+    }
     for (topic, schema) in [
         ("/lidar/points", "foxglove.PointCloud"),
         ("/scan/fused", "foxglove.PointCloud"),

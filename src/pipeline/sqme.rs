@@ -67,7 +67,26 @@ pub fn points_in_rect(
             hi[k] = hi[k].max(c[k]);
         }
     }
+    // First in f32 and without a division, with a pixel to spare for the
+    // rounding: lo ≤ h0 / h2 ≤ hi as lo·h2 ≤ h0 ≤ hi·h2 in front of the
+    // camera. Only the few points near the door take the exact test.
+    let m = proj.rows_f32();
+    let (lo32, hi32) = (lo.map(|v| v as f32 - 1.0), hi.map(|v| v as f32 + 1.0));
+    let row = |k: usize, c: &vlp16::Cell| m[k][0] * c.x + m[k][1] * c.y + m[k][2] * c.z + m[k][3];
     for c in r.iter() {
+        let h2 = row(2, c);
+        if h2 <= 0.0 {
+            continue;
+        }
+        let (h0, h1) = (row(0, c), row(1, c));
+        let slack = 0.01 * (h0.abs() + h1.abs()) / (h2 + 1.0) + 0.1;
+        if h0 < lo32[0] * h2 - slack
+            || h0 > hi32[0] * h2 + slack
+            || h1 < lo32[1] * h2 - slack
+            || h1 > hi32[1] * h2 + slack
+        {
+            continue;
+        }
         let Some((u, v)) = proj.project([c.x as f64, c.y as f64, c.z as f64]) else {
             continue;
         };
@@ -134,7 +153,19 @@ pub struct Sqme {
 pub fn sqme(prev: &Rotation, cur: &Rotation, b: &Box3) -> Option<Sqme> {
     let cols = prev.columns().min(cur.columns());
     let (mut sum, mut pairs, mut appeared) = (0.0f64, 0usize, 0usize);
+    let span = Bearings::of(b);
     for col in 0..cols {
+        // A column is a bearing: one whose first return in both rotations
+        // is nowhere near the box's has nothing in it (the box is a door's
+        // few degrees; testing every cell was most of the flashover's
+        // time).
+        if let Some(span) = &span
+            && [prev, cur]
+                .iter()
+                .all(|r| column_within(r, col, span) != Some(true))
+        {
+            continue;
+        }
         // The first return of each ring (slot 0 of every SLOTS cells).
         let (ca, cc) = (prev.column_cells(col), cur.column_cells(col));
         for (a, c) in ca
@@ -167,6 +198,73 @@ pub fn sqme(prev: &Rotation, cur: &Rotation, b: &Box3) -> Option<Sqme> {
     })
 }
 
+/// The bearings a box's points can have, widened by
+/// [`BEARING_MARGIN_RAD`]: between two unit vectors less than π apart.
+struct Bearings {
+    lo: [f32; 2],
+    hi: [f32; 2],
+}
+
+/// How far a return's bearing may be from its column's first return's: the
+/// column's lasers fire within 55 µs (0.2° at 20 Hz), and a calibration may
+/// give each laser an azimuth offset of its own (a degree or so).
+const BEARING_MARGIN_RAD: f32 = 0.05;
+
+impl Bearings {
+    /// `None` when the box holds the LiDAR's axis or spans nearly π
+    /// (every column is tested then).
+    fn of(b: &Box3) -> Option<Bearings> {
+        if b.lo[0] <= 0.0 && b.hi[0] >= 0.0 && b.lo[1] <= 0.0 && b.hi[1] >= 0.0 {
+            return None;
+        }
+        let corners = [
+            [b.lo[0], b.lo[1]],
+            [b.hi[0], b.lo[1]],
+            [b.lo[0], b.hi[1]],
+            [b.hi[0], b.hi[1]],
+        ];
+        let from = corners[0][1].atan2(corners[0][0]);
+        // A rectangle off the origin spans less than π: relative to one
+        // corner the others lie within (−π, π).
+        let (mut lo, mut hi) = (0.0f32, 0.0f32);
+        for c in &corners[1..] {
+            let d = wrap(c[1].atan2(c[0]) - from);
+            lo = lo.min(d);
+            hi = hi.max(d);
+        }
+        let (lo, hi) = (lo - BEARING_MARGIN_RAD, hi + BEARING_MARGIN_RAD);
+        if hi - lo >= std::f32::consts::PI - 0.01 {
+            return None;
+        }
+        let unit = |a: f32| [a.cos(), a.sin()];
+        Some(Bearings {
+            lo: unit(from + lo),
+            hi: unit(from + hi),
+        })
+    }
+
+    /// Whether the bearing of (x, y) is within: left of `lo`, right of
+    /// `hi` (cross products, no arctangent per column).
+    fn holds(&self, x: f32, y: f32) -> bool {
+        self.lo[0] * y - self.lo[1] * x >= 0.0 && x * self.hi[1] - y * self.hi[0] >= 0.0
+    }
+}
+
+/// An angle brought into [−π, π).
+fn wrap(a: f32) -> f32 {
+    use std::f32::consts::{PI, TAU};
+    (a + PI).rem_euclid(TAU) - PI
+}
+
+/// Whether a column's first return lies within `span`: `None` for a
+/// column without returns.
+fn column_within(r: &Rotation, col: usize, span: &Bearings) -> Option<bool> {
+    r.column_cells(col)
+        .iter()
+        .find(|c| c.valid && (c.x != 0.0 || c.y != 0.0))
+        .map(|c| span.holds(c.x, c.y))
+}
+
 /// Smoke decision against a baseline learned while the scene is static.
 #[derive(Debug, Clone, Default)]
 pub struct SmokeDetector {
@@ -195,5 +293,105 @@ impl SmokeDetector {
         b.sort_by(f64::total_cmp);
         let median = b[b.len() / 2];
         Some(s > factor * median + floor_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// SQME by its definition: every first return of every column.
+    fn reference(prev: &Rotation, cur: &Rotation, b: &Box3) -> Option<Sqme> {
+        let (mut sum, mut pairs, mut appeared) = (0.0f64, 0usize, 0usize);
+        for col in 0..prev.columns().min(cur.columns()) {
+            for ring in 0..vlp16::packet::LASERS {
+                let (Some(a), Some(c)) = (prev.cell(ring, col, 0), cur.cell(ring, col, 0)) else {
+                    continue;
+                };
+                let (pa, pc) = ([a.x, a.y, a.z], [c.x, c.y, c.z]);
+                match (a.valid && b.contains(pa), c.valid && b.contains(pc)) {
+                    (true, true) => {
+                        let d = (0..3).map(|k| (pa[k] - pc[k]).powi(2)).sum::<f32>().sqrt();
+                        sum += d as f64;
+                        pairs += 1;
+                    }
+                    (true, false) | (false, true) => appeared += 1,
+                    (false, false) => {}
+                }
+            }
+        }
+        (pairs > 0).then(|| Sqme {
+            sqme: sum / pairs as f64,
+            pairs,
+            appeared,
+        })
+    }
+
+    /// The f32 prefilter drops no point the exact projection keeps, for
+    /// quadrilaterals all over the image.
+    #[test]
+    fn points_in_rect_keeps_every_point_that_projects_inside() {
+        use crate::pipeline::temperature_mapping::{CameraConfig, Projector};
+        let s = crate::sim::scenario::Scenario::load(std::path::Path::new(
+            "config/scenarios/foggy-workshop.toml",
+        ))
+        .expect("scenario");
+        let r = &crate::sim::samples::rotations(&s, 2, 1)[0];
+        let proj = Projector::new(CameraConfig::default());
+        let mut got = Vec::new();
+        let mut total = 0;
+        for (u, v, w) in [
+            (100.0, 80.0, 40.0),
+            (320.0, 240.0, 200.0),
+            (600.0, 400.0, 30.0),
+        ] {
+            let q = [[u, v], [u + w, v + 5.0], [u + w, v + w], [u - 3.0, v + w]];
+            points_in_rect(r, &proj, &q, &mut got);
+            let want: Vec<[f32; 3]> = r
+                .iter()
+                .filter(|c| {
+                    proj.project([c.x as f64, c.y as f64, c.z as f64])
+                        .is_some_and(|(x, y)| inside(&q, x, y))
+                })
+                .map(|c| [c.x, c.y, c.z])
+                .collect();
+            assert_eq!(got, want, "{q:?}");
+            total += want.len();
+        }
+        assert!(total > 100, "{total}");
+    }
+
+    /// Skipping the columns off the box's bearings changes nothing, for
+    /// boxes all around, across ±π, and around the LiDAR itself.
+    #[test]
+    fn the_columns_skipped_hold_nothing_of_the_box() {
+        let s = crate::sim::scenario::Scenario::load(std::path::Path::new(
+            "config/scenarios/foggy-workshop.toml",
+        ))
+        .expect("scenario");
+        let r = crate::sim::samples::rotations(&s, 2, 2);
+        let (prev, cur) = (&r[0], &r[1]);
+        let mut checked = 0;
+        for k in 0..16 {
+            let a = k as f32 * std::f32::consts::TAU / 16.0 + 0.01;
+            for (d, half) in [(2.0f32, 0.4f32), (5.0, 1.5), (0.5, 1.0)] {
+                let (x, y) = (d * a.cos(), d * a.sin());
+                let b = Box3 {
+                    lo: [x - half, y - half, -1.0],
+                    hi: [x + half, y + half, 2.0],
+                };
+                let (got, want) = (sqme(prev, cur, &b), reference(prev, cur, &b));
+                assert_eq!(
+                    got.map(|q| (q.pairs, q.appeared)),
+                    want.map(|q| (q.pairs, q.appeared)),
+                    "box at {a} rad, {d} m"
+                );
+                if let (Some(g), Some(w)) = (got, want) {
+                    assert!((g.sqme - w.sqme).abs() < 1e-9);
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 20, "{checked}");
     }
 }

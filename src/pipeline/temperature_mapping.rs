@@ -119,6 +119,13 @@ impl Projector {
         Projector { p: k * rt, cfg }
     }
 
+    /// The projection matrix's rows in f32, for a prefilter that must
+    /// test many points and can afford to be coarse
+    /// ([`crate::pipeline::sqme::points_in_rect`]).
+    pub fn rows_f32(&self) -> [[f32; 4]; 3] {
+        std::array::from_fn(|r| std::array::from_fn(|c| self.p[(r, c)] as f32))
+    }
+
     /// Projects a point; `None` behind the camera.
     pub fn project(&self, x: [f64; 3]) -> Option<(f64, f64)> {
         self.project_depth(x).map(|(u, v, _)| (u, v))
@@ -157,20 +164,21 @@ impl Projector {
         let (w, h) = (frame.width as f64, frame.height as f64);
         let (a, b) = clip(a, b, w, h)?;
         let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-        let mut best: Option<f32> = None;
+        // A pixel a step (no division per pixel); dead pixels read 0 K and
+        // never win the maximum.
+        let (du, dv) = ((b.0 - a.0) / n as f64, (b.1 - a.1) / n as f64);
+        let mut best = 0.0f32;
         for i in 0..=n {
-            let f = i as f64 / n as f64;
-            let (u, v) = (a.0 + (b.0 - a.0) * f, a.1 + (b.1 - a.1) * f);
+            let (u, v) = (a.0 + du * i as f64, a.1 + dv * i as f64);
             let (u, v) = (
                 (u as u32).min(frame.width - 1),
                 (v as u32).min(frame.height - 1),
             );
-            let k = frame.kelvin[(v * frame.width + u) as usize];
-            if k > 0.0 {
-                best = Some(best.map_or(k, |m: f32| m.max(k)));
+            if let Some(&k) = frame.kelvin.get((v * frame.width + u) as usize) {
+                best = best.max(k);
             }
         }
-        best
+        (best > 0.0).then_some(best)
     }
 }
 

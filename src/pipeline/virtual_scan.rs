@@ -120,9 +120,10 @@ pub fn virtual_scan(r: &Rotation, cfg: &VirtualScanConfig, out: &mut Scan2d) {
 /// Builds the virtual scan of a rotation taken while the robot moved:
 /// `motion(t_us)` is the LiDAR's pose `t_us` after the rotation's first
 /// firing, in the LiDAR frame at the reference instant (the rotation's
-/// middle, for the pipeline). Every column is moved by its own pose, so a
-/// robot turning at 45 °/s does not smear its 0.1 s rotation over 4.5°
-/// (beyond the paper, which takes each rotation as a snapshot).
+/// middle, for the pipeline), taken at each column's first return. Every
+/// column is moved by its own pose, so a robot turning at 45 °/s does not
+/// smear its 0.1 s rotation over 4.5° (beyond the paper, which takes each
+/// rotation as a snapshot).
 pub fn virtual_scan_moving(
     r: &Rotation,
     cfg: &VirtualScanConfig,
@@ -140,30 +141,48 @@ pub fn virtual_scan_moving(
     let per_rad = out.len() as f32 / std::f32::consts::TAU;
     // Each cell is placed once (its pose, bin and range) and kept for the
     // surface pass below, which needs every bin's nearest first.
-    let mut placed = std::mem::take(&mut out.placed.0);
+    let Scratch { placed, edges } = &mut out.placed;
+    let mut placed = std::mem::take(placed);
+    let mut edges = std::mem::take(edges);
     placed.clear();
-    for c in r.iter() {
-        mover.set(motion(c.time_offset_us));
-        let (x, y) = mover.apply(c.x, c.y);
-        let d2 = x * x + y * y;
-        if d2 < min2 {
-            continue;
-        }
-        let b = out.bin_of_bearing(fast_atan2(y, x), per_rad);
-        let d = d2.sqrt();
-        placed.push(Placed {
-            bin: b as u32,
-            d,
-            z: c.z,
-            top: c.ring >= (LASERS - 1) as u8,
-        });
-        if c.z < cfg.z_min_m || c.z > cfg.z_max_m {
-            continue;
-        }
-        if out.no_return[b] || d < out.range[b] {
-            out.range[b] = d;
-            out.point[b] = [x, y, c.z];
-            out.no_return[b] = false;
+    bin_edges(out.len(), &mut edges);
+    for col in 0..r.columns() {
+        let mut cells = r.column_cells(col).iter().filter(|c| c.valid).peekable();
+        // One pose per column: its lasers fire within 55 µs, the motion
+        // is sampled every few milliseconds.
+        let Some(first) = cells.peek() else { continue };
+        mover.set(motion(first.time_offset_us));
+        // The column's returns share a bearing but for the motion's
+        // parallax: the bin of the one before, if the point lies between
+        // its edges, saves the arctangent.
+        let mut last_bin = usize::MAX;
+        for c in cells {
+            let (x, y) = mover.apply(c.x, c.y);
+            let d2 = x * x + y * y;
+            if d2 < min2 {
+                continue;
+            }
+            let b = if within(&edges, last_bin, x, y) {
+                last_bin
+            } else {
+                out.bin_of_bearing(fast_atan2(y, x), per_rad)
+            };
+            last_bin = b;
+            let d = d2.sqrt();
+            placed.push(Placed {
+                bin: b as u32,
+                d,
+                z: c.z,
+                top: c.ring >= (LASERS - 1) as u8,
+            });
+            if c.z < cfg.z_min_m || c.z > cfg.z_max_m {
+                continue;
+            }
+            if out.no_return[b] || d < out.range[b] {
+                out.range[b] = d;
+                out.point[b] = [x, y, c.z];
+                out.no_return[b] = false;
+            }
         }
     }
     // Beyond the paper: how high each bin's surface reaches, so that
@@ -194,7 +213,30 @@ pub fn virtual_scan_moving(
             out.top_z[b].max(p.z)
         };
     }
-    out.placed.0 = placed;
+    out.placed = Scratch { placed, edges };
+}
+
+/// The unit vectors of the bins' edges, −π + k·2π/bins for k in
+/// 0..=bins (kept while the bin count is the same).
+fn bin_edges(bins: usize, edges: &mut Vec<[f32; 2]>) {
+    if edges.len() == bins + 1 {
+        return;
+    }
+    edges.clear();
+    edges.extend((0..=bins).map(|k| {
+        let a = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / bins as f64;
+        [a.cos() as f32, a.sin() as f32]
+    }));
+}
+
+/// Whether (x, y) lies in bin `b`: on or left of its lower edge, right of
+/// its upper one (bins are narrower than π). False for `usize::MAX`.
+#[inline]
+fn within(edges: &[[f32; 2]], b: usize, x: f32, y: f32) -> bool {
+    let (Some(lo), Some(hi)) = (edges.get(b), edges.get(b.wrapping_add(1))) else {
+        return false;
+    };
+    lo[0] * y - lo[1] * x >= 0.0 && hi[0] * y - hi[1] * x < 0.0
 }
 
 /// One return placed by [`virtual_scan_moving`]: its bin, plan range and
@@ -207,11 +249,14 @@ struct Placed {
     top: bool,
 }
 
-/// The placed returns of the last scan, a buffer kept between scans (no
-/// allocation per rotation once grown); not part of what a scan is, so it
-/// compares equal whatever it holds.
+/// The placed returns of the last scan and the bins' edges, buffers kept
+/// between scans (no allocation per rotation once grown); not part of
+/// what a scan is, so it compares equal whatever it holds.
 #[derive(Debug, Clone, Default)]
-pub struct Scratch(Vec<Placed>);
+pub struct Scratch {
+    placed: Vec<Placed>,
+    edges: Vec<[f32; 2]>,
+}
 
 impl PartialEq for Scratch {
     fn eq(&self, _: &Scratch) -> bool {
@@ -309,6 +354,62 @@ mod tests {
 
     use super::*;
     use crate::sim::scenario::Scenario;
+
+    /// Each bin holds the nearest in-band return whose bearing (libm's
+    /// atan2) falls in it, moved or not: the bin shared along a column
+    /// is only a shortcut. Returns within 1e-5 rad of an edge may go
+    /// either way.
+    #[test]
+    fn every_bin_holds_the_nearest_return_on_its_bearing() {
+        let s = scenario("[robot]\nwaypoints = [[0, 0], [3, 2]]\nspeed_mps = 0.8");
+        let r = &crate::sim::samples::rotations(&s, 3, 2)[1];
+        let cfg = VirtualScanConfig::default();
+        let turn = Pose::new(0.02, -0.01, 0.05);
+        for motion in [Pose::default(), turn] {
+            // The motion grows over the rotation's 0.1 s.
+            let at = |t: f32| {
+                let k = f64::from(t) / 1e5;
+                Pose::new(motion.x * k, motion.y * k, motion.yaw * k)
+            };
+            let mut out = Scan2d::default();
+            virtual_scan_moving(r, &cfg, at, &mut out);
+            let n = out.len();
+            let delta = std::f32::consts::TAU / n as f32;
+            let mut nearest = vec![f32::INFINITY; n];
+            let mut ambiguous = vec![false; n];
+            for col in 0..r.columns() {
+                let cells = r.column_cells(col);
+                let Some(first) = cells.iter().find(|c| c.valid) else {
+                    continue;
+                };
+                let m = at(first.time_offset_us);
+                for c in cells.iter().filter(|c| c.valid) {
+                    let [x, y] = m.apply([c.x as f64, c.y as f64]).map(|v| v as f32);
+                    let d = x.hypot(y);
+                    if d < cfg.min_range_m || c.z < cfg.z_min_m || c.z > cfg.z_max_m {
+                        continue;
+                    }
+                    let f = (y.atan2(x) + std::f32::consts::PI) / delta;
+                    let b = (f as usize).min(n - 1);
+                    let edge = (f - f.round()).abs() * delta < 1e-5;
+                    ambiguous[b] |= edge;
+                    ambiguous[(b + 1) % n] |= edge;
+                    ambiguous[(b + n - 1) % n] |= edge;
+                    nearest[b] = nearest[b].min(d);
+                }
+            }
+            let mut checked = 0;
+            for b in (0..n).filter(|&b| !ambiguous[b]) {
+                if nearest[b].is_finite() {
+                    assert!((out.range[b] - nearest[b]).abs() < 1e-4, "bin {b}");
+                    checked += 1;
+                } else {
+                    assert!(out.no_return[b], "bin {b}");
+                }
+            }
+            assert!(checked > n / 2, "{checked} of {n}");
+        }
+    }
 
     fn scenario(extra: &str) -> Scenario {
         toml::from_str(&format!(

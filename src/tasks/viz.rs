@@ -58,17 +58,26 @@ async fn serve(ctx: TaskCtx) -> anyhow::Result<()> {
     let fctx = foxglove::Context::new();
     let channels = Arc::new(server::Channels::new(&fctx)?);
     let late = Arc::new(server::LateSubscribers::default());
+    // Viewers connect to our listener, which relays them to the SDK's
+    // server on loopback, renaming the subprotocol for those that offer
+    // only its old name (viz::legacy).
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("viz.bind {}: {e}", cfg.bind))?;
+    let local = listener.local_addr()?;
     let server = foxglove::WebSocketServer::new()
         .name(format!("hazardd {}", ctx.config().robot.name))
         .context(&fctx)
-        .bind(addr.ip().to_string(), addr.port())
+        .bind("127.0.0.1", 0)
         .message_backlog_size(cfg.client_backlog)
         .listener(late.clone())
         .tokio_runtime(&tokio::runtime::Handle::current())
         .start()
         .await
-        .map_err(|e| anyhow::anyhow!("viz.bind {}: {e}", cfg.bind))?;
-    let url = format!("ws://{}:{}", addr.ip(), server.port());
+        .map_err(|e| anyhow::anyhow!("the live view's server on loopback: {e}"))?;
+    let upstream = std::net::SocketAddr::from(([127, 0, 0, 1], server.port()));
+    let relay = tokio::spawn(relay::accept(listener, upstream));
+    let url = format!("ws://{local}");
     tracing::info!(%url, "live view: open it in Foxglove or Lichtblick");
 
     let stats = ctx.hub.tap.viz.stats.clone();
@@ -129,9 +138,93 @@ async fn serve(ctx: TaskCtx) -> anyhow::Result<()> {
         }
     }
     ctx.hub.tap.viz.stop();
+    relay.abort();
     let _ = tokio::task::spawn_blocking(move || publisher.join()).await;
     server.stop().wait().await;
     Ok(())
+}
+
+#[cfg(feature = "viz")]
+mod relay {
+    //! The viewers' listener: each connection relayed to the SDK's server,
+    //! its handshake renamed for an old viewer ([`crate::viz::legacy`]).
+
+    use std::net::SocketAddr;
+    use std::time::Duration;
+
+    use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
+    use tokio::net::{TcpListener, TcpStream};
+
+    use crate::viz::legacy::{MAX_HEAD, head_len, rewrite_request, rewrite_response};
+
+    /// How long a viewer may take to send its handshake.
+    const HANDSHAKE: Duration = Duration::from_secs(10);
+
+    /// Accepts viewers until aborted; a failed accept (out of file
+    /// descriptors) is retried after a pause, never the end of the view.
+    pub(super) async fn accept(listener: TcpListener, upstream: SocketAddr) {
+        loop {
+            match listener.accept().await {
+                Ok((client, peer)) => {
+                    tokio::spawn(async move {
+                        if let Err(e) = relay(client, upstream).await {
+                            tracing::debug!(%peer, error = %e, "live view connection ended");
+                        }
+                    });
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "live view: accept failed");
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
+            }
+        }
+    }
+
+    /// Reads an HTTP head (and whatever came after it) from `s`.
+    async fn read_head(s: &mut (impl AsyncRead + Unpin)) -> std::io::Result<(Vec<u8>, usize)> {
+        let mut buf = Vec::with_capacity(2048);
+        let mut chunk = [0u8; 2048];
+        loop {
+            if let Some(n) = head_len(&buf) {
+                return Ok((buf, n));
+            }
+            if buf.len() > MAX_HEAD {
+                return Err(std::io::Error::other("handshake head too long"));
+            }
+            let n = s.read(&mut chunk).await?;
+            if n == 0 {
+                return Err(std::io::ErrorKind::UnexpectedEof.into());
+            }
+            buf.extend_from_slice(&chunk[..n]);
+        }
+    }
+
+    async fn relay(mut client: TcpStream, upstream: SocketAddr) -> std::io::Result<()> {
+        client.set_nodelay(true)?;
+        let (buf, n) = tokio::time::timeout(HANDSHAKE, read_head(&mut client))
+            .await
+            .map_err(|_| std::io::Error::from(std::io::ErrorKind::TimedOut))??;
+        let rewritten = std::str::from_utf8(&buf[..n])
+            .ok()
+            .and_then(rewrite_request);
+        let mut server = TcpStream::connect(upstream).await?;
+        server.set_nodelay(true)?;
+        match &rewritten {
+            Some(head) => server.write_all(head.as_bytes()).await?,
+            None => server.write_all(&buf[..n]).await?,
+        }
+        server.write_all(&buf[n..]).await?;
+        if rewritten.is_some() {
+            let (answer, m) = read_head(&mut server).await?;
+            match std::str::from_utf8(&answer[..m]) {
+                Ok(head) => client.write_all(rewrite_response(head).as_bytes()).await?,
+                Err(_) => client.write_all(&answer[..m]).await?,
+            }
+            client.write_all(&answer[m..]).await?;
+        }
+        tokio::io::copy_bidirectional(&mut client, &mut server).await?;
+        Ok(())
+    }
 }
 
 #[cfg(feature = "viz")]

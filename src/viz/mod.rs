@@ -9,5 +9,6 @@
 
 pub mod config;
 pub mod decimate;
+pub mod legacy;
 
 pub use config::VizConfig;

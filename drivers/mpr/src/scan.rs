@@ -148,20 +148,21 @@ fn peak_bin(s: &SweepView<'_>, a: usize, first: usize, last: usize) -> Option<(u
         return None;
     }
     let row = s.row(a);
+    // The first bin holding the maximum: the maximum in one pass (it
+    // vectorises), then where it first is; an argmax with its tie-break
+    // in one pass was a thirtieth of a replay.
     let best = match s.geometry.format {
-        AmpFormat::U8HalfDb => row
-            .get(first..last)?
-            .iter()
-            .enumerate()
-            .max_by_key(|(i, v)| (**v, std::cmp::Reverse(*i)))
-            .map(|(i, _)| i + first)?,
-        AmpFormat::U16Linear => row
-            .get(2 * first..2 * last)?
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]))
-            .enumerate()
-            .max_by_key(|(i, v)| (*v, std::cmp::Reverse(*i)))
-            .map(|(i, _)| i + first)?,
+        AmpFormat::U8HalfDb => {
+            let bins = row.get(first..last)?;
+            let max = bins.iter().copied().max()?;
+            bins.iter().position(|&v| v == max)? + first
+        }
+        AmpFormat::U16Linear => {
+            let bins = row.get(2 * first..2 * last)?;
+            let value = |b: &[u8]| u16::from_le_bytes([b[0], b[1]]);
+            let max = bins.chunks_exact(2).map(value).max()?;
+            bins.chunks_exact(2).position(|b| value(b) == max)? + first
+        }
     };
     Some((best, s.amplitude_db(a, best)))
 }
@@ -188,6 +189,30 @@ mod tests {
         let mut out = vec![];
         encode_sweep(&h, amps, &mut out);
         out
+    }
+
+    /// Of equal strongest bins the nearest is the peak, in both formats.
+    #[test]
+    fn a_tie_goes_to_the_nearest_bin() {
+        let mut u8s = vec![0u8; 2 * 20];
+        u8s[7] = 80;
+        u8s[12] = 80;
+        u8s[20 + 15] = 90;
+        let p = sweep(AmpFormat::U8HalfDb, &u8s, 2, 20);
+        let s = SweepView::parse(&p).unwrap();
+        assert_eq!(peak_bin(&s, 0, 0, 20).map(|p| p.0), Some(7));
+        assert_eq!(peak_bin(&s, 0, 8, 20).map(|p| p.0), Some(12));
+        assert_eq!(peak_bin(&s, 1, 0, 20).map(|p| p.0), Some(15));
+        assert_eq!(peak_bin(&s, 1, 3, 3), None);
+        let mut u16s = vec![0u8; 2 * 2 * 20];
+        for (bin, v) in [(4usize, 700u16), (9, 700), (20 + 2, 300), (20 + 3, 301)] {
+            u16s[2 * bin..2 * bin + 2].copy_from_slice(&v.to_le_bytes());
+        }
+        let p = sweep(AmpFormat::U16Linear, &u16s, 2, 20);
+        let s = SweepView::parse(&p).unwrap();
+        assert_eq!(peak_bin(&s, 0, 0, 20).map(|p| p.0), Some(4));
+        assert_eq!(peak_bin(&s, 0, 5, 20).map(|p| p.0), Some(9));
+        assert_eq!(peak_bin(&s, 1, 0, 20).map(|p| p.0), Some(3));
     }
 
     #[test]

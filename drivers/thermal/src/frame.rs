@@ -125,8 +125,18 @@ impl ThermalFrame {
 
     /// From centi-kelvin values.
     pub fn from_centikelvin(width: u32, height: u32, ck: &[u16]) -> ThermalFrame {
-        let bytes: Vec<u8> = ck.iter().flat_map(|v| v.to_le_bytes()).collect();
-        ThermalFrame::from_le_u16(width, height, &bytes, PixelUnit::CentiKelvin)
+        let s = PixelUnit::CentiKelvin.scale();
+        let n = (width * height) as usize;
+        // Straight from the values (a replay converts every recorded
+        // frame), over a slice so that the conversion vectorises.
+        let kelvin = ck[..n.min(ck.len())]
+            .iter()
+            .map(|&v| v as f32 * s)
+            .collect();
+        ThermalFrame {
+            kelvin,
+            ..ThermalFrame::from_le_u16(width, height, &[], PixelUnit::CentiKelvin)
+        }
     }
 
     /// Reads a 16-bit PGM (P5, maxval > 255, big-endian) or a 16-bit

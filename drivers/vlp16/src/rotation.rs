@@ -317,6 +317,12 @@ impl Assembler {
         self.stats
     }
 
+    /// An empty rotation of the assembler's capacity, to leave in place of
+    /// one taken whole ([`Assembler::push_mut`]).
+    pub fn spare(&self) -> Rotation {
+        Rotation::new(self.cfg.max_columns)
+    }
+
     /// Adds one packet; `on_rotation` is called for every rotation the
     /// packet completes (normally zero or one).
     pub fn push(
@@ -326,6 +332,21 @@ impl Assembler {
         host_ns: i64,
         on_rotation: &mut impl FnMut(&Rotation),
     ) {
+        self.push_mut(decoder, p, host_ns, &mut |r: &mut Rotation| on_rotation(r));
+    }
+
+    /// [`Assembler::push`] handing the finished rotation out mutably, so
+    /// that a consumer who keeps it can take it whole and leave a spare
+    /// in its place (`std::mem::replace(r, spare)`, the spare one it is
+    /// done with or [`Assembler::spare`]) instead of copying it
+    /// ([`Rotation::snapshot`], a megabyte a rotation).
+    pub fn push_mut(
+        &mut self,
+        decoder: &Decoder,
+        p: &DataPacket,
+        host_ns: i64,
+        on_rotation: &mut impl FnMut(&mut Rotation),
+    ) {
         self.stats.packets += 1;
         let dual = p.return_mode().is_dual();
         // A return mode changed mid-stream (the sensor's web page allows
@@ -334,7 +355,7 @@ impl Assembler {
         // progress ends there (incomplete) and continuity starts over. The
         // fuzzer found the index underflow this used to cause.
         if self.last_dual.is_some_and(|d| d != dual) {
-            self.flush(on_rotation);
+            self.flush_mut(on_rotation);
         }
         self.last_dual = Some(dual);
         let seqs: u64 = if dual { 12 } else { 24 };
@@ -402,7 +423,7 @@ impl Assembler {
         ts: u32,
         host_ns: i64,
         mut packet_offset: f32,
-        on_rotation: &mut impl FnMut(&Rotation),
+        on_rotation: &mut impl FnMut(&mut Rotation),
     ) {
         let return_type = if p.return_mode() == crate::packet::ReturnMode::Last {
             ReturnType::Last
@@ -529,20 +550,26 @@ impl Assembler {
         r.points += 1;
     }
 
-    fn finish(&mut self, on_rotation: &mut impl FnMut(&Rotation)) {
+    fn finish(&mut self, on_rotation: &mut impl FnMut(&mut Rotation)) {
         let r = &mut self.current;
         r.complete = r.started_at_cut && r.lost_packets == 0 && r.overflow_points == 0;
         r.seq = self.next_seq;
         self.next_seq += 1;
         std::mem::swap(&mut self.current, &mut self.finished);
         self.stats.rotations += 1;
-        on_rotation(&self.finished);
+        on_rotation(&mut self.finished);
         self.current.reset();
     }
 
     /// Emits the partial rotation in progress (end of a file), if any, and
     /// forgets the stream's continuity.
     pub fn flush(&mut self, on_rotation: &mut impl FnMut(&Rotation)) {
+        self.flush_mut(&mut |r: &mut Rotation| on_rotation(r));
+    }
+
+    /// [`Assembler::flush`] handing the rotation out mutably (see
+    /// [`Assembler::push_mut`]).
+    pub fn flush_mut(&mut self, on_rotation: &mut impl FnMut(&mut Rotation)) {
         if self.current.packets > 0 {
             // Never complete: nothing closed it at the cut angle.
             self.current.started_at_cut = false;

@@ -26,9 +26,12 @@
 //! update_period_ms` of the recording's time, and the remote hotspots are
 //! its hotspot layer's objects, as live. The recorded gas readings go
 //! through the gas monitor's own thresholds ([`crate::monitors::gas::
-//! GasMonitor`]) and into the map's gas layers. Not replayed yet: the
-//! prediction, and the Wi-Fi, ambient and internal monitors (they read
-//! the robot's own files, which are not recorded).
+//! GasMonitor`]) and into the map's gas layers. With `[predict] enabled`
+//! the prediction task's state ([`crate::tasks::predict::PredictState`])
+//! diffuses the stitched map every `[predict] period_ms` of the
+//! recording's time and raises its `predicted` warnings, as live. Not
+//! replayed: the Wi-Fi, ambient and internal monitors (they read the
+//! robot's own files, which are not recorded).
 
 pub mod input;
 mod serve;
@@ -53,6 +56,9 @@ use input::{Input, Stamped};
 
 /// How long pose and odometry histories reach back (the hub's).
 const HISTORY_NS: i64 = 5_000_000_000;
+/// Rotations kept for reuse ([`Replay::push`]): the pipeline holds one or
+/// two (the flashover's previous one), the rest come back free.
+const RECYCLE: usize = 4;
 /// Odometry older than this is not used (the SLAM and perception tasks').
 const ODOMETRY_FRESH_NS: i64 = 500_000_000;
 
@@ -109,6 +115,10 @@ pub struct Replay {
     base: Instant,
     watches: Vec<(SilenceWatch, Duration)>,
     pending: Vec<Arc<Rotation>>,
+    /// The last rotations handed to the pipeline, and the spare to leave
+    /// in the assembler for the next one taken whole.
+    recycle: Vec<Arc<Rotation>>,
+    spare: Option<Rotation>,
     /// The gas monitor, on the recorded readings.
     gas: crate::monitors::gas::GasMonitor,
     /// The latest gas reading at the robot per species (time, ppm), for
@@ -117,6 +127,12 @@ pub struct Replay {
     /// The map task's state, with `[map] enabled`.
     map: Option<crate::tasks::map::MapState>,
     next_map_ns: i64,
+    /// The latest stitched map (cropped) and how many there were, for
+    /// the prediction.
+    stitched: Option<(u64, crate::pipeline::map::stitch::Stitched)>,
+    /// The prediction task's state, with `[predict] enabled` and the map.
+    predict: Option<crate::tasks::predict::PredictState>,
+    next_predict_ns: i64,
     /// Counters so far.
     pub summary: ReplaySummary,
 }
@@ -176,11 +192,17 @@ impl Replay {
             base,
             watches,
             pending: Vec::new(),
+            recycle: Vec::new(),
+            spare: None,
             map: cfg
                 .map
                 .enabled
                 .then(|| crate::tasks::map::MapState::new(cfg.map.clone(), t0_ns)),
             next_map_ns: t0_ns,
+            stitched: None,
+            predict: (cfg.map.enabled && cfg.predict.enabled)
+                .then(crate::tasks::predict::PredictState::new),
+            next_predict_ns: t0_ns,
             gas: Default::default(),
             gas_at_robot: Default::default(),
             summary: ReplaySummary {
@@ -271,8 +293,25 @@ impl Replay {
                 && let Some(map) = self.map.as_mut()
             {
                 self.next_map_ns += (self.cfg.map.update_period_ms.max(1) * 1_000_000) as i64;
-                let (dets, _) =
+                let (dets, st) =
                     map.update_at(self.cfg.perception.hotspot_critical_c, self.now_ns, None);
+                for d in dets {
+                    self.detect(d, out);
+                }
+                if let Some(st) = st {
+                    let version = self.stitched.as_ref().map_or(0, |(v, _)| v + 1);
+                    self.stitched = Some((version, st));
+                }
+            }
+            // The prediction task's second-by-second loop.
+            if self.next_tick_ns >= self.next_predict_ns
+                && let Some(predict) = self.predict.as_mut()
+            {
+                self.next_predict_ns += 1_000_000_000;
+                if let Some((version, st)) = &self.stitched {
+                    predict.step_at(self.now_ns, *version, st, &self.cfg.predict);
+                }
+                let dets: Vec<Detection> = predict.detections().collect();
                 for d in dets {
                     self.detect(d, out);
                 }
@@ -292,18 +331,39 @@ impl Replay {
                 Ok(p) => {
                     self.back("lidar", out);
                     let (mut closed, pending) = (0, &mut self.pending);
-                    self.assembler
-                        .push(&self.decoder, &p, m.log_ns, &mut |r: &Rotation| {
+                    // A rotation the pipeline no longer holds is the next
+                    // spare: the finished one is taken whole, no copy, no
+                    // allocation (the copy was a twentieth of a replay).
+                    if self.spare.is_none() {
+                        let free = self.recycle.iter().position(|r| Arc::strong_count(r) == 1);
+                        self.spare = free
+                            .and_then(|k| Arc::try_unwrap(self.recycle.swap_remove(k)).ok())
+                            .or_else(|| Some(self.assembler.spare()));
+                    }
+                    let spare = &mut self.spare;
+                    self.assembler.push_mut(
+                        &self.decoder,
+                        &p,
+                        m.log_ns,
+                        &mut |r: &mut Rotation| {
                             closed += 1;
                             if r.complete {
-                                pending.push(Arc::new(r.snapshot()));
+                                pending.push(Arc::new(match spare.take() {
+                                    Some(s) => std::mem::replace(r, s),
+                                    None => r.snapshot(),
+                                }));
                             }
-                        });
+                        },
+                    );
                     self.summary.rotations += closed;
                     let ready = std::mem::take(&mut self.pending);
                     for r in ready {
                         self.summary.complete_rotations += 1;
                         self.rotation(&r, out);
+                        if self.recycle.len() >= RECYCLE {
+                            self.recycle.remove(0);
+                        }
+                        self.recycle.push(r);
                     }
                 }
                 Err(_) => self.summary.malformed += 1,

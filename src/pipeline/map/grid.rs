@@ -17,9 +17,29 @@ pub struct LayerCells {
     /// Cells with at least one observation (stitching skips a layer
     /// a submap never observed).
     pub observed: usize,
+    /// The lowest and highest cell indices (x, y, as
+    /// [`Grid::include`]'s) that may hold an observation, when every
+    /// observation was announced with [`LayerCells::widen`]; `None`:
+    /// anywhere in the grid. Stitching reads only this part: the Wi-Fi and
+    /// gas layers hold a cell or two a scan, not the whole submap.
+    pub bounds: Option<([i32; 2], [i32; 2])>,
 }
 
 impl LayerCells {
+    /// Announces that cells from `lo` to `hi` (inclusive) may be
+    /// observed; only meaningful when every observation is announced
+    /// (the map's insertion does it), else leave `bounds` `None`.
+    #[inline]
+    pub fn widen(&mut self, lo: [i32; 2], hi: [i32; 2]) {
+        self.bounds = Some(match self.bounds {
+            None => (lo, hi),
+            Some((a, b)) => (
+                [a[0].min(lo[0]), a[1].min(lo[1])],
+                [b[0].max(hi[0]), b[1].max(hi[1])],
+            ),
+        });
+    }
+
     /// Counts one observation of cell `i` at `t`; its value is the
     /// caller's to set.
     #[inline]
@@ -45,6 +65,9 @@ pub struct Grid {
     used: Option<([i32; 2], [i32; 2])>,
     /// Per layer.
     pub layers: Vec<LayerCells>,
+    /// Per cell, the last scan whose smoke beams crossed it
+    /// ([`super::HazardMap::insert`]): a scan's smoke counts once a cell.
+    pub(super) smoke_scan: Vec<u32>,
 }
 
 /// Cells added on each side when the grid grows, so that a robot moving
@@ -60,6 +83,7 @@ impl Grid {
             size: [0, 0],
             used: None,
             layers: vec![LayerCells::default(); layers],
+            smoke_scan: Vec::new(),
         }
     }
 
@@ -159,6 +183,15 @@ impl Grid {
             (self.min[0] - nmin[0]) as usize,
             (self.min[1] - nmin[1]) as usize,
         );
+        let mut marks = vec![0u32; nsize[0] * nsize[1]];
+        for row in 0..self.size[1] {
+            let src = row * self.size[0]..(row + 1) * self.size[0];
+            let dst = (row + oy) * nsize[0] + ox;
+            if let Some(from) = self.smoke_scan.get(src) {
+                marks[dst..dst + self.size[0]].copy_from_slice(from);
+            }
+        }
+        self.smoke_scan = marks;
         for l in &mut self.layers {
             let mut v = vec![0.0f32; nsize[0] * nsize[1]];
             let mut c = vec![0u16; nsize[0] * nsize[1]];
@@ -185,7 +218,8 @@ impl Grid {
         self.layers
             .iter()
             .map(|l| l.value.capacity() * 4 + l.count.capacity() * 2 + l.last_s.capacity() * 4)
-            .sum()
+            .sum::<usize>()
+            + self.smoke_scan.capacity() * 4
     }
 }
 

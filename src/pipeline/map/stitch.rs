@@ -120,9 +120,14 @@ impl Stitched {
 
 /// The four corners of the used part of a submap's grid in the map frame.
 fn corners(sm: &MapSubmap) -> [[f64; 2]; 4] {
-    let g = &sm.grid;
-    let cell = g.cell_m();
-    let (lo, hi) = g.used().unwrap_or(([0, 0], [-1, -1]));
+    let (lo, hi) = sm.grid.used().unwrap_or(([0, 0], [-1, -1]));
+    rect_corners(sm, lo, hi)
+}
+
+/// The four corners, map frame, of a submap's cells `lo` to `hi`
+/// (inclusive cell indices).
+fn rect_corners(sm: &MapSubmap, lo: [i32; 2], hi: [i32; 2]) -> [[f64; 2]; 4] {
+    let cell = sm.grid.cell_m();
     let x0 = lo[0] as f64 * cell;
     let y0 = lo[1] as f64 * cell;
     let x1 = (hi[0] + 1) as f64 * cell;
@@ -240,8 +245,33 @@ fn inside(
 
 /// The global cells `[c0, r0, c1, r1)` a submap's used grid covers.
 fn global_box(sm: &MapSubmap, out: &Stitched) -> [usize; 4] {
+    corners_box(&corners(sm), &Frame::of(out))
+}
+
+/// The global grid's geometry (a copy, while its layers are written).
+#[derive(Clone, Copy)]
+struct Frame {
+    cell_m: f64,
+    origin: [f64; 2],
+    width: usize,
+    height: usize,
+}
+
+impl Frame {
+    fn of(st: &Stitched) -> Frame {
+        Frame {
+            cell_m: st.cell_m,
+            origin: st.origin,
+            width: st.width,
+            height: st.height,
+        }
+    }
+}
+
+/// The global cells `[c0, r0, c1, r1)` that four map-frame corners cover.
+fn corners_box(corners: &[[f64; 2]; 4], out: &Frame) -> [usize; 4] {
     let cell = out.cell_m;
-    let (lo, hi) = corners(sm).iter().fold(
+    let (lo, hi) = corners.iter().fold(
         ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
         |(lo, hi), p| {
             (
@@ -284,18 +314,46 @@ fn place(sm: &MapSubmap, layers: &[LayerInfo], out: &mut Stitched, part: [usize;
     };
     let step = [c * cell / gcell, -s * cell / gcell];
     let (w, h) = (size[0], size[1]);
+    let frame = Frame::of(out);
     for ((l, info), o) in g.layers.iter().zip(layers).zip(out.layers.iter_mut()) {
         if l.observed == 0 || o.count.is_empty() {
             continue;
         }
+        // Only the part of the grid the layer may have observed: its
+        // bounds with a margin of unobserved cells (so that a sample
+        // rounded onto the part's edge adds nothing, as one on the grid's
+        // edge), within the grid; and the global rows over that part.
+        let (x0, y0, x1, y1) = match l.bounds {
+            Some((lo, hi)) => (
+                (lo[0] - min[0] - BOUNDS_MARGIN).clamp(0, w as i32) as usize,
+                (lo[1] - min[1] - BOUNDS_MARGIN).clamp(0, h as i32) as usize,
+                (hi[0] - min[0] + 1 + BOUNDS_MARGIN).clamp(0, w as i32) as usize,
+                (hi[1] - min[1] + 1 + BOUNDS_MARGIN).clamp(0, h as i32) as usize,
+            ),
+            None => (0, 0, w, h),
+        };
+        if x1 <= x0 || y1 <= y0 {
+            continue;
+        }
+        let (lr0, lr1) = if (x0, y0, x1, y1) == (0, 0, w, h) {
+            (r0, r1)
+        } else {
+            let lo = [min[0] + x0 as i32, min[1] + y0 as i32];
+            let hi = [min[0] + x1 as i32 - 1, min[1] + y1 as i32 - 1];
+            let b = corners_box(&rect_corners(sm, lo, hi), &frame);
+            (b[1].max(r0), b[3].min(r1))
+        };
+        if lr1 <= lr0 {
+            continue;
+        }
         let rows = Rows {
-            r0,
-            r1,
+            r0: lr0,
+            r1: lr1,
             c0,
             c1,
             step,
-            w,
-            h,
+            grid: [w, h],
+            part: [x0, y0, x1 - x0, y1 - y0],
             width: out.width,
             row_start: &|r: usize| {
                 let y = out.origin[1] + (r as f64 + 0.5) * cell;
@@ -324,13 +382,18 @@ struct Rows<'a> {
     c1: usize,
     /// Submap cells per global column.
     step: [f64; 2],
-    w: usize,
-    h: usize,
+    /// The grid's width and height, cells.
+    grid: [usize; 2],
+    /// The part of it read: first column, first row, width, height.
+    part: [usize; 4],
     /// Global cells per row.
     width: usize,
     /// The submap position (in its cells) of row `r`'s column `c0`.
     row_start: &'a dyn Fn(usize) -> [f64; 2],
 }
+
+/// Unobserved cells kept around a layer's bounds when only they are read.
+const BOUNDS_MARGIN: i32 = 2;
 
 /// Fixed-point fraction bits of the stepping (a 566-column row drifts by
 /// 0.01 cell at most).
@@ -354,23 +417,45 @@ impl Rows<'_> {
             (self.step[0] * one).round() as i64,
             (self.step[1] * one).round() as i64,
         );
-        let (wm, hm) = (self.w as i64 - 1, self.h as i64 - 1);
+        let [x0, y0, pw, ph] = self.part;
+        let (wm, hm) = (pw as i64 - 1, ph as i64 - 1);
+        let whole = self.part == [0, 0, self.grid[0], self.grid[1]];
         for r in self.r0..self.r1 {
             let p0 = (self.row_start)(r);
-            let (from, to) = inside(
+            // The row's columns on the grid, as if the whole grid were
+            // read, then those on the part: the samples' positions are
+            // the whole grid's to the bit, so reading a part changes
+            // nothing but what is skipped.
+            let (first, last) = inside(
                 p0,
                 self.step,
                 self.c0,
                 self.c1,
-                self.w as f64,
-                self.h as f64,
+                self.grid[0] as f64,
+                self.grid[1] as f64,
             );
+            let (from, to) = if whole {
+                (first, last)
+            } else {
+                let (a, b) = inside(
+                    [p0[0] - x0 as f64, p0[1] - y0 as f64],
+                    self.step,
+                    self.c0,
+                    self.c1,
+                    pw as f64,
+                    ph as f64,
+                );
+                (a.max(first), b.min(last))
+            };
             if from >= to {
                 continue;
             }
-            let k0 = (from - self.c0) as f64;
-            let mut fx = ((p0[0] + k0 * self.step[0]) * one) as i64;
-            let mut fy = ((p0[1] + k0 * self.step[1]) * one) as i64;
+            let k0 = (first - self.c0) as f64;
+            let skip = (from - first) as i64;
+            let mut fx =
+                ((p0[0] + k0 * self.step[0]) * one) as i64 + skip * dx - ((x0 as i64) << FRAC);
+            let mut fy =
+                ((p0[1] + k0 * self.step[1]) * one) as i64 + skip * dy - ((y0 as i64) << FRAC);
             let row = r * self.width;
             let span = row + from..row + to;
             let dst = o.value[span.clone()]
@@ -382,7 +467,7 @@ impl Rows<'_> {
                 let py = (fy >> FRAC).clamp(0, hm) as usize;
                 fx += dx;
                 fy += dy;
-                let src = py * self.w + px;
+                let src = (py + y0) * self.grid[0] + px + x0;
                 let (v, n, t) = (l.value[src], l.count[src], l.last_s[src]);
                 fuse(ov, v, n as f32, t, *ot);
                 *oc += n as u32;

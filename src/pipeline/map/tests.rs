@@ -51,19 +51,36 @@ fn scan<'a>(robot: Pose, points: &'a [ScanPoint]) -> MapScan<'a> {
     }
 }
 
+/// The cells [`walk_ray`] hands out, with their storage indices.
+fn walk(g: &mut Grid, a: [f64; 2], b: [f64; 2]) -> Vec<([i32; 2], usize)> {
+    let mut out = Vec::new();
+    walk_ray(g, 0, a, b, None, |_, _, i| out.push(i));
+    let (min, w) = (g.min(), g.size()[0]);
+    out.into_iter()
+        .map(|i| ([min[0] + (i % w) as i32, min[1] + (i / w) as i32], i))
+        .collect()
+}
+
 #[test]
 fn a_ray_crosses_every_cell_once_without_gaps() {
-    let g = Grid::new(0.1, 1);
-    let mut out = Vec::new();
-    ray_cells(&g, [0.05, 0.05], [1.23, 0.71], &mut out);
-    assert_eq!(out.first(), Some(&[0, 0]));
-    assert_eq!(out.last(), Some(&[12, 7]));
+    let mut g = Grid::new(0.1, 1);
+    let out = walk(&mut g, [0.05, 0.05], [1.23, 0.71]);
+    assert_eq!(out.first().map(|w| w.0), Some([0, 0]));
+    assert_eq!(out.last().map(|w| w.0), Some([12, 7]));
     for w in out.windows(2) {
-        let d = (w[1][0] - w[0][0]).abs() + (w[1][1] - w[0][1]).abs();
+        let d = (w[1].0[0] - w[0].0[0]).abs() + (w[1].0[1] - w[0].0[1]).abs();
         assert_eq!(d, 1, "{out:?}");
     }
-    ray_cells(&g, [0.05, 0.05], [-0.55, 0.05], &mut out);
-    assert_eq!(out, (0..=6).map(|k| [-k, 0]).collect::<Vec<_>>());
+    let out = walk(&mut g, [0.05, 0.05], [-0.55, 0.05]);
+    assert_eq!(
+        out.iter().map(|w| w.0).collect::<Vec<_>>(),
+        (0..=6).map(|k| [-k, 0]).collect::<Vec<_>>()
+    );
+    // Along a diagonal through cell corners, and back down and left.
+    let out = walk(&mut g, [1.25, 1.25], [0.35, 0.35]);
+    assert_eq!(out.first().map(|w| w.0), Some([12, 12]));
+    assert_eq!(out.last().map(|w| w.0), Some([3, 3]));
+    assert_eq!(out.len(), 19);
 }
 
 #[test]
@@ -338,4 +355,100 @@ fn bad_values_add_nothing_and_grow_nothing() {
             .iter()
             .all(|v| v.is_nan())
     );
+}
+
+/// Reading only the part of each layer its observations were announced
+/// in gives the same stitched map as reading every cell, with submaps
+/// turned, moved and holding readings at a few places only.
+#[test]
+fn stitching_within_the_layers_bounds_reads_every_observation() {
+    let mut map = HazardMap::new(MapConfig::default());
+    for (k, (robot, at)) in [
+        (Pose::new(2.0, 2.0, 0.3), Pose::new(0.0, 0.0, 0.0)),
+        (Pose::new(4.0, 1.5, -1.0), Pose::new(0.2, -0.1, 0.7)),
+        (Pose::new(3.0, 3.0, 2.0), Pose::new(-0.3, 0.4, -2.5)),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let pts = room(robot);
+        let gas = [("acetone", 10.0 * (k + 1) as f32)];
+        let smoke: Vec<SmokeBeam> = (0..90)
+            .map(|b| SmokeBeam {
+                bearing: b as f32 * 0.07 - 3.1,
+                range_m: 2.5,
+                lrr: 0.6,
+            })
+            .collect();
+        let mut s = scan(*robot, &pts);
+        s.gas_ppm = &gas;
+        s.wifi_dbm = Some(-40.0 - k as f32);
+        s.smoke = &smoke;
+        map.insert(k as u64, *at, &s);
+    }
+    let bounded = map.stitched().clone();
+    let wifi = map.layers().iter().position(|l| l.name == "wifi");
+    let submap = &map.submaps()[0].grid;
+    let b = wifi
+        .and_then(|k| submap.layers[k].bounds)
+        .expect("announced");
+    assert_eq!(b.0, b.1, "one reading: one cell");
+    let mut all: Vec<MapSubmap> = map.submaps().to_vec();
+    for sm in &mut all {
+        for l in &mut sm.grid.layers {
+            l.bounds = None;
+        }
+    }
+    let mut every = Stitched::default();
+    stitch::stitch(&all, map.layers(), map.cfg.cell_m, &mut every);
+    assert_eq!((bounded.width, bounded.height), (every.width, every.height));
+    let same = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
+    for (a, b) in bounded.layers.iter().zip(&every.layers) {
+        let differs = a.count.iter().zip(&b.count).position(|(x, y)| x != y);
+        assert_eq!(differs, None, "{}: counts differ", a.name);
+        assert!(
+            a.value.iter().zip(&b.value).all(|(x, y)| same(*x, *y)),
+            "{}",
+            a.name
+        );
+        assert!(
+            a.last_s.iter().zip(&b.last_s).all(|(x, y)| same(*x, *y)),
+            "{}",
+            a.name
+        );
+    }
+}
+
+/// A scan's smoke beams count once in each cell they cross: next to the
+/// robot all 90 of them cross its cell, one observation a scan.
+#[test]
+fn a_scans_smoke_counts_once_a_cell() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let robot = Pose::new(1.0, 1.0, 0.0);
+    let smoke: Vec<SmokeBeam> = (0..90)
+        .map(|b| SmokeBeam {
+            bearing: b as f32 * 0.07 - 3.1,
+            range_m: 2.0,
+            lrr: if b == 0 { 0.2 } else { 0.8 },
+        })
+        .collect();
+    for _ in 0..2 {
+        let mut s = scan(robot, &[]);
+        s.smoke = &smoke;
+        map.insert(0, Pose::default(), &s);
+    }
+    let st = map.stitched();
+    let (c, r) = st.cell_at([1.05, 1.05]).expect("cell");
+    let l = st.layer("smoke").expect("layer");
+    assert_eq!(l.count[r * st.width + c], 2);
+    // The first beam's, both times.
+    assert!((l.value[r * st.width + c] - 0.2).abs() < 1e-6);
+    // Far out the beams part: 2 m along the last one, its own value.
+    let (c, r) = st
+        .cell_at([
+            1.0 + 1.9 * (89.0f64 * 0.07 - 3.1).cos(),
+            1.0 + 1.9 * (89.0f64 * 0.07 - 3.1).sin(),
+        ])
+        .expect("cell");
+    assert!((l.value[r * st.width + c] - 0.8).abs() < 1e-6);
 }
