@@ -31,13 +31,7 @@ impl LayerCells {
     /// (the map's insertion does it), else leave `bounds` `None`.
     #[inline]
     pub fn widen(&mut self, lo: [i32; 2], hi: [i32; 2]) {
-        self.bounds = Some(match self.bounds {
-            None => (lo, hi),
-            Some((a, b)) => (
-                [a[0].min(lo[0]), a[1].min(lo[1])],
-                [b[0].max(hi[0]), b[1].max(hi[1])],
-            ),
-        });
+        self.bounds = Some(union(self.bounds, lo, hi));
     }
 
     /// Counts one observation of cell `i` at `t`; its value is the
@@ -50,6 +44,19 @@ impl LayerCells {
         self.count[i] = self.count[i].saturating_add(1);
         self.last_s[i] = t;
         self.count[i]
+    }
+}
+
+/// The smallest box (lowest, highest cell indices) holding `b` and the
+/// cells from `lo` to `hi`.
+#[inline]
+fn union(b: Option<([i32; 2], [i32; 2])>, lo: [i32; 2], hi: [i32; 2]) -> ([i32; 2], [i32; 2]) {
+    match b {
+        None => (lo, hi),
+        Some((a, b)) => (
+            [a[0].min(lo[0]), a[1].min(lo[1])],
+            [b[0].max(hi[0]), b[1].max(hi[1])],
+        ),
     }
 }
 
@@ -132,13 +139,7 @@ impl Grid {
     /// Grows the grid (keeping every value) so it holds the cells from
     /// `lo` to `hi` inclusive.
     pub fn include(&mut self, lo: [i32; 2], hi: [i32; 2]) {
-        self.used = Some(match self.used {
-            None => (lo, hi),
-            Some((a, b)) => (
-                [a[0].min(lo[0]), a[1].min(lo[1])],
-                [b[0].max(hi[0]), b[1].max(hi[1])],
-            ),
-        });
+        self.used = Some(union(self.used, lo, hi));
         let empty = self.size[0] == 0;
         let max = [
             self.min[0] + self.size[0] as i32 - 1,

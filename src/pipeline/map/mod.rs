@@ -16,7 +16,8 @@
 //!   Fig. 8a), the latest observation per cell.
 //! - `smoke`: the laser-radar ratio (0..1, 1 clear) per bin, placed on
 //!   every cell along its beam up to the radar's range (the aerosol is
-//!   somewhere on the beam), observation-weighted mean.
+//!   somewhere on the beam), once a scan per cell (the first beam that
+//!   crosses it), observation-weighted mean.
 //! - `wifi`: dBm at the robot's pose; one layer per configured gas
 //!   species (ppm at the robot's pose); observation-weighted means.
 //! - `hotspot`: beyond the deliverable, the paper's stated future work
