@@ -285,3 +285,183 @@ async fn a_foxglove_client_sees_the_point_cloud_and_the_hazards_and_a_stuck_one_
     d.signal("TERM");
     assert!(d.wait_exit(Duration::from_secs(20)).is_some(), "stopped");
 }
+
+/// `hazardd replay --viz`: a recording of the demo, replayed at its own
+/// pace, is shown by the live view as the daemon shows it: the clouds with
+/// the recording's receive times (not the replaying machine's) at the
+/// configured rate, the robot's transforms, and the stitched map.
+#[tokio::test]
+async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
+    use std::io::{BufRead, BufReader};
+    let _one = ONE_DAEMON.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let cfg = demo_config(dir.path(), &workshop(dir.path()))
+        + &format!(
+            "\n[record]\nenabled = true\ndir = \"{}\"\nmin_free_mib = 1\n",
+            rec.display()
+        );
+    let mut d = Daemon::start(dir.path(), &cfg);
+    let mut c = d.subscriber(None).await;
+    let recorded_from = std::time::SystemTime::now();
+    // Some seconds of every sensor.
+    loop {
+        c.send(&hazardd::feed::protocol::ClientMsg::Ping { id: None })
+            .await
+            .unwrap();
+        let r = common::component_health(&mut c, "record").await;
+        if r.items > 3_000 {
+            break;
+        }
+        assert!(
+            recorded_from.elapsed().unwrap() < Duration::from_secs(90),
+            "{}",
+            r.message
+        );
+    }
+    d.signal("TERM");
+    assert!(d.wait_exit(Duration::from_secs(20)).is_some(), "stopped");
+    let recorded_to = std::time::SystemTime::now();
+    let ns = |t: std::time::SystemTime| {
+        t.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64
+    };
+    let mut files: Vec<_> = std::fs::read_dir(&rec)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "a recording in {}", rec.display());
+
+    let mut child = std::process::Command::new(common::bin("hazardd"))
+        .arg("replay")
+        .args(&files)
+        .args([
+            "--rate",
+            "1",
+            "--feed",
+            "127.0.0.1:0",
+            "--viz",
+            "127.0.0.1:0",
+        ])
+        .env("RUST_LOG", "info")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut feed = None;
+    let url = loop {
+        let mut l = String::new();
+        assert!(
+            err.read_line(&mut l).unwrap() > 0,
+            "exited before the live view"
+        );
+        if let Some(a) = l.split("feed listening on ").nth(1) {
+            feed = Some(a.trim().to_string());
+        }
+        if let Some(at) = l.find("ws://") {
+            break l[at..]
+                .split(|c: char| c.is_whitespace() || c == '"')
+                .next()
+                .unwrap()
+                .to_string();
+        }
+    };
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    let mut ws = connect(&url).await;
+    let (_, channels) = handshake(&mut ws).await;
+    let (points, tf, map) = (
+        channels["/lidar/points"].0,
+        channels["/tf"].0,
+        channels["/map"].0,
+    );
+    let s: Vec<_> = [(1, points), (2, tf), (3, map)]
+        .iter()
+        .map(|(id, ch)| serde_json::json!({"id": id, "channelId": ch}))
+        .collect();
+    ws.send(Message::Text(
+        serde_json::json!({"op": "subscribe", "subscriptions": s})
+            .to_string()
+            .into(),
+    ))
+    .await
+    .unwrap();
+    let (mut clouds, mut transforms, mut grid) = (Vec::new(), 0, None);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while clouds.len() < 10 || transforms == 0 || grid.is_none() {
+        assert!(
+            Instant::now() < deadline,
+            "clouds {} transforms {transforms} map {grid:?}",
+            clouds.len()
+        );
+        let Ok(Some(Ok(Message::Binary(b)))) =
+            tokio::time::timeout(Duration::from_secs(20), ws.next()).await
+        else {
+            continue;
+        };
+        let (sub, t, payload) = message_data(&b).expect("messageData");
+        match sub {
+            1 => {
+                let pc = PointCloud::decode(payload).unwrap();
+                assert!(pc.data.len() / 14 > 1000, "a real cloud");
+                clouds.push(t);
+            }
+            2 => transforms += 1,
+            3 => {
+                let g = foxglove::messages::Grid::decode(payload).unwrap();
+                assert!(g.column_count > 10 && !g.data.is_empty(), "{g:?}");
+                grid = Some((g.column_count, g.fields.len()));
+            }
+            other => panic!("subscription {other}"),
+        }
+    }
+    // The recording's receive times, at points_hz of the recording.
+    for &t in &clouds {
+        assert!(
+            t >= ns(recorded_from) && t <= ns(recorded_to),
+            "a cloud at {t}: not within the recording ({} to {})",
+            ns(recorded_from),
+            ns(recorded_to)
+        );
+    }
+    let span_s = (clouds[clouds.len() - 1] - clouds[0]) as f64 * 1e-9;
+    let hz = (clouds.len() - 1) as f64 / span_s;
+    assert!((3.0..=6.5).contains(&hz), "{hz:.1} Hz of point clouds");
+    eprintln!("replay live view: {hz:.1} Hz of clouds, {transforms} transforms, map {grid:?}");
+    // The feed of a served replay carries the pose and the map too.
+    use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
+    let mut f =
+        hazardd::feed::client::FeedClient::connect(&feed.expect("the feed's address"), None)
+            .await
+            .unwrap();
+    f.send(&ClientMsg::Subscribe {
+        topics: vec![Topic::Pose, Topic::Map],
+        since_seq: None,
+    })
+    .await
+    .unwrap();
+    let (mut pose, mut info) = (None, None);
+    tokio::time::timeout(Duration::from_secs(30), async {
+        while pose.is_none() || info.is_none() {
+            match f.next().await.unwrap().unwrap().1 {
+                ServerMsg::Pose { source, .. } => pose = Some(source),
+                ServerMsg::MapInfo { map, .. } => info = Some(map.layers.len()),
+                _ => {}
+            }
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("pose {pose:?} map {info:?} on the replay's feed"));
+    assert_eq!(pose.as_deref(), Some("slam"));
+    assert!(info.is_some_and(|n| n >= 5), "{info:?} layers");
+    let pid = child.id().to_string();
+    assert!(
+        std::process::Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert!(child.wait().unwrap().success());
+}

@@ -347,6 +347,12 @@ impl MapState {
         (detections, snapshot)
     }
 
+    /// A snapshot of `st` (a cropped map of this state's) with this
+    /// state's submaps.
+    pub(crate) fn snapshot(&self, st: Stitched, version: u64) -> MapSnapshot {
+        MapSnapshot::new(&self.map, st, version)
+    }
+
     fn health(&self) -> String {
         let (w, h) = self.size;
         format!(

@@ -1,7 +1,8 @@
 //! `hazardd replay FILE... [--config C] [--rate R|--fast] [--out
-//! EVENTS.ndjson | --feed ADDR]`: a recording (the MCAP files of `[record]`, or a pcap from any VLP-16)
-//! through the same decoders and pipeline stages as the daemon, on the
-//! recording's own clock.
+//! EVENTS.ndjson | --feed ADDR [--viz [ADDR]]]`: a recording (the MCAP
+//! files of `[record]`, or a pcap from any VLP-16) through the same
+//! decoders and pipeline stages as the daemon, on the recording's own
+//! clock.
 //!
 //! One loop, one thread, in receive-time order: the VLP-16 decoder and
 //! rotation assembler of the LiDAR task, the MPR codec and sweep parser of
@@ -19,7 +20,9 @@
 //!
 //! The events go to a file, or (without `--out`) to the feed, served like
 //! the daemon's ([`serve`]) so an operator station or `hazardctl` can
-//! watch a mission again.
+//! watch a mission again; served, the pose and the stitched map go to the
+//! feed too, and with `--viz` the live view shows the replay as it shows
+//! the daemon ([`live`]).
 //!
 //! With `[map] enabled` the placed rotations go into the map task's own
 //! state ([`crate::tasks::map::MapState`]), re-stitched every `[map]
@@ -33,8 +36,12 @@
 //! replayed: the Wi-Fi, ambient and internal monitors (they read the
 //! robot's own files, which are not recorded).
 
+mod cli;
 pub mod input;
+mod live;
 mod serve;
+
+pub use cli::{ReplayArgs, cli};
 
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
@@ -133,6 +140,9 @@ pub struct Replay {
     /// The prediction task's state, with `[predict] enabled` and the map.
     predict: Option<crate::tasks::predict::PredictState>,
     next_predict_ns: i64,
+    /// Serving: the hub its processed data go to, as the tasks' go to
+    /// theirs (the live view, the feed's pose and map).
+    live: Option<live::Live>,
     /// Counters so far.
     pub summary: ReplaySummary,
 }
@@ -203,6 +213,7 @@ impl Replay {
             predict: (cfg.map.enabled && cfg.predict.enabled)
                 .then(crate::tasks::predict::PredictState::new),
             next_predict_ns: t0_ns,
+            live: None,
             gas: Default::default(),
             gas_at_robot: Default::default(),
             summary: ReplaySummary {
@@ -300,6 +311,15 @@ impl Replay {
                 }
                 if let Some(st) = st {
                     let version = self.stitched.as_ref().map_or(0, |(v, _)| v + 1);
+                    if let (Some(live), Some(map)) = (self.live.as_mut(), self.map.as_ref()) {
+                        live.map(
+                            map,
+                            &st,
+                            version + 1,
+                            self.now_ns,
+                            self.cfg.map.publish_period_ms,
+                        );
+                    }
                     self.stitched = Some((version, st));
                 }
             }
@@ -359,6 +379,9 @@ impl Replay {
                     let ready = std::mem::take(&mut self.pending);
                     for r in ready {
                         self.summary.complete_rotations += 1;
+                        if let Some(live) = &self.live {
+                            live.cloud(&r);
+                        }
                         self.rotation(&r, out);
                         if self.recycle.len() >= RECYCLE {
                             self.recycle.remove(0);
@@ -412,7 +435,11 @@ impl Replay {
                 let mut f = thermal::ThermalFrame::from_centikelvin(*width, *height, pixels);
                 f.host_ns = m.log_ns;
                 f.frame_id = self.summary.thermal_frames;
-                self.thermal = Some(Arc::new(f));
+                let f = Arc::new(f);
+                if let Some(live) = &self.live {
+                    live.thermal(&f);
+                }
+                self.thermal = Some(f);
                 self.summary.thermal_frames += 1;
                 self.back("thermal", out);
             }
@@ -574,7 +601,14 @@ impl Replay {
             );
             self.poses.push(mid_ns, o.pose);
             self.latest_pose = Some(o.pose);
+            if let Some(live) = &self.live {
+                let st = slam.stats();
+                live.pose(mid_ns, o.pose, st.match_ratio, st.loop_closures);
+            }
             if let (Some(part), Some(map)) = (map_part, self.map.as_mut()) {
+                if let Some(live) = &self.live {
+                    live.scans(mid_ns, o.pose, &part.rotation);
+                }
                 map.insert_at(
                     crate::hub::MapInput {
                         part,
@@ -594,6 +628,9 @@ impl Replay {
             (self.cfg.slam_running(), map_part, robot, self.map.as_mut())
         {
             // No SLAM: the given pose, one submap in the map frame.
+            if let Some(live) = &self.live {
+                live.scans(mid_ns, robot, &part.rotation);
+            }
             map.insert_at(
                 crate::hub::MapInput {
                     part,
@@ -637,6 +674,7 @@ pub fn run(
         inputs,
         cfg,
         pace,
+        None,
         &mut |seq, h| {
             let line = crate::feed::protocol::ServerMsg::Hazard {
                 seq,
@@ -654,11 +692,14 @@ pub fn run(
 /// Replays `inputs` with `cfg`, handing each hazard event to `events`
 /// (its first error ends the replay: a full disk, a closed pipe) and the
 /// receive time reached, s into the recording, to `progress` now and
-/// then (false from it stops the replay there).
+/// then (false from it stops the replay there). Serving, the processed
+/// data go to `hub` as the daemon's tasks hand theirs to the daemon's
+/// ([`live`]).
 pub fn run_with(
     inputs: &input::Inputs,
     cfg: Config,
     pace: Pace,
+    hub: Option<Arc<crate::hub::Hub>>,
     events: &mut dyn FnMut(u64, &Hazard) -> std::io::Result<()>,
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> anyhow::Result<ReplaySummary> {
@@ -667,6 +708,7 @@ pub fn run_with(
     };
     let t_start = Instant::now();
     let mut r = Replay::new(cfg, first.log_ns)?;
+    r.live = hub.map(live::Live::new);
     let failed: std::cell::RefCell<Option<std::io::Error>> = Default::default();
     let mut write = |seq: u64, h: &Hazard| {
         if failed.borrow().is_some() {
@@ -703,77 +745,6 @@ pub fn run_with(
         0.0
     };
     Ok(s)
-}
-
-/// `hazardd replay`'s arguments.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ReplayArgs {
-    /// The recording: its MCAP files in order (`[record]`), or a pcap or
-    /// pcapng of a VLP-16.
-    #[arg(required = true)]
-    pub files: Vec<std::path::PathBuf>,
-    /// The daemon config to replay with (default: the one embedded in the
-    /// MCAP recording, else the built-in defaults).
-    #[arg(long)]
-    pub config: Option<std::path::PathBuf>,
-    /// Pace: this multiple of the recorded pacing.
-    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
-    pub rate: f64,
-    /// As fast as the machine allows (the events are the same either way).
-    #[arg(long)]
-    pub fast: bool,
-    /// Write the hazard events here, NDJSON (`-`: standard output), and
-    /// exit at the end of the recording. Without it the replay serves the
-    /// feed like the daemon, until stopped.
-    #[arg(long)]
-    pub out: Option<std::path::PathBuf>,
-    /// Serving the feed: listen here (default: the config's `feed.bind`).
-    #[arg(long, conflicts_with = "out")]
-    pub feed: Option<String>,
-    /// Only the first this many seconds of the recording.
-    #[arg(long)]
-    pub duration_s: Option<f64>,
-}
-
-/// Runs `hazardd replay`; the summary is printed as JSON.
-pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
-    let preset = match &a.config {
-        Some(p) => Some(Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?),
-        None => None,
-    };
-    let port = preset
-        .as_ref()
-        .map_or(Config::default().lidar.position_port, |c| {
-            c.lidar.position_port
-        });
-    let mut inputs = input::read(&a.files, port)?;
-    if let (Some(d), Some(first)) = (a.duration_s, inputs.messages.first()) {
-        let end = first.log_ns + (d.max(0.0) * 1e9) as i64;
-        inputs.messages.retain(|m| m.log_ns < end);
-    }
-    let cfg = match (preset, &inputs.config_toml) {
-        (Some(c), _) => c,
-        (None, Some(text)) => Config::from_str_at(text, std::path::Path::new("config.toml"))
-            .map_err(|e| anyhow::anyhow!("the recording's embedded config: {e}"))?,
-        (None, None) => Config::default(),
-    };
-    let pace = if a.fast {
-        Pace::Fast
-    } else {
-        Pace::Rate(a.rate)
-    };
-    let Some(out) = &a.out else {
-        return serve::serve(&inputs, cfg, pace, a.feed.as_deref());
-    };
-    if out.as_os_str() == "-" {
-        let mut w = std::io::BufWriter::new(std::io::stdout().lock());
-        run(&inputs, cfg, pace, &mut w)
-    } else {
-        let f =
-            std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-        let mut w = std::io::BufWriter::new(f);
-        run(&inputs, cfg, pace, &mut w)
-    }
 }
 
 #[cfg(test)]

@@ -35,6 +35,7 @@ impl Drop for TempDir {
 }
 
 /// Replays `inputs` onto a feed listening on `feed` (else `feed.bind`),
+/// and with `viz` the live view (on it, else on `viz.bind` when empty),
 /// then serves until stopped. The summary is printed (JSON, standard
 /// output) when the recording ends.
 pub fn serve(
@@ -42,9 +43,14 @@ pub fn serve(
     mut cfg: Config,
     pace: Pace,
     feed: Option<&str>,
+    viz: Option<&str>,
 ) -> anyhow::Result<ReplaySummary> {
     if let Some(a) = feed {
         cfg.feed.bind = a.to_string();
+    }
+    cfg.viz.enabled = viz.is_some();
+    if let Some(a) = viz.filter(|a| !a.is_empty()) {
+        cfg.viz.bind = a.to_string();
     }
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -84,6 +90,8 @@ pub fn serve(
     {
         let _guard = rt.enter();
         crate::daemon::spawn_feed(&sup, listener);
+        // Off unless `--viz` (the task waits for `viz.enabled`).
+        sup.spawn("viz", ComponentKind::Task, crate::tasks::viz::run);
     }
     let progress = health.component("replay", ComponentKind::Task);
     let total_s = match (inputs.messages.first(), inputs.messages.last()) {
@@ -113,6 +121,7 @@ pub fn serve(
         inputs,
         cfg,
         pace,
+        Some(hub.clone()),
         &mut |_, h| {
             core.emit(&hub, h);
             Ok(())
