@@ -73,7 +73,14 @@ pub fn points_in_rect(
     let m = proj.rows_f32();
     let (lo32, hi32) = (lo.map(|v| v as f32 - 1.0), hi.map(|v| v as f32 + 1.0));
     let row = |k: usize, c: &vlp16::Cell| m[k][0] * c.x + m[k][1] * c.y + m[k][2] * c.z + m[k][3];
-    for c in r.iter() {
+    // Only the columns on the bearings the door's frustum can hold (a
+    // door is a few degrees of the 360 a rotation holds).
+    let span = frustum_bearings(proj, corners);
+    let columns = (0..r.columns()).filter(|&col| {
+        span.as_ref()
+            .is_none_or(|s| column_within(r, col, s) != Some(false))
+    });
+    for c in columns.flat_map(|col| r.column_cells(col).iter().filter(|c| c.valid)) {
         let h2 = row(2, c);
         if h2 <= 0.0 {
             continue;
@@ -217,15 +224,23 @@ impl Bearings {
         if b.lo[0] <= 0.0 && b.hi[0] >= 0.0 && b.lo[1] <= 0.0 && b.hi[1] >= 0.0 {
             return None;
         }
-        let corners = [
+        Bearings::around(&[
             [b.lo[0], b.lo[1]],
             [b.hi[0], b.lo[1]],
             [b.lo[0], b.hi[1]],
             [b.hi[0], b.hi[1]],
-        ];
-        let from = corners[0][1].atan2(corners[0][0]);
-        // A rectangle off the origin spans less than π: relative to one
-        // corner the others lie within (−π, π).
+        ])
+    }
+
+    /// The bearings of the convex hull of `corners` (at least one); `None`
+    /// when they span nearly π or more, as they do when the hull holds the
+    /// LiDAR's axis (every column is tested then).
+    fn around(corners: &[[f32; 2]]) -> Option<Bearings> {
+        let first = corners.first()?;
+        let from = first[1].atan2(first[0]);
+        // A hull off the origin spans less than π: relative to one corner
+        // the others lie within (−π, π), and one around the origin spans
+        // more than π.
         let (mut lo, mut hi) = (0.0f32, 0.0f32);
         for c in &corners[1..] {
             let d = wrap(c[1].atan2(c[0]) - from);
@@ -254,6 +269,25 @@ impl Bearings {
 fn wrap(a: f32) -> f32 {
     use std::f32::consts::{PI, TAU};
     (a + PI).rem_euclid(TAU) - PI
+}
+
+/// The bearings of every point in front of the camera that projects into
+/// the quadrilateral `corners`: that part of space (up to 10 km) is the
+/// convex hull of the camera's centre and its four corner rays' far ends,
+/// so its plan view is the hull of their plan positions. `None` when that
+/// spans nearly π or more.
+fn frustum_bearings(proj: &Projector, corners: &[[f64; 2]; 4]) -> Option<Bearings> {
+    const FAR: f64 = 1e4;
+    let mut hull = [[0.0f32; 2]; 5];
+    for (k, c) in corners.iter().enumerate() {
+        let (o, d) = proj.ray(c[0], c[1])?;
+        hull[0] = [o[0] as f32, o[1] as f32];
+        hull[k + 1] = [(o[0] + FAR * d[0]) as f32, (o[1] + FAR * d[1]) as f32];
+    }
+    if hull[0] == [0.0, 0.0] {
+        return None;
+    }
+    Bearings::around(&hull)
 }
 
 /// Whether a column's first return lies within `span`: `None` for a
@@ -327,8 +361,10 @@ mod tests {
         })
     }
 
-    /// The f32 prefilter drops no point the exact projection keeps, for
-    /// quadrilaterals all over the image.
+    /// The f32 prefilter and the columns skipped off the door's frustum
+    /// drop no point the exact projection keeps, for quadrilaterals all
+    /// over the image and cameras turned all around (across ±π), pitched,
+    /// off the LiDAR's axis behind it and on it.
     #[test]
     fn points_in_rect_keeps_every_point_that_projects_inside() {
         use crate::pipeline::temperature_mapping::{CameraConfig, Projector};
@@ -337,28 +373,46 @@ mod tests {
         ))
         .expect("scenario");
         let r = &crate::sim::samples::rotations(&s, 2, 1)[0];
-        let proj = Projector::new(CameraConfig::default());
         let mut got = Vec::new();
-        let mut total = 0;
-        for (u, v, w) in [
-            (100.0, 80.0, 40.0),
-            (320.0, 240.0, 200.0),
-            (600.0, 400.0, 30.0),
+        let (mut total, mut culled) = (0, 0);
+        for (yaw_deg, pitch_deg, position_m) in [
+            (0.0, 0.0, CameraConfig::default().position_m),
+            (90.0, -20.0, [0.1, 0.0, -0.1]),
+            (179.0, 10.0, [-0.2, 0.05, 0.1]),
+            (-135.0, 0.0, [0.0, 0.0, 0.2]),
+            (-60.0, 30.0, [0.3, -0.2, 0.0]),
         ] {
-            let q = [[u, v], [u + w, v + 5.0], [u + w, v + w], [u - 3.0, v + w]];
-            points_in_rect(r, &proj, &q, &mut got);
-            let want: Vec<[f32; 3]> = r
-                .iter()
-                .filter(|c| {
-                    proj.project([c.x as f64, c.y as f64, c.z as f64])
-                        .is_some_and(|(x, y)| inside(&q, x, y))
-                })
-                .map(|c| [c.x, c.y, c.z])
-                .collect();
-            assert_eq!(got, want, "{q:?}");
-            total += want.len();
+            let proj = Projector::new(CameraConfig {
+                yaw_deg,
+                pitch_deg,
+                position_m,
+                ..CameraConfig::default()
+            });
+            for (u, v, w) in [
+                (100.0, 80.0, 40.0),
+                (320.0, 240.0, 200.0),
+                (600.0, 400.0, 30.0),
+                (-50.0, -50.0, 800.0),
+            ] {
+                let q = [[u, v], [u + w, v + 5.0], [u + w, v + w], [u - 3.0, v + w]];
+                culled += usize::from(frustum_bearings(&proj, &q).is_some());
+                points_in_rect(r, &proj, &q, &mut got);
+                let want: Vec<[f32; 3]> = r
+                    .iter()
+                    .filter(|c| {
+                        proj.project([c.x as f64, c.y as f64, c.z as f64])
+                            .is_some_and(|(x, y)| inside(&q, x, y))
+                    })
+                    .map(|c| [c.x, c.y, c.z])
+                    .collect();
+                assert_eq!(got, want, "{yaw_deg}° {pitch_deg}° {position_m:?} {q:?}");
+                total += want.len();
+            }
         }
         assert!(total > 100, "{total}");
+        // The columns were skipped for most (not on the axis, not the
+        // whole image from a pitched camera).
+        assert!(culled >= 12, "{culled} of 20 culled");
     }
 
     /// Skipping the columns off the box's bearings changes nothing, for

@@ -119,6 +119,17 @@ impl Projector {
         Projector { p: k * rt, cfg }
     }
 
+    /// The camera's centre and the direction of the ray through pixel
+    /// (u, v) at depth 1, LiDAR frame: every point projecting there is
+    /// centre + depth × direction. `None` for a singular calibration.
+    pub fn ray(&self, u: f64, v: f64) -> Option<([f64; 3], [f64; 3])> {
+        let m = self.p.fixed_view::<3, 3>(0, 0).into_owned();
+        let inv = m.try_inverse()?;
+        let c = -(inv * self.p.column(3));
+        let d = inv * Vector3::new(u, v, 1.0);
+        Some(([c[0], c[1], c[2]], [d[0], d[1], d[2]]))
+    }
+
     /// The projection matrix's rows in f32, for a prefilter that must
     /// test many points and can afford to be coarse
     /// ([`crate::pipeline::sqme::points_in_rect`]).

@@ -145,29 +145,37 @@ pub fn virtual_scan_moving(
     let mut placed = std::mem::take(placed);
     let mut edges = std::mem::take(edges);
     placed.clear();
+    placed.reserve(r.points());
     bin_edges(out.len(), &mut edges);
     for col in 0..r.columns() {
-        let mut cells = r.column_cells(col).iter().filter(|c| c.valid).peekable();
+        let cells = r.column_cells(col);
         // One pose per column: its lasers fire within 55 µs, the motion
         // is sampled every few milliseconds.
-        let Some(first) = cells.peek() else { continue };
+        let Some(first) = cells.iter().find(|c| c.valid) else {
+            continue;
+        };
         mover.set(motion(first.time_offset_us));
         // The column's returns share a bearing but for the motion's
         // parallax: the bin of the one before, if the point lies between
-        // its edges, saves the arctangent.
-        let mut last_bin = usize::MAX;
+        // its edges (held here, two cross products), saves the
+        // arctangent. The zero edges of no bin hold no point.
+        let (mut b, mut lo, mut hi) = (0usize, [0.0f32; 2], [0.0f32; 2]);
         for c in cells {
+            if !c.valid {
+                continue;
+            }
             let (x, y) = mover.apply(c.x, c.y);
             let d2 = x * x + y * y;
             if d2 < min2 {
                 continue;
             }
-            let b = if within(&edges, last_bin, x, y) {
-                last_bin
-            } else {
-                out.bin_of_bearing(fast_atan2(y, x), per_rad)
-            };
-            last_bin = b;
+            if !(lo[0] * y - lo[1] * x >= 0.0 && hi[0] * y - hi[1] * x < 0.0) {
+                b = out.bin_of_bearing(fast_atan2(y, x), per_rad);
+                (lo, hi) = match (edges.get(b), edges.get(b + 1)) {
+                    (Some(l), Some(h)) => (*l, *h),
+                    _ => ([0.0; 2], [0.0; 2]),
+                };
+            }
             let d = d2.sqrt();
             placed.push(Placed {
                 bin: b as u32,
@@ -227,16 +235,6 @@ fn bin_edges(bins: usize, edges: &mut Vec<[f32; 2]>) {
         let a = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / bins as f64;
         [a.cos() as f32, a.sin() as f32]
     }));
-}
-
-/// Whether (x, y) lies in bin `b`: on or left of its lower edge, right of
-/// its upper one (bins are narrower than π). False for `usize::MAX`.
-#[inline]
-fn within(edges: &[[f32; 2]], b: usize, x: f32, y: f32) -> bool {
-    let (Some(lo), Some(hi)) = (edges.get(b), edges.get(b.wrapping_add(1))) else {
-        return false;
-    };
-    lo[0] * y - lo[1] * x >= 0.0 && hi[0] * y - hi[1] * x < 0.0
 }
 
 /// One return placed by [`virtual_scan_moving`]: its bin, plan range and
