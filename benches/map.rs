@@ -5,7 +5,7 @@
 //! targets: under 1 ms and under 50 ms on one core).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use hazardd::pipeline::map::grid::Grid;
+use hazardd::pipeline::map::grid::{Cell, Grid};
 use hazardd::pipeline::map::stitch::{Stitched, stitch};
 use hazardd::pipeline::map::{HazardMap, MapConfig, MapScan, MapSubmap, SmokeBeam};
 use hazardd::pipeline::slam::{PointKind, ScanPoint};
@@ -88,12 +88,14 @@ fn bench(c: &mut Criterion) {
             grid.include([-200, -200], [199, 199]);
             for l in [0, 1] {
                 let cells = &mut grid.layers[l];
-                for (i, v) in cells.value.iter_mut().enumerate() {
-                    *v = (i % 7) as f32 - 3.0;
+                for (i, c) in cells.cells.iter_mut().enumerate() {
+                    *c = Cell {
+                        value: (i % 7) as f32 - 3.0,
+                        last_s: k as f32,
+                        count: 1,
+                    };
                 }
-                cells.count.fill(1);
-                cells.last_s.fill(k as f32);
-                cells.observed = cells.count.len();
+                cells.observed = cells.cells.len();
             }
             let a = k as f64 * 0.3;
             MapSubmap {
@@ -130,9 +132,11 @@ fn bench(c: &mut Criterion) {
                 let c = [-100 + step, (step / 4) - 25];
                 let Some(i) = sm.grid.index(c) else { continue };
                 let l = &mut sm.grid.layers[k];
-                l.value[i] = -50.0;
-                l.count[i] = 1;
-                l.last_s[i] = 1.0;
+                l.cells[i] = Cell {
+                    value: -50.0,
+                    last_s: 1.0,
+                    count: 1,
+                };
                 l.observed += 1;
                 l.widen(c, c);
             }

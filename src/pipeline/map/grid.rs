@@ -3,17 +3,39 @@
 //! every layer's value, observation count and last-observed time per
 //! cell, so a stale value can be told from a fresh one.
 
+/// One cell of one layer: its value, observations and when last
+/// observed, side by side, so that an update (a ray's every cell) or a
+/// stitching sample (a submap read along a slant) touches one cache line,
+/// not three.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cell {
+    /// The value (the layer's unit; see [`super::Layer`]); meaningless
+    /// where `count` is 0.
+    pub value: f32,
+    /// When last observed, seconds on the caller's clock; −∞ never.
+    pub last_s: f32,
+    /// Observations, saturating.
+    pub count: u16,
+}
+
+impl Default for Cell {
+    /// Never observed: value 0, count 0, before any time (stitching adds
+    /// unobserved cells without a branch, see `stitch`).
+    fn default() -> Cell {
+        Cell {
+            value: 0.0,
+            last_s: f32::NEG_INFINITY,
+            count: 0,
+        }
+    }
+}
+
 /// One layer's cells, in the grid's row-major order (row 0 at the lowest
 /// y).
 #[derive(Debug, Clone, Default)]
 pub struct LayerCells {
-    /// The value (the layer's unit; see [`super::Layer`]); meaningless
-    /// where `count` is 0.
-    pub value: Vec<f32>,
-    /// Observations, saturating.
-    pub count: Vec<u16>,
-    /// When last observed, seconds on the caller's clock; −∞ never.
-    pub last_s: Vec<f32>,
+    /// The cells.
+    pub cells: Vec<Cell>,
     /// Cells with at least one observation (stitching skips a layer
     /// a submap never observed).
     pub observed: usize,
@@ -38,12 +60,13 @@ impl LayerCells {
     /// caller's to set.
     #[inline]
     pub fn observe(&mut self, i: usize, t: f32) -> u16 {
-        if self.count[i] == 0 {
-            self.observed += 1;
-        }
-        self.count[i] = self.count[i].saturating_add(1);
-        self.last_s[i] = t;
-        self.count[i]
+        let Some(c) = self.cells.get_mut(i) else {
+            return 0;
+        };
+        self.observed += usize::from(c.count == 0);
+        c.count = c.count.saturating_add(1);
+        c.last_s = t;
+        c.count
     }
 }
 
@@ -194,21 +217,15 @@ impl Grid {
         }
         self.smoke_scan = marks;
         for l in &mut self.layers {
-            let mut v = vec![0.0f32; nsize[0] * nsize[1]];
-            let mut c = vec![0u16; nsize[0] * nsize[1]];
-            // Never observed: before any time (stitching adds unobserved
-            // cells without a branch, see `stitch`).
-            let mut t = vec![f32::NEG_INFINITY; nsize[0] * nsize[1]];
+            let mut cells = vec![Cell::default(); nsize[0] * nsize[1]];
             for row in 0..self.size[1] {
                 let src = row * self.size[0]..(row + 1) * self.size[0];
                 let dst = (row + oy) * nsize[0] + ox;
-                v[dst..dst + self.size[0]].copy_from_slice(&l.value[src.clone()]);
-                c[dst..dst + self.size[0]].copy_from_slice(&l.count[src.clone()]);
-                t[dst..dst + self.size[0]].copy_from_slice(&l.last_s[src]);
+                if let Some(from) = l.cells.get(src) {
+                    cells[dst..dst + self.size[0]].copy_from_slice(from);
+                }
             }
-            l.value = v;
-            l.count = c;
-            l.last_s = t;
+            l.cells = cells;
         }
         self.min = nmin;
         self.size = nsize;
@@ -218,7 +235,7 @@ impl Grid {
     pub fn bytes(&self) -> usize {
         self.layers
             .iter()
-            .map(|l| l.value.capacity() * 4 + l.count.capacity() * 2 + l.last_s.capacity() * 4)
+            .map(|l| l.cells.capacity() * std::mem::size_of::<Cell>())
             .sum::<usize>()
             + self.smoke_scan.capacity() * 4
     }
@@ -233,14 +250,28 @@ mod tests {
         let mut g = Grid::new(0.1, 2);
         g.include([0, 0], [3, 3]);
         let i = g.index([2, 3]).expect("held");
-        g.layers[1].value[i] = 7.0;
-        g.layers[1].count[i] = 1;
+        g.layers[1].cells[i].value = 7.0;
+        g.layers[1].observe(i, 2.0);
         // Beyond the margin on both sides.
         g.include([-100, -5], [200, 90]);
         let j = g.index([2, 3]).expect("held");
-        assert_eq!(g.layers[1].value[j], 7.0);
-        assert_eq!(g.layers[1].count[j], 1);
-        assert_eq!(g.layers[1].count.iter().map(|&c| c as u32).sum::<u32>(), 1);
+        let c = g.layers[1].cells[j];
+        assert_eq!((c.value, c.count, c.last_s), (7.0, 1, 2.0));
+        assert_eq!(
+            g.layers[1]
+                .cells
+                .iter()
+                .map(|c| c.count as u32)
+                .sum::<u32>(),
+            1
+        );
+        assert!(
+            g.layers[1]
+                .cells
+                .iter()
+                .filter(|c| c.count == 0)
+                .all(|c| *c == Cell::default())
+        );
         assert!(g.index([-100, -5]).is_some() && g.index([200, 90]).is_some());
         assert!(g.index([-200, 0]).is_none());
         assert_eq!(g.cell_of([-0.05, 0.25]), [-1, 2]);

@@ -366,7 +366,9 @@ impl HazardMap {
             };
             let end_cell = g.cell_of(end);
             walk_ray(g, OCCUPANCY, from, end_free, Some(end_cell), |l, _, i| {
-                l.value[i] = (l.value[i] + miss).clamp(-clamp, clamp);
+                if let Some(c) = l.cells.get_mut(i) {
+                    c.value = (c.value + miss).clamp(-clamp, clamp);
+                }
                 l.observe(i, t);
             });
             if len <= cfg.max_ray_m {
@@ -385,7 +387,9 @@ impl HazardMap {
             let Some(idx) = g.index(c) else { continue };
             let l = &mut g.layers[TEMPERATURE];
             l.widen(c, c);
-            l.value[idx] = q[3] - 273.15;
+            if let Some(c) = l.cells.get_mut(idx) {
+                c.value = q[3] - 273.15;
+            }
             l.observe(idx, t);
             // Members are ascending (hotspot::Hotspot::members).
             while hot.peek().is_some_and(|&h| h < i) {
@@ -424,7 +428,9 @@ impl HazardMap {
                 {
                     *m = scan_id;
                     let n = l.observe(i, t);
-                    l.value[i] += (b.lrr - l.value[i]) / n as f32;
+                    if let Some(c) = l.cells.get_mut(i) {
+                        c.value += (b.lrr - c.value) / n as f32;
+                    }
                 }
             });
         }
@@ -470,7 +476,9 @@ fn add_log_odds(g: &mut Grid, layer: usize, c: [i32; 2], delta: f32, clamp: f32,
     let Some(i) = g.index(c) else { return };
     let l = &mut g.layers[layer];
     l.widen(c, c);
-    l.value[i] = (l.value[i] + delta).clamp(-clamp, clamp);
+    if let Some(cell) = l.cells.get_mut(i) {
+        cell.value = (cell.value + delta).clamp(-clamp, clamp);
+    }
     l.observe(i, t);
 }
 
@@ -479,7 +487,9 @@ fn add_mean(g: &mut Grid, layer: usize, c: [i32; 2], v: f32, t: f32) {
     let l = &mut g.layers[layer];
     l.widen(c, c);
     let n = l.observe(i, t);
-    l.value[i] += (v - l.value[i]) / n as f32;
+    if let Some(cell) = l.cells.get_mut(i) {
+        cell.value += (v - cell.value) / n as f32;
+    }
 }
 
 /// Grows `g` to hold the segment `a`–`b` (submap frame) and calls `f`

@@ -4,7 +4,7 @@
 //! never from an earlier stitched grid, so a loop closure that moves the
 //! submaps moves their cells with them.
 
-use super::grid::{Grid, LayerCells};
+use super::grid::{Cell, Grid, LayerCells};
 use super::{Fuse, LayerInfo, MapSubmap};
 
 /// A stitched layer: per cell of the global grid, row-major, row 0 at
@@ -468,7 +468,11 @@ impl Rows<'_> {
                 fx += dx;
                 fy += dy;
                 let src = (py + y0) * self.grid[0] + px + x0;
-                let (v, n, t) = (l.value[src], l.count[src], l.last_s[src]);
+                let Cell {
+                    value: v,
+                    count: n,
+                    last_s: t,
+                } = l.cells[src];
                 fuse(ov, v, n as f32, t, *ot);
                 *oc += n as u32;
                 *ot = ot.max(t);
