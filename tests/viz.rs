@@ -106,6 +106,31 @@ fn message_data(b: &[u8]) -> Option<(u32, u64, &[u8])> {
     Some((sub, t, &b[13..]))
 }
 
+/// A `subscribe` operation: (subscription id, channel id) pairs.
+fn subscribe(subs: &[(u64, u64)]) -> Message {
+    let s: Vec<_> = subs
+        .iter()
+        .map(|(id, ch)| serde_json::json!({"id": id, "channelId": ch}))
+        .collect();
+    Message::Text(
+        serde_json::json!({"op": "subscribe", "subscriptions": s})
+            .to_string()
+            .into(),
+    )
+}
+
+/// The next binary frame within 20 s, as messageData: `None` for a text
+/// frame or a timeout (the callers' deadlines catch a silent server).
+async fn next_data(ws: &mut Ws) -> Option<(u32, u64, Vec<u8>)> {
+    let Ok(Some(Ok(Message::Binary(b)))) =
+        tokio::time::timeout(Duration::from_secs(20), ws.next()).await
+    else {
+        return None;
+    };
+    let (sub, t, payload) = message_data(&b).expect("messageData");
+    Some((sub, t, payload.to_vec()))
+}
+
 /// The latest `scan age N ms` of the perception's health line.
 async fn scan_age_ms(c: &mut hazardd::feed::client::FeedClient) -> u64 {
     c.send(&hazardd::feed::protocol::ClientMsg::Ping { id: None })
@@ -174,17 +199,6 @@ async fn a_foxglove_client_sees_the_point_cloud_and_the_hazards_and_a_stuck_one_
         assert!(!channels.contains_key(raw), "{raw} is the recording's only");
     }
     let (points, hazards) = (channels["/lidar/points"].0, channels["/hazards"].0);
-    let subscribe = |subs: &[(u64, u64)]| {
-        let s: Vec<_> = subs
-            .iter()
-            .map(|(id, ch)| serde_json::json!({"id": id, "channelId": ch}))
-            .collect();
-        Message::Text(
-            serde_json::json!({"op": "subscribe", "subscriptions": s})
-                .to_string()
-                .into(),
-        )
-    };
     ws.send(subscribe(&[(1, points), (2, hazards)]))
         .await
         .unwrap();
@@ -198,16 +212,12 @@ async fn a_foxglove_client_sees_the_point_cloud_and_the_hazards_and_a_stuck_one_
             "clouds {} entity {entity:?}",
             clouds.len()
         );
-        let Some(Ok(Message::Binary(b))) = tokio::time::timeout(Duration::from_secs(20), ws.next())
-            .await
-            .unwrap()
-        else {
+        let Some((sub, t, payload)) = next_data(&mut ws).await else {
             continue;
         };
-        let (sub, t, payload) = message_data(&b).expect("messageData");
         match sub {
             1 => {
-                let pc = PointCloud::decode(payload).unwrap();
+                let pc = PointCloud::decode(&payload[..]).unwrap();
                 assert_eq!(pc.frame_id, "lidar");
                 assert_eq!(pc.point_stride, 14);
                 let n = pc.data.len() / 14;
@@ -216,7 +226,7 @@ async fn a_foxglove_client_sees_the_point_cloud_and_the_hazards_and_a_stuck_one_
                 clouds.push(t);
             }
             2 => {
-                let u = SceneUpdate::decode(payload).unwrap();
+                let u = SceneUpdate::decode(&payload[..]).unwrap();
                 if let Some(e) = u.entities.first() {
                     assert_eq!(e.frame_id, "map");
                     assert!(!e.spheres.is_empty() && !e.texts.is_empty());
@@ -376,17 +386,9 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
         channels["/tf"].0,
         channels["/map"].0,
     );
-    let s: Vec<_> = [(1, points), (2, tf), (3, map)]
-        .iter()
-        .map(|(id, ch)| serde_json::json!({"id": id, "channelId": ch}))
-        .collect();
-    ws.send(Message::Text(
-        serde_json::json!({"op": "subscribe", "subscriptions": s})
-            .to_string()
-            .into(),
-    ))
-    .await
-    .unwrap();
+    ws.send(subscribe(&[(1, points), (2, tf), (3, map)]))
+        .await
+        .unwrap();
     let (mut clouds, mut transforms, mut grid) = (Vec::new(), 0, None);
     let deadline = Instant::now() + Duration::from_secs(60);
     while clouds.len() < 10 || transforms == 0 || grid.is_none() {
@@ -395,21 +397,18 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
             "clouds {} transforms {transforms} map {grid:?}",
             clouds.len()
         );
-        let Ok(Some(Ok(Message::Binary(b)))) =
-            tokio::time::timeout(Duration::from_secs(20), ws.next()).await
-        else {
+        let Some((sub, t, payload)) = next_data(&mut ws).await else {
             continue;
         };
-        let (sub, t, payload) = message_data(&b).expect("messageData");
         match sub {
             1 => {
-                let pc = PointCloud::decode(payload).unwrap();
+                let pc = PointCloud::decode(&payload[..]).unwrap();
                 assert!(pc.data.len() / 14 > 1000, "a real cloud");
                 clouds.push(t);
             }
             2 => transforms += 1,
             3 => {
-                let g = foxglove::messages::Grid::decode(payload).unwrap();
+                let g = foxglove::messages::Grid::decode(&payload[..]).unwrap();
                 assert!(g.column_count > 10 && !g.data.is_empty(), "{g:?}");
                 grid = Some((g.column_count, g.fields.len()));
             }
@@ -431,10 +430,10 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
     eprintln!("replay live view: {hz:.1} Hz of clouds, {transforms} transforms, map {grid:?}");
     // The feed of a served replay carries the pose and the map too.
     use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
-    let mut f =
-        hazardd::feed::client::FeedClient::connect(&feed.expect("the feed's address"), None)
-            .await
-            .unwrap();
+    let feed_addr = feed.expect("the feed's address");
+    let mut f = hazardd::feed::client::FeedClient::connect(&feed_addr, None)
+        .await
+        .unwrap();
     f.send(&ClientMsg::Subscribe {
         topics: vec![Topic::Pose, Topic::Map],
         since_seq: None,
@@ -455,6 +454,27 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
     .unwrap_or_else(|_| panic!("pose {pose:?} map {info:?} on the replay's feed"));
     assert_eq!(pose.as_deref(), Some("slam"));
     assert!(info.is_some_and(|n| n >= 5), "{info:?} layers");
+    // And `hazardctl map` exports the replay's map.
+    let export = dir.path().join("export");
+    let run = tokio::process::Command::new(common::bin("hazardctl"))
+        .args(["--addr", &feed_addr, "map", "--out"])
+        .arg(&export)
+        .output()
+        .await
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    for f in [
+        "map.json",
+        "occupancy.pgm",
+        "occupancy.yaml",
+        "temperature.npy",
+    ] {
+        assert!(export.join(f).is_file(), "{f} exported from the replay");
+    }
     let pid = child.id().to_string();
     assert!(
         std::process::Command::new("kill")

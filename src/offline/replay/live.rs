@@ -56,9 +56,8 @@ impl Live {
     /// publishes it.
     pub(super) fn pose(&self, host_ns: i64, p: Pose, match_ratio: f64, loop_closures: u64) {
         self.hub.set_pose(p, host_ns);
-        let at = SystemTime::UNIX_EPOCH + Duration::from_nanos(host_ns.max(0) as u64);
         let msg = ServerMsg::Pose {
-            time: humantime::format_rfc3339_millis(at).to_string(),
+            time: rfc3339(host_ns),
             x: (p.x * 1000.0).round() / 1000.0,
             y: (p.y * 1000.0).round() / 1000.0,
             yaw: (p.yaw * 10000.0).round() / 10000.0,
@@ -81,7 +80,10 @@ impl Live {
         now_ns: i64,
         period_ms: u64,
     ) {
-        let snap = Arc::new(state.snapshot(st.clone(), version));
+        let mut snap = state.snapshot(st.clone(), version);
+        // The recording's time, as the pose's.
+        snap.time = rfc3339(now_ns);
+        let snap = Arc::new(snap);
         let period_ns = period_ms.saturating_mul(1_000_000) as i64;
         let due = self
             .announced
@@ -92,4 +94,10 @@ impl Live {
         }
         self.hub.map.send_replace(Some(snap));
     }
+}
+
+/// A recording time (ns since the epoch) as RFC 3339, milliseconds.
+fn rfc3339(ns: i64) -> String {
+    let at = SystemTime::UNIX_EPOCH + Duration::from_nanos(ns.max(0) as u64);
+    humantime::format_rfc3339_millis(at).to_string()
 }
