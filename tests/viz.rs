@@ -346,14 +346,7 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
     let mut child = std::process::Command::new(common::bin("hazardd"))
         .arg("replay")
         .args(&files)
-        .args([
-            "--rate",
-            "1",
-            "--feed",
-            "127.0.0.1:0",
-            "--viz",
-            "127.0.0.1:0",
-        ])
+        .args(["--rate", "1", "--feed", "127.0.0.1:0", "--viz=127.0.0.1:0"])
         .env("RUST_LOG", "info")
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())

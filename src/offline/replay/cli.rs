@@ -30,10 +30,19 @@ pub struct ReplayArgs {
     #[arg(long, conflicts_with = "out")]
     pub feed: Option<String>,
     /// Serving the feed: also serve the live view (Foxglove WebSocket,
-    /// a build with the `viz` feature), here (bare `--viz`: the config's
-    /// `viz.bind`). Without it a replay never opens the live view's port,
-    /// whatever the recording's config says (a daemon may hold it).
-    #[arg(long, conflicts_with = "out", num_args = 0..=1, default_missing_value = "", value_name = "ADDR")]
+    /// a build with the `viz` feature), on `--viz=ADDR` (bare `--viz`:
+    /// the config's `viz.bind`; the `=` keeps a bare `--viz` from taking
+    /// the recording's first file for an address). Without it a replay
+    /// never opens the live view's port, whatever the recording's config
+    /// says (a daemon may hold it).
+    #[arg(
+        long,
+        require_equals = true,
+        num_args = 0..=1,
+        default_missing_value = "",
+        conflicts_with = "out",
+        value_name = "ADDR"
+    )]
     pub viz: Option<String>,
     /// Only the first this many seconds of the recording.
     #[arg(long)]
@@ -78,5 +87,31 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
         let mut w = std::io::BufWriter::new(f);
         run(&inputs, cfg, pace, &mut w)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: ReplayArgs,
+    }
+
+    /// A bare `--viz` before the files takes none of them for its
+    /// address; `--viz=ADDR` gives one; the live view needs the feed.
+    #[test]
+    fn a_bare_viz_takes_no_file_for_an_address() {
+        let c = Cli::try_parse_from(["replay", "--viz", "a.mcap", "b.mcap"]).expect("parses");
+        assert_eq!(c.a.viz.as_deref(), Some(""));
+        assert_eq!(c.a.files.len(), 2);
+        let c = Cli::try_parse_from(["replay", "a.mcap", "--viz=127.0.0.1:9"]).expect("parses");
+        assert_eq!(c.a.viz.as_deref(), Some("127.0.0.1:9"));
+        let c = Cli::try_parse_from(["replay", "a.mcap"]).expect("parses");
+        assert_eq!(c.a.viz, None);
+        assert!(Cli::try_parse_from(["replay", "a.mcap", "--viz", "--out", "e.ndjson"]).is_err());
     }
 }

@@ -1,5 +1,5 @@
 //! `hazardd replay FILE... [--config C] [--rate R|--fast] [--out
-//! EVENTS.ndjson | --feed ADDR [--viz [ADDR]]]`: a recording (the MCAP
+//! EVENTS.ndjson | --feed ADDR [--viz[=ADDR]]]`: a recording (the MCAP
 //! files of `[record]`, or a pcap from any VLP-16) through the same
 //! decoders and pipeline stages as the daemon, on the recording's own
 //! clock.
