@@ -158,11 +158,7 @@ pub fn virtual_scan_moving(
         // The column's returns share a bearing but for the motion's
         // parallax: the bin of the one before, if the point lies between
         // its edges (held here, two cross products), saves the
-        // arctangent; so does the bin next to it on the side the point
-        // left by (a column's returns are stored by ring, not in firing
-        // order, so one straddling an edge crosses it back and forth).
-        // The zero edges of no bin hold no point.
-        let bins = out.len();
+        // arctangent. The zero edges of no bin hold no point.
         let (mut b, mut lo, mut hi) = (0usize, [0.0f32; 2], [0.0f32; 2]);
         for c in cells {
             if !c.valid {
@@ -173,25 +169,12 @@ pub fn virtual_scan_moving(
             if d2 < min2 {
                 continue;
             }
-            let (to_lo, to_hi) = (lo[0] * y - lo[1] * x, hi[0] * y - hi[1] * x);
-            if !(to_lo >= 0.0 && to_hi < 0.0) {
-                let next = if to_lo < 0.0 {
-                    b.checked_sub(1).unwrap_or(bins - 1)
-                } else if b + 1 < bins {
-                    b + 1
-                } else {
-                    0
+            if !(lo[0] * y - lo[1] * x >= 0.0 && hi[0] * y - hi[1] * x < 0.0) {
+                b = out.bin_of_bearing(fast_atan2(y, x), per_rad);
+                (lo, hi) = match (edges.get(b), edges.get(b + 1)) {
+                    (Some(l), Some(h)) => (*l, *h),
+                    _ => ([0.0; 2], [0.0; 2]),
                 };
-                match (edges.get(next), edges.get(next + 1)) {
-                    (Some(l), Some(h)) if in_bin(l, h, x, y) => (b, lo, hi) = (next, *l, *h),
-                    _ => {
-                        b = out.bin_of_bearing(fast_atan2(y, x), per_rad);
-                        (lo, hi) = match (edges.get(b), edges.get(b + 1)) {
-                            (Some(l), Some(h)) => (*l, *h),
-                            _ => ([0.0; 2], [0.0; 2]),
-                        };
-                    }
-                }
             }
             let d = d2.sqrt();
             placed.push(Placed {
@@ -252,13 +235,6 @@ fn bin_edges(bins: usize, edges: &mut Vec<[f32; 2]>) {
         let a = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / bins as f64;
         [a.cos() as f32, a.sin() as f32]
     }));
-}
-
-/// Whether (x, y) lies between a bin's edges `lo` and `hi`: on or left
-/// of `lo`, right of `hi` (bins are narrower than π).
-#[inline]
-fn in_bin(lo: &[f32; 2], hi: &[f32; 2], x: f32, y: f32) -> bool {
-    lo[0] * y - lo[1] * x >= 0.0 && hi[0] * y - hi[1] * x < 0.0
 }
 
 /// One return placed by [`virtual_scan_moving`]: its bin, plan range and
