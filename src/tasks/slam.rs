@@ -106,15 +106,12 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
             });
         }
         let st = slam.stats();
-        let msg = ServerMsg::Pose {
-            time: humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),
-            x: (out.pose.x * 1000.0).round() / 1000.0,
-            y: (out.pose.y * 1000.0).round() / 1000.0,
-            yaw: (out.pose.yaw * 10000.0).round() / 10000.0,
-            source: "slam".into(),
-            match_ratio: Some((st.match_ratio * 100.0).round() / 100.0),
-            loop_closures: Some(st.loop_closures),
-        };
+        let msg = pose_msg(
+            humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string(),
+            out.pose,
+            st.match_ratio,
+            st.loop_closures,
+        );
         ctx.hub.publish(Topic::Pose, msg.to_line());
         ctx.health.data(1);
         let odometry = odom.map_or("none (constant velocity)", |(_, s)| s);
@@ -133,5 +130,20 @@ pub async fn run(ctx: TaskCtx, rx: Arc<Mutex<Receiver<SlamScan>>>) -> anyhow::Re
         let lost = st.scans > 10 && !out.matched && st.match_ratio < loaded.min_match_ratio;
         ctx.health
             .set(if lost { State::Degraded } else { State::Ok }, text);
+    }
+}
+
+/// The feed's `pose` line for the SLAM's pose `p` at `time` (RFC 3339),
+/// rounded to a millimetre and a tenth of a milliradian; `hazardd replay`
+/// publishes its own with it.
+pub(crate) fn pose_msg(time: String, p: Pose, match_ratio: f64, loop_closures: u64) -> ServerMsg {
+    ServerMsg::Pose {
+        time,
+        x: (p.x * 1000.0).round() / 1000.0,
+        y: (p.y * 1000.0).round() / 1000.0,
+        yaw: (p.yaw * 10000.0).round() / 10000.0,
+        source: "slam".into(),
+        match_ratio: Some((match_ratio * 100.0).round() / 100.0),
+        loop_closures: Some(loop_closures),
     }
 }

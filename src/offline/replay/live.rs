@@ -15,7 +15,7 @@ use std::time::{Duration, SystemTime};
 
 use vlp16::rotation::Rotation;
 
-use crate::feed::protocol::{ServerMsg, Topic};
+use crate::feed::protocol::Topic;
 use crate::hub::Hub;
 use crate::pipeline::map::rotation::MapRotation;
 use crate::pipeline::map::stitch::Stitched;
@@ -56,15 +56,7 @@ impl Live {
     /// publishes it.
     pub(super) fn pose(&self, host_ns: i64, p: Pose, match_ratio: f64, loop_closures: u64) {
         self.hub.set_pose(p, host_ns);
-        let msg = ServerMsg::Pose {
-            time: rfc3339(host_ns),
-            x: (p.x * 1000.0).round() / 1000.0,
-            y: (p.y * 1000.0).round() / 1000.0,
-            yaw: (p.yaw * 10000.0).round() / 10000.0,
-            source: "slam".into(),
-            match_ratio: Some((match_ratio * 100.0).round() / 100.0),
-            loop_closures: Some(loop_closures),
-        };
+        let msg = crate::tasks::slam::pose_msg(rfc3339(host_ns), p, match_ratio, loop_closures);
         self.hub.publish(Topic::Pose, msg.to_line());
     }
 
