@@ -76,10 +76,15 @@ impl ThermalFrame {
     pub fn from_le_u16(width: u32, height: u32, bytes: &[u8], unit: PixelUnit) -> ThermalFrame {
         let s = unit.scale();
         let n = (width * height) as usize;
+        // Over pairs the compiler knows the size of, so the conversion
+        // vectorises (a replay converts every recorded frame: with
+        // `chunks_exact` it was 4 % of the replay).
         let kelvin = bytes
-            .chunks_exact(2)
+            .as_chunks::<2>()
+            .0
+            .iter()
             .take(n)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]) as f32 * s)
+            .map(|b| u16::from_le_bytes(*b) as f32 * s)
             .collect();
         ThermalFrame {
             width,

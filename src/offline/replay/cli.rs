@@ -60,7 +60,8 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         .map_or(Config::default().lidar.position_port, |c| {
             c.lidar.position_port
         });
-    let mut inputs = input::read(&a.files, port)?;
+    let files = input::open(&a.files)?;
+    let mut inputs = input::read(&files, port)?;
     if let (Some(d), Some(first)) = (a.duration_s, inputs.messages.first()) {
         let end = first.log_ns + (d.max(0.0) * 1e9) as i64;
         inputs.messages.retain(|m| m.log_ns < end);

@@ -2,31 +2,25 @@
 //! pose inputs), or the VLP-16 datagrams of a pcap, as one sequence in
 //! receive-time order.
 
-use std::path::Path;
-
-use foxglove::Decode;
-use foxglove::messages::RawImage;
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
 
 use crate::pose::Pose;
 
-/// One input message.
+/// One input message; its bytes are borrowed from the mapped recording
+/// where they can be (an MCAP's uncompressed chunks), so a replay of an
+/// hour's recording holds an index of it, not its copy.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Input {
+pub enum Input<'a> {
     /// A VLP-16 data datagram's payload.
-    Vlp16Data(Vec<u8>),
+    Vlp16Data(Cow<'a, [u8]>),
     /// A VLP-16 position datagram's payload.
-    Vlp16Position(Vec<u8>),
+    Vlp16Position(Cow<'a, [u8]>),
     /// MPR frame bytes.
-    RadarFrame(Vec<u8>),
-    /// A thermal frame, centi-kelvin (`radiometric`) or raw counts.
-    Thermal {
-        /// Pixels per row.
-        width: u32,
-        /// Rows.
-        height: u32,
-        /// The pixels.
-        pixels: Vec<u16>,
-    },
+    RadarFrame(Cow<'a, [u8]>),
+    /// A thermal frame as recorded: a Foxglove `RawImage` (protobuf),
+    /// mono16 centi-kelvin; decoded when the replay reaches it.
+    Thermal(Cow<'a, [u8]>),
     /// Odometry, with who sent it.
     Odometry(Pose, String),
     /// The robot's pose as given to the daemon (SLAM off).
@@ -37,22 +31,58 @@ pub enum Input {
 
 /// A message with its receive time, ns since the Unix epoch.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Stamped {
+pub struct Stamped<'a> {
     /// Receive time.
     pub log_ns: i64,
     /// The message.
-    pub input: Input,
+    pub input: Input<'a>,
 }
 
 /// A recording's inputs and what it embeds.
 #[derive(Debug, Default)]
-pub struct Inputs {
+pub struct Inputs<'a> {
     /// In receive-time order (stable: equal times keep the file's order).
-    pub messages: Vec<Stamped>,
+    pub messages: Vec<Stamped<'a>>,
     /// The effective config the recording was made with, if embedded.
     pub config_toml: Option<String>,
     /// Messages on channels a replay does not read (processed data).
     pub skipped: u64,
+}
+
+/// A file to replay, opened: an MCAP recording mapped into memory, or a
+/// capture (read datagram by datagram, as its reader does).
+pub enum Source {
+    /// An MCAP recording and its mapping.
+    Mcap(PathBuf, memmap2::Mmap),
+    /// A pcap or pcapng capture.
+    Pcap(PathBuf),
+}
+
+impl Source {
+    /// Opens `path`, telling an MCAP recording by its magic.
+    pub fn open(path: &Path) -> anyhow::Result<Source> {
+        let err = |e: std::io::Error| anyhow::anyhow!("{}: {e}", path.display());
+        let f = std::fs::File::open(path).map_err(err)?;
+        let mut magic = [0u8; 8];
+        let n = {
+            use std::io::Read;
+            (&f).read(&mut magic).map_err(err)?
+        };
+        if n == 8 && &magic == b"\x89MCAP0\r\n" {
+            // SAFETY: the mapping is read-only and private to us; the
+            // recording is a finished file nobody writes while it is
+            // replayed (a recording being written is not replayable: its
+            // summary is missing). Were it truncated under us, reading the
+            // lost pages would end the process (SIGBUS), as the read of a
+            // vanished file would end the replay with an error.
+            let map = unsafe { memmap2::Mmap::map(&f) }.map_err(err)?;
+            // Read front to back, twice at most (index, then replay).
+            let _ = map.advise(memmap2::Advice::Sequential);
+            Ok(Source::Mcap(path.to_path_buf(), map))
+        } else {
+            Ok(Source::Pcap(path.to_path_buf()))
+        }
+    }
 }
 
 fn pose_of(data: &[u8]) -> Option<(Pose, String)> {
@@ -63,53 +93,40 @@ fn pose_of(data: &[u8]) -> Option<(Pose, String)> {
     ))
 }
 
-/// Reads an MCAP recording's raw channels.
-pub fn read_mcap(path: &Path, into: &mut Inputs) -> anyhow::Result<()> {
-    let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+/// Reads an MCAP recording's raw channels (`bytes`, from `path`).
+pub fn read_mcap<'a>(path: &Path, bytes: &'a [u8], into: &mut Inputs<'a>) -> anyhow::Result<()> {
     if into.config_toml.is_none()
-        && let Ok(Some(summary)) = mcap::Summary::read(&bytes)
+        && let Ok(Some(summary)) = mcap::Summary::read(bytes)
     {
         for a in &summary.attachment_indexes {
             if a.name == "config.toml"
-                && let Ok(att) = mcap::read::attachment(&bytes, a)
+                && let Ok(att) = mcap::read::attachment(bytes, a)
             {
                 into.config_toml = Some(String::from_utf8_lossy(&att.data).into_owned());
             }
         }
     }
-    let stream = mcap::MessageStream::new(&bytes)
-        .map_err(|e| anyhow::anyhow!("{}: not an MCAP file: {e}", path.display()))?;
     let start = into.messages.len();
-    for m in stream {
-        let m = m.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let data = &m.data[..];
-        let input = match m.channel.topic.as_str() {
-            "/vlp16/data" => Input::Vlp16Data(data.to_vec()),
-            "/vlp16/position" => Input::Vlp16Position(data.to_vec()),
-            "/radar/frame" => Input::RadarFrame(data.to_vec()),
-            "/thermal/image" => match RawImage::decode(data) {
-                Ok(img) if img.encoding == "mono16" => Input::Thermal {
-                    width: img.width,
-                    height: img.height,
-                    pixels: img
-                        .data
-                        .chunks_exact(2)
-                        .map(|p| u16::from_le_bytes([p[0], p[1]]))
-                        .collect(),
-                },
-                _ => {
-                    into.skipped += 1;
-                    continue;
-                }
-            },
-            "/input/odometry" => match pose_of(data) {
+    let mut topics: std::collections::HashMap<u16, String> = Default::default();
+    let mut messages: Vec<(u64, u16, Cow<'a, [u8]>)> = Vec::new();
+    walk(bytes, &mut topics, &mut messages)
+        .map_err(|e| anyhow::anyhow!("{}: not a readable MCAP file: {e}", path.display()))?;
+    for (log_time, channel, data) in messages {
+        let topic = topics.get(&channel).map_or("", String::as_str);
+        let m = RawMessage { log_time, data };
+        let input = match topic {
+            "/vlp16/data" => Input::Vlp16Data(m.data),
+            "/vlp16/position" => Input::Vlp16Position(m.data),
+            "/radar/frame" => Input::RadarFrame(m.data),
+            "/thermal/image" => Input::Thermal(m.data),
+            "/input/odometry" => match pose_of(&m.data) {
                 Some((p, s)) => Input::Odometry(p, s),
                 None => {
                     into.skipped += 1;
                     continue;
                 }
             },
-            "/input/pose" => match pose_of(data) {
+            "/input/pose" => match pose_of(&m.data) {
                 Some((p, s)) => Input::Pose(p, s),
                 None => {
                     into.skipped += 1;
@@ -121,7 +138,7 @@ pub fn read_mcap(path: &Path, into: &mut Inputs) -> anyhow::Result<()> {
                 struct Batch {
                     readings: Vec<crate::feed::protocol::Reading>,
                 }
-                match serde_json::from_slice::<Batch>(data) {
+                match serde_json::from_slice::<Batch>(&m.data) {
                     Ok(b) => Input::Readings(b.readings),
                     Err(_) => {
                         into.skipped += 1;
@@ -145,15 +162,102 @@ pub fn read_mcap(path: &Path, into: &mut Inputs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A message as [`walk`] found it.
+struct RawMessage<'a> {
+    log_time: u64,
+    data: Cow<'a, [u8]>,
+}
+
+/// The records of an MCAP file after its magic, or of an uncompressed
+/// chunk: (opcode, body) pairs, borrowed. The `mcap` crate's readers copy
+/// every record out of the buffer (its sans-io reader); walking the
+/// framing here (an opcode byte and a little-endian u64 length per
+/// record, MCAP spec "Records") and handing each body to the crate's
+/// `parse_record` reads the messages in place.
+fn records(mut buf: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), String>> {
+    std::iter::from_fn(move || {
+        if buf.is_empty() {
+            return None;
+        }
+        let head = buf
+            .get(..9)
+            .and_then(|h| Some((h[0], u64::from_le_bytes(h[1..].try_into().ok()?))));
+        let Some((op, len)) = head else {
+            buf = &[];
+            return Some(Err("a record's header is cut short".to_string()));
+        };
+        let end = usize::try_from(len).ok().and_then(|l| l.checked_add(9));
+        let Some(body) = end.and_then(|e| buf.get(9..e)) else {
+            buf = &[];
+            return Some(Err(format!("a record (opcode {op:#04x}) is cut short")));
+        };
+        buf = &buf[9 + body.len()..];
+        Some(Ok((op, body)))
+    })
+}
+
+/// Every channel's topic and every message of the MCAP file `bytes`,
+/// in file order; messages borrowed from `bytes` where their chunk is not
+/// compressed.
+fn walk<'a>(
+    bytes: &'a [u8],
+    topics: &mut std::collections::HashMap<u16, String>,
+    messages: &mut Vec<(u64, u16, Cow<'a, [u8]>)>,
+) -> Result<(), String> {
+    use mcap::records::{Record, op};
+    let body = bytes.get(mcap::MAGIC.len()..).ok_or("no magic")?;
+    let mut visit = |r: Record<'a>| match r {
+        Record::Channel(c) => {
+            topics.insert(c.id, c.topic);
+        }
+        Record::Message { header, data } => {
+            messages.push((header.log_time, header.channel_id, data))
+        }
+        _ => {}
+    };
+    for rec in records(body) {
+        let (opcode, body) = rec?;
+        match opcode {
+            op::FOOTER => break,
+            op::CHANNEL | op::MESSAGE | op::CHUNK => {}
+            _ => continue,
+        }
+        match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
+            Record::Chunk { header, data } if header.compression.is_empty() => {
+                let Cow::Borrowed(inner) = data else {
+                    return Err("a chunk not read in place".into());
+                };
+                for rec in records(inner) {
+                    let (opcode, body) = rec?;
+                    if opcode == op::CHANNEL || opcode == op::MESSAGE {
+                        visit(mcap::parse_record(opcode, body).map_err(|e| e.to_string())?);
+                    }
+                }
+            }
+            Record::Chunk { header, data } => {
+                // Compressed (by another writer): the crate decompresses,
+                // where built with that codec, into records of its own.
+                let reader =
+                    mcap::read::ChunkReader::new(header, &data).map_err(|e| e.to_string())?;
+                for r in reader {
+                    visit(r.map_err(|e| e.to_string())?.into_owned());
+                }
+            }
+            r => visit(r),
+        }
+    }
+    Ok(())
+}
+
 /// Reads a pcap's VLP-16 datagrams (position packets by port or length).
-pub fn read_pcap(path: &Path, position_port: u16, into: &mut Inputs) -> anyhow::Result<()> {
+pub fn read_pcap(path: &Path, position_port: u16, into: &mut Inputs<'_>) -> anyhow::Result<()> {
     let mut reader = vlp16::pcap::CaptureReader::open(path)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let mut buf = Vec::new();
     let start = into.messages.len();
     while let Some(dg) = reader.next_datagram(&mut buf) {
         let dg = dg.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let payload = buf.clone();
+        let payload: Cow<'_, [u8]> = Cow::Owned(buf.clone());
         let input = if dg.dst_port == position_port
             || payload.len() == vlp16::position::POSITION_PACKET_LEN
         {
@@ -170,21 +274,18 @@ pub fn read_pcap(path: &Path, position_port: u16, into: &mut Inputs) -> anyhow::
     Ok(())
 }
 
-/// Reads each file by its content (MCAP magic, else a capture).
-pub fn read(paths: &[std::path::PathBuf], position_port: u16) -> anyhow::Result<Inputs> {
+/// Opens each file ([`Source::open`]).
+pub fn open(paths: &[PathBuf]) -> anyhow::Result<Vec<Source>> {
+    paths.iter().map(|p| Source::open(p)).collect()
+}
+
+/// Reads the opened files' inputs, merged in receive-time order.
+pub fn read(sources: &[Source], position_port: u16) -> anyhow::Result<Inputs<'_>> {
     let mut inputs = Inputs::default();
-    for p in paths {
-        let mut magic = [0u8; 8];
-        let n = {
-            use std::io::Read;
-            std::fs::File::open(p)
-                .and_then(|mut f| f.read(&mut magic))
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-        };
-        if n == 8 && &magic == b"\x89MCAP0\r\n" {
-            read_mcap(p, &mut inputs)?;
-        } else {
-            read_pcap(p, position_port, &mut inputs)?;
+    for s in sources {
+        match s {
+            Source::Mcap(p, map) => read_mcap(p, map, &mut inputs)?,
+            Source::Pcap(p) => read_pcap(p, position_port, &mut inputs)?,
         }
     }
     inputs.messages.sort_by_key(|m| m.log_ns);
@@ -234,13 +335,21 @@ mod tests {
             r.write(c, t, d).expect("write");
         });
         r.finish().expect("finish");
-        let got = read(&r.files, 8308).expect("read");
+        let files = open(&r.files).expect("open");
+        let got = read(&files, 8308).expect("read");
         assert_eq!(got.config_toml.as_deref(), Some("[robot]\nname = \"r\"\n"));
         assert_eq!(got.skipped, 1, "health is not an input");
         assert_eq!(got.messages.len(), 3);
         assert_eq!(got.messages[0].log_ns, 10);
         assert_eq!(got.messages[0].input, Input::Odometry(odo, "sim".into()));
-        assert_eq!(got.messages[1].input, Input::Vlp16Data(vec![1; 1206]));
+        assert_eq!(
+            got.messages[1].input,
+            Input::Vlp16Data(Cow::Owned(vec![1; 1206]))
+        );
+        assert!(
+            matches!(got.messages[1].input, Input::Vlp16Data(Cow::Borrowed(_))),
+            "read in place from the mapping"
+        );
         assert_eq!(got.messages[2].input, Input::Readings(vec![reading]));
     }
 }

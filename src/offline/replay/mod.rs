@@ -47,6 +47,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
 use bytes::BytesMut;
+use foxglove::Decode as _;
 use tokio_util::codec::Decoder as _;
 use vlp16::rotation::{Assembler, AssemblerConfig, Rotation};
 use vlp16::{DataPacket, Decoder};
@@ -342,7 +343,7 @@ impl Replay {
     }
 
     /// Processes one message; hazard events go to `out` as (seq, hazard).
-    pub fn push(&mut self, m: &Stamped, out: &mut dyn FnMut(u64, &Hazard)) {
+    pub fn push(&mut self, m: &Stamped<'_>, out: &mut dyn FnMut(u64, &Hazard)) {
         self.advance(m.log_ns, out);
         self.summary.messages += 1;
         self.summary.recorded_s = (m.log_ns - self.t0_ns) as f64 * 1e-9;
@@ -427,12 +428,22 @@ impl Replay {
                     }
                 }
             }
-            Input::Thermal {
-                width,
-                height,
-                pixels,
-            } => {
-                let mut f = thermal::ThermalFrame::from_centikelvin(*width, *height, pixels);
+            Input::Thermal(data) => {
+                // Decoded here, not when the recording is indexed, so the
+                // index holds the mapped bytes, not a copy of every frame.
+                let img = match foxglove::messages::RawImage::decode(&data[..]) {
+                    Ok(img) if img.encoding == "mono16" => img,
+                    _ => {
+                        self.summary.malformed += 1;
+                        return;
+                    }
+                };
+                let mut f = thermal::ThermalFrame::from_le_u16(
+                    img.width,
+                    img.height,
+                    &img.data,
+                    thermal::PixelUnit::CentiKelvin,
+                );
                 f.host_ns = m.log_ns;
                 f.frame_id = self.summary.thermal_frames;
                 let f = Arc::new(f);
@@ -665,7 +676,7 @@ pub enum Pace {
 /// Replays `inputs` with `cfg`, writing each hazard event as the feed's
 /// line (`{"type":"hazard","seq":N,"hazard":{...}}`) to `out`.
 pub fn run(
-    inputs: &input::Inputs,
+    inputs: &input::Inputs<'_>,
     cfg: Config,
     pace: Pace,
     out: &mut dyn std::io::Write,
@@ -696,7 +707,7 @@ pub fn run(
 /// data go to `hub` as the daemon's tasks hand theirs to the daemon's
 /// ([`live`]).
 pub fn run_with(
-    inputs: &input::Inputs,
+    inputs: &input::Inputs<'_>,
     cfg: Config,
     pace: Pace,
     hub: Option<Arc<crate::hub::Hub>>,

@@ -39,7 +39,7 @@ impl Drop for TempDir {
 /// then serves until stopped. The summary is printed (JSON, standard
 /// output) when the recording ends.
 pub fn serve(
-    inputs: &Inputs,
+    inputs: &Inputs<'_>,
     mut cfg: Config,
     pace: Pace,
     feed: Option<&str>,

@@ -289,8 +289,8 @@ impl SearchGrid {
                 let x = initial.x + c * p[0] - s * p[1];
                 let y = initial.y + s * p[0] + c * p[1];
                 let cell = [
-                    ((x - self.origin[0]) / self.res).floor() as i64,
-                    ((y - self.origin[1]) / self.res).floor() as i64,
+                    floor_i64((x - self.origin[0]) / self.res),
+                    floor_i64((y - self.origin[1]) / self.res),
                 ];
                 let inside = |v: i64, n: i64| v - n_lin >= 0 && v + n_lin < n;
                 let outside = |v: i64, n: i64| v + n_lin <= -top || v - n_lin >= n;
@@ -455,10 +455,53 @@ pub struct SearchScratch {
     candidates: Vec<Candidate>,
 }
 
+/// `x.floor() as i64`, to the bit (saturating, NaN to 0), without the
+/// call to libm's `floor` that x86-64's baseline (no SSE4.1 `roundsd`)
+/// makes of it: 2 % of a replay, every point at every search angle.
+#[inline(always)]
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::{PointKind, ScanPoint};
     use super::*;
+
+    /// The search's floor is `floor` to the bit, at and around integers,
+    /// at halves, tiny and huge magnitudes, infinities and NaN.
+    #[test]
+    fn the_fast_floor_is_floor() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            1e-300,
+            -1e-300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        xs.extend([
+            1e19,
+            -1e19,
+            9.3e18,
+            -9.3e18,
+            4503599627370497.0,
+            -4503599627370497.0,
+        ]);
+        for k in -50..=50 {
+            let v = k as f64 * 0.5;
+            xs.extend([v, v.next_up(), v.next_down()]);
+        }
+        for x in xs {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x:e}");
+        }
+    }
 
     /// A room with an irregular outline, as seen from `robot`.
     fn room_scan(robot: &Pose) -> Vec<ScanPoint> {
