@@ -60,8 +60,10 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         .map_or(Config::default().lidar.position_port, |c| {
             c.lidar.position_port
         });
+    let t_read = std::time::Instant::now();
     let files = input::open(&a.files)?;
     let mut inputs = input::read(&files, port)?;
+    let read_s = t_read.elapsed().as_secs_f64();
     if let (Some(d), Some(first)) = (a.duration_s, inputs.messages.first()) {
         let end = first.log_ns + (d.max(0.0) * 1e9) as i64;
         inputs.messages.retain(|m| m.log_ns < end);
@@ -77,17 +79,25 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     } else {
         Pace::Rate(a.rate)
     };
+    let with_read = |s: ReplaySummary| s.with_read(read_s);
     let Some(out) = &a.out else {
-        return serve::serve(&inputs, cfg, pace, a.feed.as_deref(), a.viz.as_deref());
+        return serve::serve(
+            &inputs,
+            cfg,
+            pace,
+            a.feed.as_deref(),
+            a.viz.as_deref(),
+            read_s,
+        );
     };
     if out.as_os_str() == "-" {
         let mut w = std::io::BufWriter::new(std::io::stdout().lock());
-        run(&inputs, cfg, pace, &mut w)
+        run(&inputs, cfg, pace, &mut w).map(with_read)
     } else {
         let f =
             std::fs::File::create(out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
         let mut w = std::io::BufWriter::new(f);
-        run(&inputs, cfg, pace, &mut w)
+        run(&inputs, cfg, pace, &mut w).map(with_read)
     }
 }
 

@@ -47,6 +47,9 @@ pub struct Inputs<'a> {
     pub config_toml: Option<String>,
     /// Messages on channels a replay does not read (processed data).
     pub skipped: u64,
+    /// Recordings that end inside a record (their writer stopped
+    /// mid-write): replayed up to it.
+    pub cut_short: Vec<PathBuf>,
 }
 
 /// A file to replay, opened: an MCAP recording mapped into memory, or a
@@ -109,8 +112,18 @@ pub fn read_mcap<'a>(path: &Path, bytes: &'a [u8], into: &mut Inputs<'a>) -> any
     let start = into.messages.len();
     let mut topics: std::collections::HashMap<u16, String> = Default::default();
     let mut messages: Vec<(u64, u16, Cow<'a, [u8]>)> = Vec::new();
-    walk(bytes, &mut topics, &mut messages)
+    let cut = walk(bytes, &mut topics, &mut messages)
         .map_err(|e| anyhow::anyhow!("{}: not a readable MCAP file: {e}", path.display()))?;
+    if let Some(why) = cut {
+        // A daemon that lost power leaves its last chunk half written:
+        // the mission before it is replayed, not refused.
+        tracing::warn!(
+            file = %path.display(),
+            "{why}: the recording ends there (replaying the {} messages before it)",
+            messages.len()
+        );
+        into.cut_short.push(path.to_path_buf());
+    }
     for (log_time, channel, data) in messages {
         let topic = topics.get(&channel).map_or("", String::as_str);
         let m = RawMessage { log_time, data };
@@ -198,12 +211,13 @@ fn records(mut buf: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), String>> 
 
 /// Every channel's topic and every message of the MCAP file `bytes`,
 /// in file order; messages borrowed from `bytes` where their chunk is not
-/// compressed.
+/// compressed. A file that ends inside a record (its writer stopped
+/// mid-write) gives what came before it and why it ends.
 fn walk<'a>(
     bytes: &'a [u8],
     topics: &mut std::collections::HashMap<u16, String>,
     messages: &mut Vec<(u64, u16, Cow<'a, [u8]>)>,
-) -> Result<(), String> {
+) -> Result<Option<String>, String> {
     use mcap::records::{Record, op};
     let body = bytes.get(mcap::MAGIC.len()..).ok_or("no magic")?;
     let mut visit = |r: Record<'a>| match r {
@@ -216,7 +230,10 @@ fn walk<'a>(
         _ => {}
     };
     for rec in records(body) {
-        let (opcode, body) = rec?;
+        let (opcode, body) = match rec {
+            Ok(r) => r,
+            Err(why) => return Ok(Some(why)),
+        };
         match opcode {
             op::FOOTER => break,
             op::CHANNEL | op::MESSAGE | op::CHUNK => {}
@@ -246,7 +263,7 @@ fn walk<'a>(
             r => visit(r),
         }
     }
-    Ok(())
+    Ok(None)
 }
 
 /// Reads a pcap's VLP-16 datagrams (position packets by port or length).
@@ -351,5 +368,24 @@ mod tests {
             "read in place from the mapping"
         );
         assert_eq!(got.messages[2].input, Input::Readings(vec![reading]));
+        // Cut inside its records (the writer lost power), the file gives
+        // what lies before the cut, never reading past its end: nothing
+        // of the only chunk at 20 bytes or half-way, all of it once the
+        // chunk is whole (the cut in its summary).
+        let whole = std::fs::read(&r.files[0]).expect("read");
+        for (cut, kept) in [
+            (12, 0),
+            (20, 0),
+            (whole.len() / 2, 0),
+            (whole.len() - 40, 3),
+        ] {
+            let p = dir.path().join(format!("cut-{cut}.mcap"));
+            std::fs::write(&p, &whole[..cut]).expect("write");
+            let files = open(std::slice::from_ref(&p)).expect("open");
+            let got = read(&files, 8308).expect("a cut file reads up to its cut");
+            assert_eq!(got.cut_short, vec![p.clone()], "{cut}");
+            assert_eq!(got.messages.len(), kept, "{cut}");
+        }
+        assert!(got.cut_short.is_empty());
     }
 }

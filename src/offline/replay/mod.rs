@@ -89,12 +89,32 @@ pub struct ReplaySummary {
     pub events: u64,
     /// Receive time covered, s.
     pub recorded_s: f64,
-    /// Wall time, s.
+    /// Wall time of the replay proper (decoders and pipeline), s.
     pub wall_s: f64,
-    /// How much faster than real time.
+    /// How much faster than real time the replay proper ran
+    /// (`recorded_s / wall_s`).
     pub speedup: f64,
+    /// Wall time opening and indexing the files before it, s.
+    pub read_s: f64,
+    /// The whole command's pace: `recorded_s / (read_s + wall_s)`.
+    pub speedup_with_read: f64,
     /// The SLAM ran (else the recorded pose inputs were used).
     pub slam: bool,
+}
+
+impl ReplaySummary {
+    /// With the time reading the files took before the replay
+    /// (`read_s`) and the whole command's pace.
+    pub fn with_read(mut self, read_s: f64) -> ReplaySummary {
+        self.read_s = read_s;
+        let total = read_s + self.wall_s;
+        self.speedup_with_read = if total > 0.0 {
+            self.recorded_s / total
+        } else {
+            0.0
+        };
+        self
+    }
 }
 
 /// The pipeline state of one replay.

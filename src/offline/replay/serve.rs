@@ -36,7 +36,8 @@ impl Drop for TempDir {
 
 /// Replays `inputs` onto a feed listening on `feed` (else `feed.bind`),
 /// and with `viz` the live view (on it, else on `viz.bind` when empty),
-/// then serves until stopped. The summary is printed (JSON, standard
+/// then serves until stopped; `read_s` is how long reading `inputs`
+/// took (for the summary). The summary is printed (JSON, standard
 /// output) when the recording ends.
 pub fn serve(
     inputs: &Inputs<'_>,
@@ -44,6 +45,7 @@ pub fn serve(
     pace: Pace,
     feed: Option<&str>,
     viz: Option<&str>,
+    read_s: f64,
 ) -> anyhow::Result<ReplaySummary> {
     if let Some(a) = feed {
         cfg.feed.bind = a.to_string();
@@ -136,7 +138,7 @@ pub fn serve(
         },
     );
     let summary = match summary {
-        Ok(s) => s,
+        Ok(s) => s.with_read(read_s),
         Err(e) => {
             shutdown.cancel();
             return Err(e);

@@ -346,9 +346,13 @@ impl HazardMap {
         // occupied instead of 1.3 %, the fog's echoes cleared by fewer
         // misses, for no gain in speed.)
         let from = [lidar.x, lidar.y];
-        let reach = 2.0 * cfg.max_ray_m;
-        let near =
-            |x: f32, y: f32| x.is_finite() && y.is_finite() && (x as f64).hypot(y as f64) <= reach;
+        // Squared: an f32's square is exact in f64, and libm's hypot was
+        // a percent of a replay.
+        let reach2 = (2.0 * cfg.max_ray_m).powi(2);
+        let near = |x: f32, y: f32| {
+            let (x, y) = (x as f64, y as f64);
+            x.is_finite() && y.is_finite() && x * x + y * y <= reach2
+        };
         let (miss, hit) = (cfg.miss_log_odds, cfg.hit_log_odds);
         for p in scan.slam_points.iter().filter(|p| near(p.x, p.y)) {
             let end = robot.apply([p.x as f64, p.y as f64]);
