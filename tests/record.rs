@@ -203,6 +203,33 @@ async fn the_daemon_records_every_channel_and_the_counts_match_its_own() {
     let (b, _) = replay("b.ndjson");
     assert!(!a.is_empty(), "{summary}");
     assert_eq!(a, b, "two --fast replays differ");
+    assert!(summary["read_s"].as_f64().unwrap() > 0.0, "{summary}");
+    assert!(
+        summary["speedup_with_read"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
+    assert_eq!(summary["cut_short"], serde_json::json!([]), "{summary}");
+    // Cut half-way, as a daemon that lost power leaves its file, the
+    // first file replays up to the cut, and the summary names it.
+    {
+        let whole = std::fs::read(&files[0]).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &whole[..whole.len() / 2]).unwrap();
+        let o = std::process::Command::new(common::bin("hazardd"))
+            .arg("replay")
+            .arg(&cut)
+            .args(["--fast", "--out", "-"])
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{stderr}");
+        assert!(stderr.contains("the recording ends there"), "{stderr}");
+        let last = stderr.lines().last().unwrap_or_default();
+        let s: serde_json::Value = serde_json::from_str(last).unwrap();
+        assert_eq!(s["cut_short"][0], cut.display().to_string(), "{s}");
+        assert!(s["complete_rotations"].as_u64().unwrap() > 10, "{s}");
+    }
     // With the SLAM off, the replay places everything with the recorded
     // pose inputs. (With it on, this scene's dense fog makes the live run
     // and the replay differ: a rotation or two processed before the first

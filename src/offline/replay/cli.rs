@@ -79,7 +79,7 @@ pub fn cli(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     } else {
         Pace::Rate(a.rate)
     };
-    let with_read = |s: ReplaySummary| s.with_read(read_s);
+    let with_read = |s: ReplaySummary| s.with_read(read_s, &inputs);
     let Some(out) = &a.out else {
         return serve::serve(
             &inputs,

@@ -98,15 +98,24 @@ pub struct ReplaySummary {
     pub read_s: f64,
     /// The whole command's pace: `recorded_s / (read_s + wall_s)`.
     pub speedup_with_read: f64,
+    /// Recordings that end inside a record (their writer stopped
+    /// mid-write), replayed up to it.
+    pub cut_short: Vec<String>,
     /// The SLAM ran (else the recorded pose inputs were used).
     pub slam: bool,
 }
 
 impl ReplaySummary {
-    /// With the time reading the files took before the replay
-    /// (`read_s`) and the whole command's pace.
-    pub fn with_read(mut self, read_s: f64) -> ReplaySummary {
+    /// With what reading the files found: the time it took before the
+    /// replay (`read_s`), so the whole command's pace, and the files cut
+    /// short.
+    pub fn with_read(mut self, read_s: f64, inputs: &input::Inputs<'_>) -> ReplaySummary {
         self.read_s = read_s;
+        self.cut_short = inputs
+            .cut_short
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
         let total = read_s + self.wall_s;
         self.speedup_with_read = if total > 0.0 {
             self.recorded_s / total

@@ -138,7 +138,7 @@ pub fn serve(
         },
     );
     let summary = match summary {
-        Ok(s) => s.with_read(read_s),
+        Ok(s) => s.with_read(read_s, inputs),
         Err(e) => {
             shutdown.cancel();
             return Err(e);
