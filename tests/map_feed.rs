@@ -8,7 +8,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Daemon, bin, demo_config, wait_for};
+use common::{Daemon, demo_config, wait_for};
 use hazardd::feed::map_codec::MapAssembler;
 use hazardd::feed::protocol::{ClientMsg, ServerMsg, Topic};
 use hazardd::pipeline::map::info::MapJson;
@@ -176,18 +176,8 @@ async fn the_map_topic_serves_the_stitched_layers_and_hazardctl_exports_them() {
 
     // hazardctl writes what `hazardd map` writes.
     let out = dir.path().join("export");
-    let run = tokio::process::Command::new(bin("hazardctl"))
-        .args(["--addr", &d.addr, "map", "--out"])
-        .arg(&out)
-        .output()
-        .await
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let printed: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let printed: serde_json::Value =
+        serde_json::from_slice(&common::hazardctl_map(&d.addr, &out).await).unwrap();
     let json: MapJson =
         serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
     assert_eq!(printed["width"], json.width);

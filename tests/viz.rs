@@ -449,17 +449,7 @@ async fn a_replay_serves_the_live_view_on_the_recordings_clock() {
     assert!(info.is_some_and(|n| n >= 5), "{info:?} layers");
     // And `hazardctl map` exports the replay's map.
     let export = dir.path().join("export");
-    let run = tokio::process::Command::new(common::bin("hazardctl"))
-        .args(["--addr", &feed_addr, "map", "--out"])
-        .arg(&export)
-        .output()
-        .await
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    common::hazardctl_map(&feed_addr, &export).await;
     for f in [
         "map.json",
         "occupancy.pgm",

@@ -146,6 +146,24 @@ pub fn bin(name: &str) -> PathBuf {
     }
 }
 
+/// Runs `hazardctl --addr ADDR map --out OUT` (the feed's map exported as
+/// `hazardd map` writes it), asserts it succeeded and returns what it
+/// printed (its JSON summary).
+pub async fn hazardctl_map(addr: &str, out: &Path) -> Vec<u8> {
+    let run = tokio::process::Command::new(bin("hazardctl"))
+        .args(["--addr", addr, "map", "--out"])
+        .arg(out)
+        .output()
+        .await
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    run.stdout
+}
+
 impl Daemon {
     /// Writes `config` to `dir/hazardd.toml` and starts the daemon.
     pub fn start(dir: &Path, config: &str) -> Daemon {
