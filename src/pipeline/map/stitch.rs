@@ -189,25 +189,12 @@ pub fn stitch(submaps: &[MapSubmap], layers: &[LayerInfo], cell_m: f64, out: &mu
     // Submap by submap. Tiling the global grid (each tile's cells kept
     // in the cache while every submap over it is added) was measured
     // slower: 482 ms against 399 ms on the benchmark, 196 against 150 ms
-    // with no rotation, as the submaps are then read in short runs.
-    let boxes: Vec<(&MapSubmap, [usize; 4])> = submaps
-        .iter()
-        .filter(|s| s.grid.size()[0] > 0)
-        .map(|sm| (sm, global_box(sm, out)))
-        .collect();
-    let band: usize = std::env::var("BAND")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(32);
-    let mut r = 0;
-    while r < height {
-        let e = (r + band).min(height);
-        for &(sm, b) in &boxes {
-            if b[1] < e && b[3] > r {
-                place(sm, layers, out, [b[0], b[1].max(r), b[2], b[3].min(e)]);
-            }
-        }
-        r = e;
+    // with no rotation, as the submaps are then read in short runs; bands
+    // of 8 to 64 whole rows were no faster either (268 ms unbanded, 284 to
+    // 309 ms banded, with the prefetch below).
+    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+        let b = global_box(sm, out);
+        place(sm, layers, out, b);
     }
     for (l, info) in out.layers.iter_mut().zip(layers) {
         if l.count.is_empty() {
