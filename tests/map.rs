@@ -571,35 +571,30 @@ fn coincide(
     hit as f64 / n.max(1) as f64
 }
 
-/// Open (issue #16): in the warehouse with five times the odometry noise
-/// the SLAM's front end drifts up to 0.53 m over the 172 s loop, and its
-/// loop closures do not bring the submaps back (submap 9: 0.14 m off as
-/// built, 0.31 m after), so the re-stitched walls match the scenario worse
-/// than the map as built (0.826 against 0.930 of wall cells). The map
-/// re-stitches as it should (the stitch follows the graph); the graph is
-/// what is wrong. With the shipped odometry noise the corrections are a
-/// centimetre (the workshop: 0.999 → 0.998 of second-pass walls on the
-/// first's), too small for this test to show anything.
+/// In the warehouse with five times the shipped odometry noise the SLAM's
+/// front end drifts by up to half a metre along its serpentine route; the
+/// route's last leg runs back down the west wall to the start, where the
+/// loop closes. Re-stitched at the graph's poses, the second pass's walls
+/// must land on the first pass's better than as built, and the map on the
+/// scenario's walls better.
 ///
-/// Diagnosed (2026-12-22, each closure's constraint against the truth,
-/// `hazardd eval` on this scenario, seeds 1–4): the optimized trajectory's
-/// RMS error is 0.23–0.33 m without loop closure and 0.27–0.39 m (online)
-/// with it. The closures that hurt are degenerate: in the aisles between
-/// the racks the refining ICP's least-constrained direction (along the
-/// aisle) holds under 0.09 of the best one's information, and there the
-/// search takes whichever stretch of the repetitive aisle it meets — seed
-/// 4 accepted ten closures 2–4 m off along the aisle, confirmed in pairs.
-/// Tried and not kept: rejecting candidates under a ratio of 0.1 (this
-/// scene 0.15–0.28 m, but Killian 0.16 m and FR079 0.13 m, both over their
-/// targets: their corridor closures are degenerate too and needed); under
-/// 0.02 (the logs unchanged, this scene unchanged); the stiffness left out
-/// along the free direction only (0.13–0.46 m: a false match's lateral
-/// and heading parts still pull). What is left is a gate on the
-/// correction a closure implies against the graph's own uncertainty
-/// between the submap and the node (marginal covariances), which the
-/// graph does not compute yet.
+/// Measured (2026-12-24, the 189.3 s lap, seeds 1–5,
+/// `slam.loop_closure.huber_sigma` 10): second-pass walls on the first's
+/// 0.893 → 0.916, 0.834 → 0.916, 0.812 → 0.893, 0.782 → 0.828,
+/// 0.711 → 0.874; scenario walls occupied 0.841 → 0.970, 0.793 → 0.869,
+/// 0.973 → 0.971, 0.884 → 0.848, 0.782 → 0.972. With the Huber threshold
+/// at 1σ as before, re-stitched: 0.903, 0.772, 0.885, 0.822, 0.736 and
+/// 0.968, 0.775, 0.972, 0.934, 0.917. Seed 4 is the one left worse
+/// against the scenario: an aisle between racks is the same all along,
+/// and a closure there can take the wrong stretch of it. Until 2026-12-24
+/// this test ran 172 s, the route's length at its speed without its turns
+/// on the spot, so it stopped 8 m short of the start, before the closures
+/// that matter.
 #[test]
-#[ignore = "open, issue #16: the SLAM's loop closures do not correct the warehouse drift"]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "release only: cargo test --release --test map"
+)]
 fn after_loop_closures_the_walls_of_both_passes_coincide() {
     use hazardd::offline::eval::{eval_with_map, mapping::EvalMap};
     use hazardd::pipeline::map::stitch::{Stitched, stitch};
@@ -612,8 +607,15 @@ fn after_loop_closures_the_walls_of_both_passes_coincide() {
     std::fs::write(&path, text).unwrap();
     let s = Scenario::load(&path).unwrap();
     let cfg = Config::default();
-    // The whole loop, back to the start.
-    let duration = 172.0;
+    // The whole lap, back at the start.
+    let start = s.robot.waypoints[0];
+    let duration = (1..4000)
+        .map(|k| k as f64 * 0.1)
+        .find(|&t| {
+            let p = hazardd::sim::sensors::pose_at(&s, t);
+            t > 10.0 && (p.x - start[0]).hypot(p.y - start[1]) < 0.05
+        })
+        .expect("the lap ends");
     let mut m = EvalMap::new(&s, cfg.map.clone());
     let ev = eval_with_map(&s, &cfg, &EvalOptions::new(1, duration), Some(&mut m)).unwrap();
     let closures = ev.slam.as_ref().map_or(0, |x| x.loop_closures);

@@ -42,6 +42,13 @@ impl EvalMap {
         }
     }
 
+    /// Moves the submaps to the SLAM's final graph poses (after
+    /// [`super::slam::EvalSlam::finish`]).
+    pub fn finish(&mut self, slam: &Slam) {
+        self.map
+            .sync_poses(slam.submaps().iter().map(|sm| (sm.id, &sm.pose)));
+    }
+
     /// Adds the rotation perception just made at `t_mid`: `robot` is the
     /// pose it was placed with, `truth` where the robot is; `slam` the
     /// SLAM after this rotation's step (`None` with `--pose truth`: one

@@ -490,6 +490,14 @@ pub fn eval_with_map(
     if let Some(e) = export_error {
         return Err(e);
     }
+    // The run is over: the loop closures still pending are optimized, and
+    // the map placed with them (the online ATE above is not changed).
+    if let Some(e) = slam.as_mut() {
+        e.finish();
+        if let Some(m) = map.as_deref_mut() {
+            m.finish(e.slam());
+        }
+    }
     flash.warning_delay_s = match (flash.first_warning_s, flash.smoke_onset_s) {
         (Some(w), Some(o)) => Some(w - o),
         _ => None,

@@ -84,6 +84,14 @@ impl<'a> EvalSlam<'a> {
         &self.slam
     }
 
+    /// Optimizes the graph with the loop closures still pending (fewer
+    /// than `optimize_every` since the last optimization), as the run is
+    /// over: the map exported after it must place its submaps with every
+    /// closure found. The online ATE is not changed by it.
+    pub fn finish(&mut self) {
+        self.slam.finish();
+    }
+
     /// The estimated pose at scenario time `t`.
     pub fn pose_at(&self, t: f64) -> Pose {
         self.history.at(ns(t)).unwrap_or_default()

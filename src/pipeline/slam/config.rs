@@ -166,6 +166,10 @@ impl SlamConfig {
                 "slam.loop_closure.resolution_m",
                 self.loop_closure.resolution_m,
             ),
+            (
+                "slam.loop_closure.huber_sigma",
+                self.loop_closure.huber_sigma,
+            ),
             ("slam.trim.cell_m", self.trim.cell_m),
         ];
         for (k, v) in pos {

@@ -54,6 +54,17 @@ pub struct LoopClosureConfig {
     pub cooldown_nodes: usize,
     /// Submaps searched per search at most, nearest first.
     pub max_submaps_per_search: usize,
+    /// A loop closure's residual, in its standard deviations, beyond
+    /// which its pull stops growing (the graph's Huber threshold on robust
+    /// edges). Cartographer's `huber_scale` is 10 too. At 1, a genuine
+    /// closure correcting metres of drift along a warehouse aisle (every
+    /// closure says σ 2 cm, the scan-in-submap chain claims as much) pulled
+    /// with a fiftieth of its weight and was then dropped as an outlier:
+    /// `tests/map.rs::after_loop_closures_the_walls_of_both_passes_coincide`,
+    /// five seeds: the second pass's walls on the first's 0.885 against
+    /// 0.824 on average; the scenarios' and the real logs' SLAM scores
+    /// unchanged or better.
+    pub huber_sigma: f64,
     /// After an optimization, a loop closure whose residual exceeds this
     /// many of its standard deviations is dropped.
     pub outlier_sigma: f64,
@@ -88,6 +99,7 @@ impl Default for LoopClosureConfig {
             optimize_every: 4,
             cooldown_nodes: 10,
             max_submaps_per_search: 8,
+            huber_sigma: 10.0,
             outlier_sigma: 25.0,
             grid_cache: 128,
             confirm_m: 0.5,

@@ -177,7 +177,7 @@ impl Slam {
             candidate: Vec::new(),
             near: Vec::new(),
             active: Vec::new(),
-            graph: PoseGraph::new(1.0),
+            graph: PoseGraph::new(cfg.loop_closure.huber_sigma),
             last_node: None,
             last_node_pose: start,
             scans: Vec::new(),
@@ -215,6 +215,7 @@ impl Slam {
             bucket_m: bucket,
             ..cfg
         };
+        self.graph.huber = self.cfg.loop_closure.huber_sigma;
     }
 
     /// Counters.
