@@ -494,7 +494,7 @@ pub fn eval_with_map(
     // the map placed with them (the online ATE above is not changed).
     if let Some(e) = slam.as_mut() {
         e.finish();
-        if let Some(m) = map.as_deref_mut() {
+        if let Some(m) = map {
             m.finish(e.slam());
         }
     }
