@@ -590,6 +590,20 @@ fn coincide(
 /// this test ran 172 s, the route's length at its speed without its turns
 /// on the spot, so it stopped 8 m short of the start, before the closures
 /// that matter.
+///
+/// Seed 4's false closures, as diagnosed on 2026-12-22 (each closure's
+/// constraint against the truth, seeds 1–4): in the aisles the refining
+/// ICP's least-constrained direction (along the aisle) holds under 0.09 of
+/// the best one's information, and the search takes whichever stretch of
+/// the aisle it meets (seed 4 accepted ten closures 2–4 m off, confirmed
+/// in pairs). Tried and not kept then: rejecting candidates under a ratio
+/// of 0.1 (Killian 0.16 m and FR079 0.13 m, over their targets: their
+/// corridor closures are degenerate too and needed); under 0.02 (no
+/// change); the stiffness left out along the free direction only (a false
+/// match's lateral and heading parts still pull). What is left is a gate
+/// on the correction a closure implies against the graph's own
+/// uncertainty between the submap and the node (marginal covariances),
+/// which the graph does not compute yet.
 #[test]
 #[cfg_attr(
     debug_assertions,

@@ -42,11 +42,10 @@ impl EvalMap {
         }
     }
 
-    /// Moves the submaps to the SLAM's final graph poses (after
-    /// [`super::slam::EvalSlam::finish`]).
-    pub fn finish(&mut self, slam: &Slam) {
-        self.map
-            .sync_poses(slam.submaps().iter().map(|sm| (sm.id, &sm.pose)));
+    /// Moves the submaps to the SLAM's current graph poses (every
+    /// rotation, and at the end after [`super::slam::EvalSlam::finish`]).
+    pub fn sync_poses(&mut self, slam: &Slam) {
+        sync_poses(&mut self.map, slam);
     }
 
     /// Adds the rotation perception just made at `t_mid`: `robot` is the
@@ -80,8 +79,7 @@ impl EvalMap {
         let t0 = std::time::Instant::now();
         match slam.and_then(|sl| sl.submaps().last().map(|sm| (sl, sm))) {
             Some((sl, newest)) => {
-                self.map
-                    .sync_poses(sl.submaps().iter().map(|sm| (sm.id, &sm.pose)));
+                sync_poses(&mut self.map, sl);
                 self.map.insert(newest.id, newest.pose, &scan);
                 // The newest's entry follows it until the next one starts.
                 let first = self.built.get(&newest.id).map_or(t_mid, |b| b.1);
@@ -91,4 +89,10 @@ impl EvalMap {
         }
         self.insert_s += t0.elapsed().as_secs_f64();
     }
+}
+
+/// Places `map`'s submaps at the SLAM's graph poses (a field borrow, so
+/// that `EvalMap::add` can call it while its scan borrows other fields).
+fn sync_poses(map: &mut HazardMap, slam: &Slam) {
+    map.sync_poses(slam.submaps().iter().map(|sm| (sm.id, &sm.pose)));
 }

@@ -495,7 +495,7 @@ pub fn eval_with_map(
     if let Some(e) = slam.as_mut() {
         e.finish();
         if let Some(m) = map {
-            m.finish(e.slam());
+            m.sync_poses(e.slam());
         }
     }
     flash.warning_delay_s = match (flash.first_warning_s, flash.smoke_onset_s) {
