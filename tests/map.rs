@@ -578,15 +578,17 @@ fn coincide(
 /// must land on the first pass's better than as built, and the map on the
 /// scenario's walls better.
 ///
-/// Measured (2026-12-24, the 189.3 s lap, seeds 1–5,
-/// `slam.loop_closure.huber_sigma` 10): second-pass walls on the first's
-/// 0.893 → 0.916, 0.834 → 0.916, 0.812 → 0.893, 0.782 → 0.828,
-/// 0.711 → 0.874; scenario walls occupied 0.841 → 0.970, 0.793 → 0.869,
-/// 0.973 → 0.971, 0.884 → 0.848, 0.782 → 0.972. With the Huber threshold
-/// at 1σ as before, re-stitched: 0.903, 0.772, 0.885, 0.822, 0.736 and
-/// 0.968, 0.775, 0.972, 0.934, 0.917. Seed 4 is the one left worse
-/// against the scenario: an aisle between racks is the same all along,
-/// and a closure there can take the wrong stretch of it. Until 2026-12-24
+/// Measured (2026-12-24, the 189.3 s lap, seeds 1–5, with the
+/// ambiguity check, `slam.loop_closure.ambiguity_m` 1 m): second-pass
+/// walls on the first's 0.878 → 0.927, 0.854 → 0.928, 0.840 → 0.886,
+/// 0.820 → 0.901, 0.683 → 0.850; scenario walls occupied 0.769 → 0.976,
+/// 0.776 → 0.906, 0.973 → 0.975, 0.895 → 0.919, 0.873 → 0.954. Without
+/// it (`huber_sigma` 10), re-stitched: 0.916, 0.916, 0.893, 0.828, 0.874
+/// and 0.970, 0.869, 0.971, 0.848, 0.972; seed 4 was then worse against
+/// the scenario than as built (0.884), having taken closures a stretch of
+/// aisle off. With the Huber threshold at 1σ as before, re-stitched:
+/// 0.903, 0.772, 0.885, 0.822, 0.736 and 0.968, 0.775, 0.972, 0.934,
+/// 0.917. Until 2026-12-24
 /// this test ran 172 s, the route's length at its speed without its turns
 /// on the spot, so it stopped 8 m short of the start, before the closures
 /// that matter.
@@ -603,7 +605,10 @@ fn coincide(
 /// match's lateral and heading parts still pull). What is left is a gate
 /// on the correction a closure implies against the graph's own
 /// uncertainty between the submap and the node (marginal covariances),
-/// which the graph does not compute yet.
+/// which the graph does not compute yet. What was done instead
+/// (2026-12-24): a match with a rival place nearer the estimate that
+/// scores 95 % of it is ambiguous and not taken (rejecting every
+/// near-tie broke FR079, whose corridor closures tie too).
 #[test]
 #[cfg_attr(
     debug_assertions,

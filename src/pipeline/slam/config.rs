@@ -246,6 +246,18 @@ impl SlamConfig {
         if !(0.0..=1.0).contains(&self.loop_closure.min_score) {
             out.push(("slam.loop_closure.min_score", "must be within 0..=1".into()));
         }
+        if !(self.loop_closure.ambiguity_m >= 0.0 && self.loop_closure.ambiguity_m.is_finite()) {
+            out.push((
+                "slam.loop_closure.ambiguity_m",
+                "must be zero (off) or positive".into(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.loop_closure.ambiguity_ratio) {
+            out.push((
+                "slam.loop_closure.ambiguity_ratio",
+                "must be within 0..=1".into(),
+            ));
+        }
         if !(0.0..=1.0).contains(&self.loop_closure.min_icp_ratio) {
             out.push((
                 "slam.loop_closure.min_icp_ratio",

@@ -80,6 +80,19 @@ pub struct LoopClosureConfig {
     pub confirm_deg: f64,
     /// See `confirm_m`.
     pub confirm_within_nodes: usize,
+    /// A match is ambiguous, and no loop closure, when a pose of the
+    /// window at least this far from it (in x or y, metres), and nearer
+    /// the prediction, scores at least `ambiguity_ratio` of its score; 0:
+    /// every match is taken. On the warehouse drift lap
+    /// (`tests/map.rs::after_loop_closures_the_walls_of_both_passes_coincide`,
+    /// seeds 1-5) the scenario's walls after re-stitching 0.926 -> 0.946
+    /// on average, the worst seed 0.848 -> 0.906; the real logs within
+    /// half a millimetre. Only rivals nearer the prediction count:
+    /// rejecting every near-tie broke FR079 (0.041 -> 0.17 m), whose
+    /// corridors' doors make its true closures tie too.
+    pub ambiguity_m: f64,
+    /// See `ambiguity_m`, 0..=1.
+    pub ambiguity_ratio: f64,
 }
 
 impl Default for LoopClosureConfig {
@@ -105,6 +118,8 @@ impl Default for LoopClosureConfig {
             confirm_m: 0.5,
             confirm_deg: 5.0,
             confirm_within_nodes: 20,
+            ambiguity_m: 1.0,
+            ambiguity_ratio: 0.95,
         }
     }
 }
@@ -347,7 +362,44 @@ impl SearchGrid {
             score: cfg.min_score,
         };
         let mut found = false;
-        self.branch(depth, &cands, scratch, &prior, &mut best, &mut found, n_lin);
+        self.branch(
+            depth, &cands, scratch, &prior, &mut best, &mut found, n_lin, None,
+        );
+        if found && cfg.ambiguity_m > 0.0 {
+            // Beyond Cartographer, which takes the best match: where
+            // another place of the window, nearer the prediction, fits
+            // almost as well (a warehouse aisle's racks, a corridor's
+            // doors), the scan cannot tell the two apart, and taking the
+            // farther is a bet against the graph's estimate; a false
+            // closure of metres along an aisle came so. The rival search
+            // starts at the ambiguity bound, so it prunes nearly all.
+            let r = (cfg.ambiguity_m / self.res).ceil() as i64;
+            let mut rival = Candidate {
+                score: best.score * cfg.ambiguity_ratio,
+                ..best
+            };
+            let mut ambiguous = false;
+            let away = Some(Away {
+                ox: best.ox,
+                oy: best.oy,
+                r,
+            });
+            self.branch(
+                depth,
+                &cands,
+                scratch,
+                &prior,
+                &mut rival,
+                &mut ambiguous,
+                n_lin,
+                away,
+            );
+            if ambiguous {
+                scratch.candidates = cands;
+                scratch.ambiguous += 1;
+                return None;
+            }
+        }
         scratch.candidates = cands;
         if !found {
             return None;
@@ -373,6 +425,7 @@ impl SearchGrid {
         best: &mut Candidate,
         found: &mut bool,
         n_lin: i64,
+        away: Option<Away>,
     ) {
         for c in cands {
             if c.score <= best.score {
@@ -380,6 +433,9 @@ impl SearchGrid {
                 break;
             }
             if level == 0 {
+                if away.is_some_and(|a| !a.rivals(c)) {
+                    continue;
+                }
                 *best = *c;
                 *found = true;
                 continue;
@@ -396,7 +452,7 @@ impl SearchGrid {
                 kids.push(k);
             }
             kids.sort_by(|a, b| b.score.total_cmp(&a.score));
-            self.branch(level - 1, &kids, scratch, prior, best, found, n_lin);
+            self.branch(level - 1, &kids, scratch, prior, best, found, n_lin, away);
         }
     }
 
@@ -435,6 +491,24 @@ impl SearchGrid {
     }
 }
 
+/// The square of offsets (in search cells) around a match that count as
+/// the same place, the match's own offset from the prediction bounding
+/// a rival's.
+#[derive(Debug, Clone, Copy)]
+struct Away {
+    ox: i64,
+    oy: i64,
+    r: i64,
+}
+
+impl Away {
+    /// Whether leaf `c` is another place, nearer the prediction.
+    fn rivals(&self, c: &Candidate) -> bool {
+        let other = (c.ox - self.ox).abs() > self.r || (c.oy - self.oy).abs() > self.r;
+        other && c.ox * c.ox + c.oy * c.oy < self.ox * self.ox + self.oy * self.oy
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     angle: usize,
@@ -465,6 +539,9 @@ pub struct SearchScratch {
     n_points: usize,
     rotated: Vec<Rotated>,
     candidates: Vec<Candidate>,
+    /// Searches that found a match and rejected it as ambiguous (see
+    /// [`LoopClosureConfig::ambiguity_m`]), over this scratch's life.
+    pub ambiguous: u64,
 }
 
 /// `x.floor() as i64`, to the bit (saturating, NaN to 0), without the
@@ -566,6 +643,81 @@ mod tests {
             "{p:?}"
         );
         assert!(wrap_angle(p.yaw - truth.yaw).abs() < 0.02, "{p:?}");
+    }
+
+    /// An aisle with posts every 1.5 m, and a box at one place: from the
+    /// box, the scan fits there best, and 1.5 m on almost as well. Taken
+    /// where the guess lies nearer that rival, the match is ambiguous; where
+    /// the guess lies nearest the best, or with the check off, it is taken.
+    #[test]
+    fn a_match_with_a_nearer_rival_is_ambiguous() {
+        let mut world: Vec<[f64; 2]> = Vec::new();
+        let square = |c: [f64; 2], side: f64, out: &mut Vec<[f64; 2]>| {
+            for k in 0..8 {
+                let t = -side / 2.0 + side * k as f64 / 8.0;
+                let h = side / 2.0;
+                out.extend([
+                    [c[0] + t, c[1] - h],
+                    [c[0] + h, c[1] + t],
+                    [c[0] - t, c[1] + h],
+                    [c[0] - h, c[1] - t],
+                ]);
+            }
+        };
+        for k in 0..500 {
+            let x = -10.0 + 0.04 * k as f64;
+            world.extend([[x, -1.0], [x, 1.0]]);
+        }
+        for k in -6..=6 {
+            for y in [-0.9, 0.9] {
+                square([1.5 * k as f64, y], 0.2, &mut world);
+            }
+        }
+        // A quarter of a post's points.
+        let mut boxed = Vec::new();
+        square([0.4, 0.5], 0.12, &mut boxed);
+        world.extend(boxed.iter().step_by(4));
+        let scan = |robot: &Pose, reach: f64| -> Vec<ScanPoint> {
+            world
+                .iter()
+                .filter(|p| (p[0] - robot.x).abs() < reach)
+                .map(|&p| {
+                    let q = robot.inverse_apply(p);
+                    ScanPoint {
+                        x: q[0] as f32,
+                        y: q[1] as f32,
+                        kind: PointKind::Lidar,
+                    }
+                })
+                .collect()
+        };
+        let mut m = Submap::new(Pose::default(), 0.05, 0.3);
+        m.insert(&Pose::default(), &scan(&Pose::default(), 20.0));
+        m.index();
+        let grid = SearchGrid::build(&m, 0.05, 6);
+        let pts: Vec<[f64; 2]> = scan(&Pose::default(), 3.0)
+            .iter()
+            .map(|p| [p.x as f64, p.y as f64])
+            .collect();
+        let cfg = LoopClosureConfig::default();
+        let mut scratch = SearchScratch::default();
+        let search = |guess: Pose, cfg: &LoopClosureConfig, scratch: &mut SearchScratch| {
+            grid.search(&pts, &guess, cfg, Prior::NONE, scratch)
+        };
+        // The rival at 1.5 m lies 0.3 m from this guess, the box's place
+        // 1.2 m.
+        let far = Pose::new(1.2, 0.05, 0.0);
+        assert!(search(far, &cfg, &mut scratch).is_none());
+        assert_eq!(scratch.ambiguous, 1);
+        let off = LoopClosureConfig {
+            ambiguity_m: 0.0,
+            ..cfg
+        };
+        let (p, _) = search(far, &off, &mut scratch).expect("taken with the check off");
+        assert!(p.x.abs() < 0.06 && p.y.abs() < 0.06, "{p:?}");
+        let (p, _) = search(Pose::new(0.3, 0.05, 0.0), &cfg, &mut scratch).expect("the nearest");
+        assert!(p.x.abs() < 0.06 && p.y.abs() < 0.06, "{p:?}");
+        assert_eq!(scratch.ambiguous, 1);
     }
 
     /// A corridor scores the same all along its axis; the prior keeps the

@@ -87,6 +87,9 @@ pub struct SlamStats {
     /// Loop-closure candidates held for confirmation (and replaced when
     /// the next one disagreed).
     pub loop_candidates_unconfirmed: u64,
+    /// Loop-closure matches rejected as ambiguous: another place, nearer
+    /// the graph's estimate, fit almost as well.
+    pub loop_candidates_ambiguous: u64,
     /// Graph optimizations run.
     pub optimizations: u64,
     /// Submaps now (trimming removes some).
@@ -368,6 +371,8 @@ impl Slam {
                 window_deg: ls.window_deg,
                 min_score: ls.min_score,
                 step_range_m: ls.step_range_m,
+                // The prior already prefers the prediction among near-ties.
+                ambiguity_m: 0.0,
                 ..self.cfg.loop_closure
             };
             if let Some((_, g)) = &self.local_grid {
@@ -562,6 +567,7 @@ impl Slam {
                 }
             };
             let initial = pose.relative_to(&sm.pose);
+            let ambiguous = self.scratch.ambiguous;
             let Some((found, _score)) = self.grids[grid_at].1.search(
                 &self.decimated,
                 &initial,
@@ -569,6 +575,7 @@ impl Slam {
                 Prior::NONE,
                 &mut self.scratch,
             ) else {
+                self.stats.loop_candidates_ambiguous += self.scratch.ambiguous - ambiguous;
                 continue;
             };
             let guess = sm.pose.compose(&found);
