@@ -592,6 +592,16 @@ mod tests {
         }
     }
 
+    /// Map point `p` as a LiDAR return seen from `robot`.
+    fn seen_from(robot: &Pose, p: [f64; 2]) -> ScanPoint {
+        let q = robot.inverse_apply(p);
+        ScanPoint {
+            x: q[0] as f32,
+            y: q[1] as f32,
+            kind: PointKind::Lidar,
+        }
+    }
+
     /// A room with an irregular outline, as seen from `robot`.
     fn room_scan(robot: &Pose) -> Vec<ScanPoint> {
         let mut out = Vec::new();
@@ -608,12 +618,7 @@ mod tests {
             for k in 0..n {
                 let t = k as f64 / n as f64;
                 let p = [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t];
-                let q = robot.inverse_apply(p);
-                out.push(ScanPoint {
-                    x: q[0] as f32,
-                    y: q[1] as f32,
-                    kind: PointKind::Lidar,
-                });
+                out.push(seen_from(robot, p));
             }
         }
         out
@@ -681,14 +686,7 @@ mod tests {
             world
                 .iter()
                 .filter(|p| (p[0] - robot.x).abs() < reach)
-                .map(|&p| {
-                    let q = robot.inverse_apply(p);
-                    ScanPoint {
-                        x: q[0] as f32,
-                        y: q[1] as f32,
-                        kind: PointKind::Lidar,
-                    }
-                })
+                .map(|&p| seen_from(robot, p))
                 .collect()
         };
         let mut m = Submap::new(Pose::default(), 0.05, 0.3);
@@ -726,14 +724,7 @@ mod tests {
     fn the_prior_keeps_the_guess_along_a_corridor() {
         let wall = |y: f64, robot: &Pose| -> Vec<ScanPoint> {
             (0..400)
-                .map(|k| {
-                    let q = robot.inverse_apply([-10.0 + 0.05 * k as f64, y]);
-                    ScanPoint {
-                        x: q[0] as f32,
-                        y: q[1] as f32,
-                        kind: PointKind::Lidar,
-                    }
-                })
+                .map(|k| seen_from(robot, [-10.0 + 0.05 * k as f64, y]))
                 .collect()
         };
         let mut m = Submap::new(Pose::default(), 0.05, 0.3);
