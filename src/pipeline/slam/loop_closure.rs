@@ -271,7 +271,9 @@ impl SearchGrid {
 
     /// The best pose (submap frame) of `points` (robot frame) within the
     /// window around `initial` (submap frame), with its mean score 0..1,
-    /// if any scores at least `min_score` (scores weighted by `prior`).
+    /// if any scores at least `min_score` (scores weighted by `prior`) and
+    /// no rival place makes it ambiguous ([`LoopClosureConfig::ambiguity_m`];
+    /// counted in `scratch.ambiguous`).
     pub fn search(
         &self,
         points: &[[f64; 2]],
