@@ -2,7 +2,9 @@
 //! simulated workshop (its 720-bin scan ray-cast into occupancy, a
 //! tempered scan of the same points, a smoke beam per bin, the readings),
 //! and re-stitching 100 submaps of 20 m × 20 m at 5 cm cells (issue
-//! targets: under 1 ms and under 50 ms on one core).
+//! targets: under 1 ms and under 50 ms on one core): dense (every cell of
+//! two layers observed), with readings, and as a mission builds them
+//! (each layer holding only what the robot observed).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::map::grid::{Cell, Grid};
@@ -155,6 +157,69 @@ fn bench(c: &mut Criterion) {
         "restitch_100_submaps_20m_5cm_with_readings_whole_grids",
         |b| b.iter(|| stitch(black_box(&unannounced), &layers, 0.05, &mut out)),
     );
+    // As a mission builds them: 100 submaps of (at least) 20 m × 20 m at
+    // 5 cm along the same winding route, each the workshop rotation
+    // inserted from ten poses along 9 m of it, turning as it goes, so
+    // each layer holds what a robot observes (occupancy and smoke along
+    // the rays, temperature and the hotspot layer on the walls, the
+    // readings on the path) and stitching reads only that. The fog
+    // shortens the rays: sparser than a clear building (the scenarios'
+    // submaps observe 20 to 38 % of their occupancy cells at 10 cm).
+    let mut mission = HazardMap::new(cfg.clone());
+    for k in 0..100u64 {
+        let a = k as f64 * 0.3;
+        let at = Pose::new(8.0 * (k / 10) as f64, 8.0 * (k % 10) as f64 + a.sin(), a);
+        for j in 0..10 {
+            let robot = at.compose(&Pose::new(j as f64 - 4.5, (j as f64).sin(), j as f64 * 0.6));
+            let s = MapScan {
+                t_s: (k * 10 + j) as f64 * 0.1,
+                robot,
+                ..scan
+            };
+            mission.insert(k, at, &s);
+        }
+    }
+    let mut built = mission.submaps().to_vec();
+    for sm in &mut built {
+        sm.grid.include([-200, -200], [199, 199]);
+    }
+    let cells: usize = built
+        .iter()
+        .map(|s| s.grid.size()[0] * s.grid.size()[1])
+        .sum();
+    for (k, l) in layers.iter().enumerate() {
+        let seen: usize = built.iter().map(|s| s.grid.layers[k].observed).sum();
+        // Within the layers' bounds (what stitching reads), and in 16 × 16
+        // tiles holding an observation (what a tile index would read).
+        let (mut bounded, mut tiled) = (0usize, 0usize);
+        for sm in &built {
+            let [w, h] = sm.grid.size();
+            let lc = &sm.grid.layers[k];
+            if let Some((lo, hi)) = lc.bounds {
+                bounded += ((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1)) as usize;
+            }
+            for ty in (0..h).step_by(16) {
+                for tx in (0..w).step_by(16) {
+                    let any = (ty..(ty + 16).min(h))
+                        .any(|y| (tx..(tx + 16).min(w)).any(|x| lc.cells[y * w + x].count > 0));
+                    if any {
+                        tiled += ((ty + 16).min(h) - ty) * ((tx + 16).min(w) - tx);
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "mission submaps: {} observed in {:.1} % of {} cells, bounds {:.1} %, 16-cell tiles {:.1} %",
+            l.name,
+            100.0 * seen as f64 / cells as f64,
+            cells,
+            100.0 * bounded as f64 / cells as f64,
+            100.0 * tiled as f64 / cells as f64
+        );
+    }
+    g.bench_function("restitch_100_submaps_20m_5cm_as_built", |b| {
+        b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
+    });
     g.finish();
 }
 
