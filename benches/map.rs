@@ -8,7 +8,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::map::grid::{Cell, Grid};
-use hazardd::pipeline::map::stitch::{Stitched, stitch};
+use hazardd::pipeline::map::hotspots::HotspotRegions;
+use hazardd::pipeline::map::stitch::{Frame, Stitched, stitch, stitch_in};
 use hazardd::pipeline::map::{HazardMap, MapConfig, MapScan, MapSubmap, SmokeBeam};
 use hazardd::pipeline::slam::{PointKind, ScanPoint};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
@@ -220,6 +221,49 @@ fn bench(c: &mut Criterion) {
     g.bench_function("restitch_100_submaps_20m_5cm_as_built", |b| {
         b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
     });
+    // The daemon's tick between loop closures: one more rotation into the
+    // newest submap, then the map brought up to date, only that submap's
+    // cells re-stitched (`restitch`); against a whole re-stitch of the
+    // same submaps in the same frame.
+    let frame = Frame::of(mission.stitched());
+    g.bench_function(
+        "restitch_whole_100_submaps_20m_5cm_as_built_in_frame",
+        |b| b.iter(|| stitch_in(black_box(mission.submaps()), &layers, frame, &mut out)),
+    );
+    let newest = Pose::new(8.0 * 9.0, 8.0 * 9.0 + (99.0f64 * 0.3).sin(), 99.0 * 0.3);
+    let mut j = 0u64;
+    g.bench_function(
+        "insert_and_restitch_newest_of_100_submaps_20m_5cm_as_built",
+        |b| {
+            b.iter(|| {
+                j += 1;
+                let x = (j % 10) as f64;
+                let robot = newest.compose(&Pose::new(x - 4.5, x.sin(), x * 0.6));
+                let s = MapScan {
+                    t_s: 100.0 + j as f64 * 0.1,
+                    robot,
+                    ..scan
+                };
+                mission.insert(99, newest, &s);
+                black_box(mission.stitched().width)
+            })
+        },
+    );
+    // And what the daemon's map task does with the map then: the
+    // hotspot layer's regions, and the cropped copy it hands out.
+    let mut regions = HotspotRegions::new(0.5, 0.5);
+    g.bench_function("hotspot_regions_100_submaps_20m_5cm_as_built", |b| {
+        b.iter(|| regions.update(black_box(mission.stitched())).len())
+    });
+    eprintln!(
+        "mission map: {} hot regions in the hotspot layer",
+        regions.update(mission.stitched()).len()
+    );
+    g.bench_function("cropped_values_100_submaps_20m_5cm_as_built", |b| {
+        b.iter(|| black_box(mission.stitched()).cropped_values().width)
+    });
+    let (whole, partial) = mission.restitch_kinds();
+    eprintln!("mission map: {whole} whole and {partial} partial re-stitches");
     g.finish();
 }
 

@@ -331,7 +331,7 @@ impl MapState {
             };
             let st = map.stitched();
             regions.update(st);
-            changed.then(|| st.cropped())
+            changed.then(|| st.cropped_values())
         });
         if snapshot.is_some() {
             self.stitch_ms = ema(self.stitch_ms, t0.elapsed().as_secs_f64() * 1e3);

@@ -5,7 +5,7 @@
 //! per detection. Beyond the paper (its stated future work, see
 //! [`super`]).
 
-use super::regions::{Labeler, match_ids};
+use super::regions::{Buckets, Labeler, match_ids};
 use super::stitch::Stitched;
 
 /// One hot region of the hotspot layer.
@@ -121,11 +121,22 @@ pub const OBJECT_RADIUS_M: f64 = 1.0;
 /// tracker takes for one hazard, and its position jumps between them.
 pub fn objects(regions: &[LayerHotspot], within_m: f64) -> Vec<LayerHotspot> {
     let mut out: Vec<(LayerHotspot, [f64; 2])> = Vec::new();
+    // The leads by bucket, so each region looks at its neighbourhood only
+    // (a long mission's layer holds thousands of regions); the first lead
+    // within reach joins, as a scan of all of them in order would find.
+    let mut leads = Buckets::new(within_m);
+    let mut near = Vec::new();
     for r in regions {
-        let near = out.iter_mut().find(|(lead, _)| {
-            (lead.position[0] - r.position[0]).hypot(lead.position[1] - r.position[1]) <= within_m
-        });
-        match near {
+        leads.around(r.position, &mut near);
+        let first = near
+            .iter()
+            .copied()
+            .filter(|&k| {
+                let p = out[k].0.position;
+                (p[0] - r.position[0]).hypot(p[1] - r.position[1]) <= within_m
+            })
+            .min();
+        match first.and_then(|k| out.get_mut(k)) {
             Some((lead, sum)) => {
                 let n = r.cells as f64;
                 sum[0] += r.position[0] * n;
@@ -139,6 +150,7 @@ pub fn objects(regions: &[LayerHotspot], within_m: f64) -> Vec<LayerHotspot> {
             }
             None => {
                 let n = r.cells as f64;
+                leads.insert(out.len(), r.position);
                 out.push((r.clone(), [r.position[0] * n, r.position[1] * n]));
             }
         }
@@ -242,5 +254,55 @@ mod tests {
         let x = (7.95 * 24.0 + 7.27 * 13.0) / 37.0;
         assert!((pile.position[0] - x).abs() < 1e-9);
         assert_eq!(merged[1].id, 1);
+    }
+
+    /// Bucketing the leads changes nothing: against each region joining
+    /// the first lead within reach of all of them, on random scenes with
+    /// regions on a lattice (ties, bucket edges) and anywhere.
+    #[test]
+    fn bucketed_folding_is_the_scan_of_every_lead() {
+        let brute = |regions: &[LayerHotspot], within: f64| {
+            let mut leads: Vec<(usize, Vec<u64>)> = Vec::new();
+            for (k, r) in regions.iter().enumerate() {
+                let near = leads.iter_mut().find(|(lead, _)| {
+                    let p = regions[*lead].position;
+                    (p[0] - r.position[0]).hypot(p[1] - r.position[1]) <= within
+                });
+                match near {
+                    Some((_, members)) => members.push(r.id),
+                    None => leads.push((k, vec![r.id])),
+                }
+            }
+            leads
+                .iter()
+                .map(|(_, m)| (m[0], m.len()))
+                .collect::<Vec<_>>()
+        };
+        let mut seed = 11u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..100 {
+            let within = [1.0, 0.5, 0.0][case % 3];
+            let regions: Vec<LayerHotspot> = (0..60)
+                .map(|k| {
+                    let (x, y) = (rnd() * 8.0 - 4.0, rnd() * 8.0 - 4.0);
+                    let at = if case % 2 == 0 {
+                        [(x * 2.0).round() / 2.0, (y * 2.0).round() / 2.0]
+                    } else {
+                        [x, y]
+                    };
+                    region(k, at, 1, 50.0)
+                })
+                .collect();
+            let got: Vec<(u64, usize)> = objects(&regions, within)
+                .iter()
+                .map(|o| (o.id, o.cells))
+                .collect();
+            assert_eq!(got, brute(&regions, within), "case {case}");
+        }
     }
 }

@@ -34,6 +34,7 @@ pub mod grid;
 pub mod hotspots;
 pub mod info;
 pub mod regions;
+pub mod restitch;
 pub mod rotation;
 pub mod stitch;
 
@@ -41,7 +42,8 @@ use crate::pipeline::slam::ScanPoint;
 use crate::pose::Pose;
 
 use self::grid::{Grid, LayerCells};
-use self::stitch::{Stitched, stitch};
+use self::restitch::Restitcher;
+use self::stitch::Stitched;
 
 /// `[map]`
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -234,6 +236,8 @@ pub struct HazardMap {
     stitched: Stitched,
     stale: bool,
     restitches: u64,
+    /// Which submaps changed since the last stitch.
+    restitcher: Restitcher,
     /// Scans inserted, never 0 (the smoke marks' scan, [`Grid::smoke_scan`]).
     scans: u32,
 }
@@ -258,6 +262,7 @@ impl HazardMap {
             stitched: Stitched::default(),
             stale: true,
             restitches: 0,
+            restitcher: Restitcher::default(),
             scans: 0,
         }
     }
@@ -275,6 +280,12 @@ impl HazardMap {
     /// Stitches done so far.
     pub fn restitches(&self) -> u64 {
         self.restitches
+    }
+
+    /// Of the stitches done, (whole, partial): partial ones re-stitched
+    /// only the cells of the submaps that changed ([`restitch`]).
+    pub fn restitch_kinds(&self) -> (u64, u64) {
+        (self.restitcher.whole, self.restitcher.partial)
     }
 
     /// Cells held over all submaps.
@@ -300,6 +311,7 @@ impl HazardMap {
                 if self.submaps[k].pose != *pose {
                     self.submaps[k].pose = *pose;
                     self.stale = true;
+                    self.restitcher.touch(k);
                 }
             }
         }
@@ -330,6 +342,7 @@ impl HazardMap {
             }
         };
         self.stale = true;
+        self.restitcher.touch(k);
         self.scans = self.scans.checked_add(1).unwrap_or(1);
         let scan_id = self.scans;
         let cfg = &self.cfg;
@@ -452,10 +465,14 @@ impl HazardMap {
     }
 
     /// The global map, re-stitched from the submaps if anything changed
-    /// since the last call.
+    /// since the last call: between loop closures only the cells of the
+    /// submaps that changed ([`restitch`]), bit for bit as a whole
+    /// re-stitch of the same frame. The frame keeps a margin
+    /// ([`restitch::FRAME_MARGIN_M`]) around the submaps so it changes
+    /// seldom; [`Stitched::cropped`] trims it.
     pub fn stitched(&mut self) -> &Stitched {
         if self.stale {
-            stitch(
+            self.restitcher.stitch(
                 &self.submaps,
                 &self.layers,
                 self.cfg.cell_m,

@@ -18,7 +18,8 @@ pub struct StitchedLayer {
     /// The value in `unit`; NaN where no submap observed the cell.
     pub value: Vec<f32>,
     /// Observations, summed over submaps; empty when no submap observed
-    /// the layer at all.
+    /// the layer at all, and in a copy of the values only
+    /// ([`Stitched::cropped_values`]).
     pub count: Vec<u32>,
     /// When last observed (the latest over submaps), seconds; NaN where
     /// never; empty with `count`.
@@ -50,29 +51,54 @@ impl Stitched {
     /// layer), as a map of its own: the stitched grid covers the
     /// submaps' rotated rectangles, whose corners nobody observed.
     pub fn cropped(&self) -> Stitched {
+        self.crop(true)
+    }
+
+    /// [`Stitched::cropped`] with the values only (no counts, no times):
+    /// what the daemon hands its other tasks, which read nothing else, at
+    /// a third of the copying (a long mission's map is hundreds of
+    /// megabytes).
+    pub fn cropped_values(&self) -> Stitched {
+        self.crop(false)
+    }
+
+    fn crop(&self, with_counts: bool) -> Stitched {
         let (mut lo, mut hi) = ([usize::MAX; 2], [0usize; 2]);
+        let w = self.width.max(1);
         for l in &self.layers {
-            for (i, v) in l.value.iter().enumerate() {
-                if !v.is_nan() {
-                    let (c, r) = (i % self.width.max(1), i / self.width.max(1));
-                    lo = [lo[0].min(c), lo[1].min(r)];
-                    hi = [hi[0].max(c), hi[1].max(r)];
-                }
+            // Row by row, each row's first and last observed cell: the
+            // test of a block of cells has no branch (it vectorises), and
+            // a cell's column needs no division (the scan was most of a
+            // long mission's copy).
+            for (r, row) in l.value.chunks(w).enumerate() {
+                let Some(a) = first_observed(row) else {
+                    continue;
+                };
+                let b = last_observed(row).unwrap_or(a);
+                lo = [lo[0].min(a), lo[1].min(r)];
+                hi = [hi[0].max(b), hi[1].max(r)];
             }
         }
         if lo[0] > hi[0] {
             return self.clone();
         }
         let (w, h) = (hi[0] - lo[0] + 1, hi[1] - lo[1] + 1);
-        let rows = |v: &[f32]| -> Vec<f32> {
-            (lo[1]..=hi[1])
-                .flat_map(|r| {
-                    v[r * self.width + lo[0]..r * self.width + lo[0] + w]
-                        .iter()
-                        .copied()
-                })
-                .collect()
-        };
+        let width = self.width;
+        // Row by row into room made once (collecting a flattened iterator
+        // grew the vector as it went: most of a long mission's copy).
+        fn rows<T: Copy>(
+            v: &[T],
+            width: usize,
+            lo: [usize; 2],
+            hi: [usize; 2],
+            w: usize,
+        ) -> Vec<T> {
+            let mut out = Vec::with_capacity(w * (hi[1] + 1 - lo[1]));
+            for r in lo[1]..=hi[1] {
+                out.extend_from_slice(&v[r * width + lo[0]..r * width + lo[0] + w]);
+            }
+            out
+        }
         Stitched {
             cell_m: self.cell_m,
             origin: [
@@ -87,22 +113,16 @@ impl Stitched {
                 .map(|l| StitchedLayer {
                     name: l.name.clone(),
                     unit: l.unit.clone(),
-                    value: rows(&l.value),
-                    count: if l.count.is_empty() {
+                    value: rows(&l.value, width, lo, hi, w),
+                    count: if l.count.is_empty() || !with_counts {
                         Vec::new()
                     } else {
-                        (lo[1]..=hi[1])
-                            .flat_map(|r| {
-                                l.count[r * self.width + lo[0]..r * self.width + lo[0] + w]
-                                    .iter()
-                                    .copied()
-                            })
-                            .collect()
+                        rows(&l.count, width, lo, hi, w)
                     },
-                    last_s: if l.last_s.is_empty() {
+                    last_s: if l.last_s.is_empty() || !with_counts {
                         Vec::new()
                     } else {
-                        rows(&l.last_s)
+                        rows(&l.last_s, width, lo, hi, w)
                     },
                 })
                 .collect(),
@@ -116,6 +136,28 @@ impl Stitched {
         (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
             .then_some((c as usize, r as usize))
     }
+}
+
+/// Cells tested at once when looking for an observed (non-NaN) one.
+const BLOCK: usize = 16;
+
+/// The first non-NaN cell of `row`.
+fn first_observed(row: &[f32]) -> Option<usize> {
+    let any = |b: &[f32]| b.iter().fold(false, |a, v| a | !v.is_nan());
+    let k = row.chunks(BLOCK).position(any)?;
+    let from = k * BLOCK;
+    row[from..]
+        .iter()
+        .position(|v| !v.is_nan())
+        .map(|i| from + i)
+}
+
+/// The last non-NaN cell of `row`.
+fn last_observed(row: &[f32]) -> Option<usize> {
+    let any = |b: &[f32]| b.iter().fold(false, |a, v| a | !v.is_nan());
+    let k = row.rchunks(BLOCK).position(any)?;
+    let to = row.len() - k * BLOCK;
+    row[..to].iter().rposition(|v| !v.is_nan())
 }
 
 /// The four corners of the used part of a submap's grid in the map frame.
@@ -142,42 +184,27 @@ fn rect_corners(sm: &MapSubmap, lo: [i32; 2], hi: [i32; 2]) -> [[f64; 2]; 4] {
 /// keep a fire that is out); smoke, Wi-Fi and gas take the
 /// observation-weighted mean.
 pub fn stitch(submaps: &[MapSubmap], layers: &[LayerInfo], cell_m: f64, out: &mut Stitched) {
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
-        for p in corners(sm) {
-            for d in 0..2 {
-                lo[d] = lo[d].min(p[d]);
-                hi[d] = hi[d].max(p[d]);
-            }
-        }
-    }
-    if !lo[0].is_finite() {
-        lo = [0.0; 2];
-        hi = [0.0; 2];
-    }
-    // Rounding noise in the corners must not add a row or a column.
-    let origin = [
-        (lo[0] / cell_m + 1e-6).floor() * cell_m,
-        (lo[1] / cell_m + 1e-6).floor() * cell_m,
-    ];
-    let width = (((hi[0] - origin[0]) / cell_m - 1e-6).ceil() as usize).max(1);
-    let height = (((hi[1] - origin[1]) / cell_m - 1e-6).ceil() as usize).max(1);
-    let n = width * height;
-    out.cell_m = cell_m;
-    out.origin = origin;
-    out.width = width;
-    out.height = height;
+    stitch_in(submaps, layers, Frame::around(submaps, cell_m, 0), out);
+}
+
+/// [`stitch`] into the global grid `frame`, which must hold every
+/// submap's used cells ([`Frame::holds`]; cells outside it are dropped):
+/// a frame kept from one stitch to the next lets [`stitch_region`]
+/// re-stitch only what changed.
+pub fn stitch_in(submaps: &[MapSubmap], layers: &[LayerInfo], frame: Frame, out: &mut Stitched) {
+    let n = frame.width * frame.height;
+    out.cell_m = frame.cell_m;
+    out.origin = frame.origin;
+    out.width = frame.width;
+    out.height = frame.height;
     out.layers.resize_with(layers.len(), StitchedLayer::default);
     for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
         l.name.clone_from(&info.name);
         l.unit.clone_from(&info.unit);
-        let observed = submaps
-            .iter()
-            .any(|s| s.grid.layers.get(k).is_some_and(|c| c.observed > 0));
         l.value.clear();
         l.count.clear();
         l.last_s.clear();
-        if !observed {
+        if !observed(submaps, k) {
             // Nothing to fuse: NaN values, and no counts to hold.
             l.value.resize(n, f32::NAN);
             continue;
@@ -194,23 +221,89 @@ pub fn stitch(submaps: &[MapSubmap], layers: &[LayerInfo], cell_m: f64, out: &mu
     // 309 ms banded, with the prefetch below).
     for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
         let b = global_box(sm, out);
-        place(sm, layers, out, b);
+        place(sm, layers, out, b, b);
     }
+    finish(layers, out, [0, 0, frame.width, frame.height]);
+}
+
+/// Whether any submap observed layer `k`.
+pub(super) fn observed(submaps: &[MapSubmap], k: usize) -> bool {
+    submaps
+        .iter()
+        .any(|s| s.grid.layers.get(k).is_some_and(|c| c.observed > 0))
+}
+
+/// Re-stitches the global cells `region` ([c0, r0, c1, r1)) of `out`, a
+/// stitch of `submaps` in its frame whose layers observed then what they
+/// observe now, from every submap over it: the cells come out bit for
+/// bit as a whole [`stitch_in`] of the same frame would make them (each
+/// cell fuses the same samples in the same submap order; a sample's
+/// position does not depend on the region), and the cells outside are
+/// kept. Beyond the deliverable: between loop closures only the newest
+/// submap changes, and re-stitching what it covers instead of the whole
+/// map keeps the daemon's map current at a fraction of the cost.
+pub fn stitch_region(
+    submaps: &[MapSubmap],
+    layers: &[LayerInfo],
+    region: [usize; 4],
+    out: &mut Stitched,
+) {
+    let region = [
+        region[0].min(out.width),
+        region[1].min(out.height),
+        region[2].min(out.width),
+        region[3].min(out.height),
+    ];
+    let [c0, r0, c1, r1] = region;
+    if c1 <= c0 || r1 <= r0 {
+        return;
+    }
+    let width = out.width;
+    for l in out.layers.iter_mut().filter(|l| !l.count.is_empty()) {
+        for r in r0..r1 {
+            let span = r * width + c0..r * width + c1;
+            l.value[span.clone()].fill(0.0);
+            l.count[span.clone()].fill(0);
+            l.last_s[span].fill(f32::NEG_INFINITY);
+        }
+    }
+    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+        let b = global_box(sm, out);
+        if b[0] < c1 && c0 < b[2] && b[1] < r1 && r0 < b[3] {
+            place(sm, layers, out, b, region);
+        }
+    }
+    finish(layers, out, region);
+}
+
+/// Turns the sums of the cells `region` ([c0, r0, c1, r1)) into the
+/// exported values: NaN where unobserved, probabilities from log-odds,
+/// means from weighted sums.
+fn finish(layers: &[LayerInfo], out: &mut Stitched, region: [usize; 4]) {
+    let [c0, r0, c1, r1] = region;
+    let width = out.width;
     for (l, info) in out.layers.iter_mut().zip(layers) {
         if l.count.is_empty() {
             continue;
         }
-        for ((v, &c), t) in l.value.iter_mut().zip(&l.count).zip(&mut l.last_s) {
-            if c == 0 {
-                *v = f32::NAN;
-                *t = f32::NAN;
-                continue;
+        for r in r0..r1 {
+            let span = r * width + c0..r * width + c1;
+            let cells = l.value[span.clone()]
+                .iter_mut()
+                .zip(&l.count[span.clone()])
+                .zip(&mut l.last_s[span]);
+            for ((v, &c), t) in cells {
+                if c == 0 {
+                    *v = f32::NAN;
+                    *t = f32::NAN;
+                    continue;
+                }
+                *v = match info.fuse {
+                    Fuse::LogOdds => 1.0 - 1.0 / (1.0 + v.exp()),
+                    Fuse::Latest => *v,
+                    Fuse::Mean => *v / c as f32,
+                };
             }
-            *v = match info.fuse {
-                Fuse::LogOdds => 1.0 - 1.0 / (1.0 + v.exp()),
-                Fuse::Latest => *v,
-                Fuse::Mean => *v / c as f32,
-            };
         }
     }
 }
@@ -246,27 +339,82 @@ fn inside(
 }
 
 /// The global cells `[c0, r0, c1, r1)` a submap's used grid covers.
-fn global_box(sm: &MapSubmap, out: &Stitched) -> [usize; 4] {
+pub(super) fn global_box(sm: &MapSubmap, out: &Stitched) -> [usize; 4] {
     corners_box(&corners(sm), &Frame::of(out))
 }
 
-/// The global grid's geometry (a copy, while its layers are written).
-#[derive(Clone, Copy)]
-struct Frame {
-    cell_m: f64,
-    origin: [f64; 2],
-    width: usize,
-    height: usize,
+/// The global grid's geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// The lower-left corner of cell (0, 0), map frame, metres: a whole
+    /// number of cells.
+    pub origin: [f64; 2],
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
 }
 
 impl Frame {
-    fn of(st: &Stitched) -> Frame {
+    /// The frame of a stitched map.
+    pub fn of(st: &Stitched) -> Frame {
         Frame {
             cell_m: st.cell_m,
             origin: st.origin,
             width: st.width,
             height: st.height,
         }
+    }
+
+    /// The smallest frame of `cell_m` cells on the map frame's lattice
+    /// holding every submap's used cells, with `pad` more cells on every
+    /// side (one cell at the origin when there is nothing).
+    pub fn around(submaps: &[MapSubmap], cell_m: f64, pad: usize) -> Frame {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+            for p in corners(sm) {
+                for d in 0..2 {
+                    lo[d] = lo[d].min(p[d]);
+                    hi[d] = hi[d].max(p[d]);
+                }
+            }
+        }
+        if !lo[0].is_finite() {
+            lo = [0.0; 2];
+            hi = [0.0; 2];
+        }
+        // Rounding noise in the corners must not add a row or a column.
+        let first = lo.map(|v| (v / cell_m + 1e-6).floor() - pad as f64);
+        let origin = first.map(|k| k * cell_m);
+        let cells =
+            |d: usize| ((((hi[d] - origin[d]) / cell_m - 1e-6).ceil() as usize) + pad).max(1);
+        Frame {
+            cell_m,
+            origin,
+            width: cells(0),
+            height: cells(1),
+        }
+    }
+
+    /// The index of cell (0, 0) on the map frame's lattice.
+    fn first(&self) -> [i64; 2] {
+        self.origin.map(|o| (o / self.cell_m).round() as i64)
+    }
+
+    /// Whether every cell of `other` (same cell size) is one of this
+    /// frame's.
+    pub fn holds(&self, other: &Frame) -> bool {
+        if self.cell_m != other.cell_m {
+            return false;
+        }
+        let (a, b) = (self.first(), other.first());
+        let (sa, sb) = (
+            [self.width as i64, self.height as i64],
+            [other.width as i64, other.height as i64],
+        );
+        (0..2).all(|d| a[d] <= b[d] && b[d] + sb[d] <= a[d] + sa[d])
     }
 }
 
@@ -291,12 +439,18 @@ fn corners_box(corners: &[[f64; 2]; 4], out: &Frame) -> [usize; 4] {
 }
 
 /// Adds one submap's cells within `part` ([c0, r0, c1, r1), its global
-/// box) to the global grid: every global cell whose
+/// box) to the global cells `clip` of the grid: every global cell whose
 /// centre falls in the submap's grid samples the submap cell under it
 /// (the inverse transform stepped along the row, the row's columns on the
 /// grid found first, so the inner loop has no bounds to test), one pass
 /// per layer the submap observed.
-fn place(sm: &MapSubmap, layers: &[LayerInfo], out: &mut Stitched, part: [usize; 4]) {
+fn place(
+    sm: &MapSubmap,
+    layers: &[LayerInfo],
+    out: &mut Stitched,
+    part: [usize; 4],
+    clip: [usize; 4],
+) {
     let g: &Grid = &sm.grid;
     let (cell, gcell) = (out.cell_m, g.cell_m());
     let [c0, r0, c1, r1] = part;
@@ -345,6 +499,7 @@ fn place(sm: &MapSubmap, layers: &[LayerInfo], out: &mut Stitched, part: [usize;
             let b = corners_box(&rect_corners(sm, lo, hi), &frame);
             (b[1].max(r0), b[3].min(r1))
         };
+        let (lr0, lr1) = (lr0.max(clip[1]), lr1.min(clip[3]));
         if lr1 <= lr0 {
             continue;
         }
@@ -353,6 +508,7 @@ fn place(sm: &MapSubmap, layers: &[LayerInfo], out: &mut Stitched, part: [usize;
             r1: lr1,
             c0,
             c1,
+            cols: [clip[0], clip[2]],
             step,
             grid: [w, h],
             part: [x0, y0, x1 - x0, y1 - y0],
@@ -382,6 +538,9 @@ struct Rows<'a> {
     r1: usize,
     c0: usize,
     c1: usize,
+    /// The global columns written, `[from, to)`: the samples are those
+    /// of the whole box `c0..c1`, only these columns of them fused.
+    cols: [usize; 2],
     /// Submap cells per global column.
     step: [f64; 2],
     /// The grid's width and height, cells.
@@ -468,6 +627,7 @@ impl Rows<'_> {
                 );
                 (a.max(first), b.min(last))
             };
+            let (from, to) = (from.max(self.cols[0]), to.min(self.cols[1]));
             if from >= to {
                 continue;
             }

@@ -285,7 +285,7 @@ fn after_a_loop_closure_the_two_passes_walls_coincide() {
             })
             .collect();
         let mut out = Stitched::default();
-        stitch(&subs, &layers, 0.1, &mut out);
+        stitch::stitch(&subs, &layers, 0.1, &mut out);
         out
     };
     // Of the second pass's wall cells, the share within a cell of a
@@ -400,23 +400,124 @@ fn stitching_within_the_layers_bounds_reads_every_observation() {
         }
     }
     let mut every = Stitched::default();
-    stitch::stitch(&all, map.layers(), map.cfg.cell_m, &mut every);
-    assert_eq!((bounded.width, bounded.height), (every.width, every.height));
-    let same = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
-    for (a, b) in bounded.layers.iter().zip(&every.layers) {
+    stitch::stitch_in(&all, map.layers(), stitch::Frame::of(&bounded), &mut every);
+    assert_same_bits(&bounded, &every);
+}
+
+/// Two stitched maps of one frame hold the same bits in every cell of
+/// every layer (NaN equal to NaN).
+fn assert_same_bits(a: &Stitched, b: &Stitched) {
+    assert_eq!(stitch::Frame::of(a), stitch::Frame::of(b));
+    assert_eq!(a.layers.len(), b.layers.len());
+    let same = |a: &[f32], b: &[f32]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+    };
+    for (a, b) in a.layers.iter().zip(&b.layers) {
+        assert_eq!(a.count.len(), b.count.len(), "{}", a.name);
         let differs = a.count.iter().zip(&b.count).position(|(x, y)| x != y);
         assert_eq!(differs, None, "{}: counts differ", a.name);
-        assert!(
-            a.value.iter().zip(&b.value).all(|(x, y)| same(*x, *y)),
-            "{}",
-            a.name
-        );
-        assert!(
-            a.last_s.iter().zip(&b.last_s).all(|(x, y)| same(*x, *y)),
-            "{}",
-            a.name
-        );
+        assert!(same(&a.value, &b.value), "{}: values differ", a.name);
+        assert!(same(&a.last_s, &b.last_s), "{}: times differ", a.name);
     }
+}
+
+/// Re-stitching only the cells of the submaps that changed (scans added
+/// to the newest, a submap moved, a new one begun, a layer first
+/// observed) gives, after every step, the map a whole stitch of the same
+/// frame gives, and most steps are partial.
+#[test]
+fn restitching_what_changed_is_a_whole_restitch() {
+    let mut map = HazardMap::new(MapConfig::default());
+    let smoke: Vec<SmokeBeam> = (0..60)
+        .map(|b| SmokeBeam {
+            bearing: b as f32 * 0.1 - 3.0,
+            range_m: 1.5 + (b % 7) as f32 * 0.2,
+            lrr: 0.3 + (b % 5) as f32 * 0.1,
+        })
+        .collect();
+    let check = |map: &mut HazardMap| {
+        let got = map.stitched().clone();
+        let mut whole = Stitched::default();
+        stitch::stitch_in(
+            map.submaps(),
+            map.layers(),
+            stitch::Frame::of(&got),
+            &mut whole,
+        );
+        assert_same_bits(&got, &whole);
+    };
+    // Submap k at `at`, the robot at `robot`: scans along the room.
+    let steps: [(u64, Pose, Pose, bool); 9] = [
+        (0, Pose::new(0.0, 0.0, 0.0), Pose::new(1.0, 1.0, 0.1), false),
+        (0, Pose::new(0.0, 0.0, 0.0), Pose::new(1.5, 1.2, 0.4), false),
+        (
+            1,
+            Pose::new(0.3, -0.2, 0.5),
+            Pose::new(2.5, 1.5, -0.6),
+            true,
+        ),
+        (
+            1,
+            Pose::new(0.3, -0.2, 0.5),
+            Pose::new(3.0, 2.0, 1.2),
+            false,
+        ),
+        (1, Pose::new(0.3, -0.2, 0.5), Pose::new(3.5, 2.5, 2.0), true),
+        (
+            2,
+            Pose::new(-0.4, 0.3, -1.0),
+            Pose::new(4.5, 2.0, 2.8),
+            false,
+        ),
+        (
+            2,
+            Pose::new(-0.4, 0.3, -1.0),
+            Pose::new(5.0, 1.0, -2.0),
+            true,
+        ),
+        (
+            2,
+            Pose::new(-0.4, 0.3, -1.0),
+            Pose::new(5.2, 3.0, 0.0),
+            false,
+        ),
+        (
+            2,
+            Pose::new(-0.4, 0.3, -1.0),
+            Pose::new(4.0, 3.5, 1.0),
+            false,
+        ),
+    ];
+    for (n, (id, at, robot, readings)) in steps.iter().enumerate() {
+        let pts = room(robot);
+        let gas = [("acetone", 5.0 + n as f32)];
+        let mut s = scan(*robot, &pts);
+        s.t_s = n as f64;
+        s.smoke = &smoke;
+        if *readings {
+            s.gas_ppm = &gas;
+            s.wifi_dbm = Some(-50.0 + n as f32);
+        }
+        map.insert(*id, *at, &s);
+        check(&mut map);
+        if n == 4 {
+            // A small correction of the first submap (a loop closure
+            // that moves one).
+            let moved = Pose::new(0.05, -0.03, 0.02);
+            map.sync_poses([(0u64, &moved)]);
+            check(&mut map);
+        }
+    }
+    let (whole, partial) = map.restitch_kinds();
+    assert_eq!(whole + partial, map.restitches());
+    assert!(partial >= 5, "{whole} whole, {partial} partial");
+    assert!(
+        whole >= 2,
+        "the first stitch and the first readings: {whole}"
+    );
 }
 
 /// A scan's smoke beams count once in each cell they cross: next to the

@@ -1,0 +1,154 @@
+//! Keeping the global map current at the cost of what changed: between
+//! loop closures only the submaps the robot is building change, so only
+//! the global cells they cover are re-stitched ([`stitch_region`]), from
+//! every submap over them, never from the stitched grid; a loop closure
+//! that moves many submaps re-stitches the whole map ([`stitch_in`]).
+//! Beyond the deliverable (the issue welcomes it): with a hundred submaps
+//! a whole re-stitch takes a fifth of a second, which the daemon would
+//! otherwise spend twice a second.
+
+use super::stitch::{Frame, Stitched, global_box, observed, stitch_in, stitch_region};
+use super::{LayerInfo, MapSubmap};
+
+/// Margin, metres, added around the submaps when the global frame has to
+/// grow, so that a robot exploring outwards does not change the frame (and
+/// force a whole re-stitch) with every scan.
+pub const FRAME_MARGIN_M: f64 = 4.0;
+
+/// What the last stitch placed, to re-stitch only what changed since.
+#[derive(Debug, Clone, Default)]
+pub struct Restitcher {
+    /// Per submap, in the map's order: its global cells `[c0, r0, c1,
+    /// r1)` at the last stitch (`None`: not placed).
+    boxes: Vec<Option<[usize; 4]>>,
+    /// Per submap: changed since the last stitch (cells or pose).
+    dirty: Vec<bool>,
+    /// Per layer: observed by any submap at the last stitch (a layer
+    /// observed for the first time needs its counts: a whole stitch).
+    observed: Vec<bool>,
+    /// Whether `boxes` and `observed` describe the stitched map.
+    valid: bool,
+    /// Whole re-stitches done.
+    pub whole: u64,
+    /// Re-stitches of only the changed submaps' cells done.
+    pub partial: u64,
+}
+
+impl Restitcher {
+    /// Submap `k` changed (new, inserted into, or moved).
+    pub fn touch(&mut self, k: usize) {
+        if self.dirty.len() <= k {
+            self.dirty.resize(k + 1, true);
+        }
+        self.dirty[k] = true;
+    }
+
+    /// Brings `out` (the last stitch of these submaps, or anything when
+    /// there was none) up to date with `submaps`: the same cells, bit for
+    /// bit, as a whole [`stitch_in`] of `out`'s frame would make.
+    pub fn stitch(
+        &mut self,
+        submaps: &[MapSubmap],
+        layers: &[LayerInfo],
+        cell_m: f64,
+        out: &mut Stitched,
+    ) {
+        let n = submaps.len();
+        self.boxes.resize(n, None);
+        self.dirty.resize(n, true);
+        let tight = Frame::around(submaps, cell_m, 0);
+        let frame = Frame::of(out);
+        let keep_frame = self.valid && out.layers.len() == layers.len() && frame.holds(&tight);
+        let observed_now: Vec<bool> = (0..layers.len()).map(|k| observed(submaps, k)).collect();
+        if keep_frame && observed_now == self.observed && self.partial_stitch(submaps, layers, out)
+        {
+            self.partial += 1;
+            return;
+        }
+        let frame = if keep_frame {
+            frame
+        } else {
+            let pad = (FRAME_MARGIN_M / cell_m).ceil().max(0.0) as usize;
+            Frame::around(submaps, cell_m, pad)
+        };
+        stitch_in(submaps, layers, frame, out);
+        for (k, sm) in submaps.iter().enumerate() {
+            self.boxes[k] = (sm.grid.size()[0] > 0).then(|| global_box(sm, out));
+        }
+        self.dirty.fill(false);
+        self.observed = observed_now;
+        self.valid = true;
+        self.whole += 1;
+    }
+
+    /// Re-stitches the cells the changed submaps covered and cover, if
+    /// that reads fewer cells than a whole stitch; whether it did.
+    fn partial_stitch(
+        &mut self,
+        submaps: &[MapSubmap],
+        layers: &[LayerInfo],
+        out: &mut Stitched,
+    ) -> bool {
+        let now: Vec<Option<[usize; 4]>> = submaps
+            .iter()
+            .map(|sm| (sm.grid.size()[0] > 0).then(|| global_box(sm, out)))
+            .collect();
+        let regions: Vec<[usize; 4]> = (0..submaps.len())
+            .filter(|&k| self.dirty[k])
+            .filter_map(|k| union(self.boxes[k], now[k]))
+            .collect();
+        // Cells read: each region by every submap over it, against every
+        // submap's box and the whole grid's fill and finish.
+        let partial: usize = regions
+            .iter()
+            .map(|r| {
+                area(*r) * 2
+                    + now
+                        .iter()
+                        .flatten()
+                        .map(|b| area(intersection(*b, *r)))
+                        .sum::<usize>()
+            })
+            .sum();
+        let whole =
+            now.iter().flatten().map(|b| area(*b)).sum::<usize>() + 2 * out.width * out.height;
+        if partial >= whole {
+            return false;
+        }
+        for r in &regions {
+            stitch_region(submaps, layers, *r, out);
+        }
+        self.boxes = now;
+        self.dirty.fill(false);
+        true
+    }
+}
+
+/// The smallest box holding both (either may be absent).
+fn union(a: Option<[usize; 4]>, b: Option<[usize; 4]>) -> Option<[usize; 4]> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some([
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[2].max(b[2]),
+            a[3].max(b[3]),
+        ]),
+        (a, None) => a,
+        (None, b) => b,
+    }
+}
+
+/// The cells two boxes share (an empty box when none).
+fn intersection(a: [usize; 4], b: [usize; 4]) -> [usize; 4] {
+    [
+        a[0].max(b[0]),
+        a[1].max(b[1]),
+        a[2].min(b[2]),
+        a[3].min(b[3]),
+    ]
+}
+
+/// Cells in a box.
+fn area(b: [usize; 4]) -> usize {
+    b[2].saturating_sub(b[0]) * b[3].saturating_sub(b[1])
+}
