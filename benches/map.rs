@@ -262,8 +262,32 @@ fn bench(c: &mut Criterion) {
     g.bench_function("cropped_values_100_submaps_20m_5cm_as_built", |b| {
         b.iter(|| black_box(mission.stitched()).cropped_values().width)
     });
-    let (whole, partial) = mission.restitch_kinds();
-    eprintln!("mission map: {whole} whole and {partial} partial re-stitches");
+    let (whole, kept, partial) = mission.restitch_kinds();
+    eprintln!(
+        "mission map: {whole} whole ({kept} in a kept frame) and {partial} partial re-stitches"
+    );
+    // A loop closure: the SLAM corrects every submap's pose (the route
+    // turned by a third of a degree about its start and shifted 5 cm, as
+    // a closure after drift does), and the map re-stitches them all, in
+    // the frame it kept; alternately back, so every iteration is one.
+    let poses: Vec<(u64, Pose)> = mission.submaps().iter().map(|s| (s.id, s.pose)).collect();
+    let fix = Pose::new(0.05, -0.05, 0.006);
+    let corrected: Vec<(u64, Pose)> = poses.iter().map(|(id, p)| (*id, fix.compose(p))).collect();
+    let mut flip = false;
+    g.bench_function("loop_closure_restitch_100_submaps_20m_5cm_as_built", |b| {
+        b.iter(|| {
+            flip = !flip;
+            let to = if flip { &corrected } else { &poses };
+            mission.sync_poses(to.iter().map(|(id, p)| (*id, p)));
+            black_box(mission.stitched().width)
+        })
+    });
+    let (whole_after, kept_after, _) = mission.restitch_kinds();
+    eprintln!(
+        "loop closures: {} whole re-stitches, {} in the kept frame",
+        whole_after - whole,
+        kept_after - kept
+    );
     g.finish();
 }
 

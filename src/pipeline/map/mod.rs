@@ -282,10 +282,16 @@ impl HazardMap {
         self.restitches
     }
 
-    /// Of the stitches done, (whole, partial): partial ones re-stitched
-    /// only the cells of the submaps that changed ([`restitch`]).
-    pub fn restitch_kinds(&self) -> (u64, u64) {
-        (self.restitcher.whole, self.restitcher.partial)
+    /// Of the stitches done, (whole, of those in the frame kept from the
+    /// one before, partial): partial ones re-stitched only the cells of
+    /// the submaps that changed, whole ones in a kept frame reset only
+    /// the cells covered before or now ([`restitch`]).
+    pub fn restitch_kinds(&self) -> (u64, u64, u64) {
+        (
+            self.restitcher.whole,
+            self.restitcher.kept,
+            self.restitcher.partial,
+        )
     }
 
     /// Cells held over all submaps.

@@ -2,12 +2,16 @@
 //! loop closures only the submaps the robot is building change, so only
 //! the global cells they cover are re-stitched ([`stitch_region`]), from
 //! every submap over them, never from the stitched grid; a loop closure
-//! that moves many submaps re-stitches the whole map ([`stitch_in`]).
+//! that moves many submaps re-stitches the whole map
+//! ([`super::stitch::stitch_in`]),
+//! resetting only the cells the submaps covered before or cover now.
 //! Beyond the deliverable (the issue welcomes it): with a hundred submaps
 //! a whole re-stitch takes a fifth of a second, which the daemon would
 //! otherwise spend twice a second.
 
-use super::stitch::{Frame, Stitched, global_box, observed, stitch_in, stitch_region};
+use super::stitch::{
+    Covered, Frame, Stitched, observed, placed_box, stitch_covered, stitch_region,
+};
 use super::{LayerInfo, MapSubmap};
 
 /// Margin, metres, added around the submaps when the global frame has to
@@ -18,18 +22,27 @@ pub const FRAME_MARGIN_M: f64 = 4.0;
 /// What the last stitch placed, to re-stitch only what changed since.
 #[derive(Debug, Clone, Default)]
 pub struct Restitcher {
-    /// Per submap, in the map's order: its global cells `[c0, r0, c1,
-    /// r1)` at the last stitch (`None`: not placed).
+    /// Per submap, in the map's order: the global cells `[c0, r0, c1,
+    /// r1)` its samples fell in at the last stitch (`None`: none).
     boxes: Vec<Option<[usize; 4]>>,
     /// Per submap: changed since the last stitch (cells or pose).
     dirty: Vec<bool>,
     /// Per layer: observed by any submap at the last stitch (a layer
     /// observed for the first time needs its counts: a whole stitch).
     observed: Vec<bool>,
-    /// Whether `boxes` and `observed` describe the stitched map.
+    /// The cells the submaps may have placed samples on, per layer.
+    covered: Covered,
+    /// Whether `boxes`, `observed` and `covered` describe the stitched
+    /// map.
     valid: bool,
+    /// Takes the partial re-stitch whenever some submaps did not change,
+    /// whatever it costs (both must make the same map: tests take each).
+    pub(super) prefer_partial: bool,
     /// Whole re-stitches done.
     pub whole: u64,
+    /// Of those, the ones in the frame of the one before, where only the
+    /// cells covered then or now were reset (after a loop closure).
+    pub kept: u64,
     /// Re-stitches of only the changed submaps' cells done.
     pub partial: u64,
 }
@@ -45,7 +58,7 @@ impl Restitcher {
 
     /// Brings `out` (the last stitch of these submaps, or anything when
     /// there was none) up to date with `submaps`: the same cells, bit for
-    /// bit, as a whole [`stitch_in`] of `out`'s frame would make.
+    /// bit, as a whole [`super::stitch::stitch_in`] of `out`'s frame would make.
     pub fn stitch(
         &mut self,
         submaps: &[MapSubmap],
@@ -65,15 +78,17 @@ impl Restitcher {
             self.partial += 1;
             return;
         }
+        let kept = keep_frame && observed_now == self.observed;
         let frame = if keep_frame {
             frame
         } else {
             let pad = (FRAME_MARGIN_M / cell_m).ceil().max(0.0) as usize;
             Frame::around(submaps, cell_m, pad)
         };
-        stitch_in(submaps, layers, frame, out);
+        stitch_covered(submaps, layers, frame, out, &mut self.covered, kept);
+        self.kept += u64::from(kept);
         for (k, sm) in submaps.iter().enumerate() {
-            self.boxes[k] = (sm.grid.size()[0] > 0).then(|| global_box(sm, out));
+            self.boxes[k] = placed_box(sm, out);
         }
         self.dirty.fill(false);
         self.observed = observed_now;
@@ -89,16 +104,13 @@ impl Restitcher {
         layers: &[LayerInfo],
         out: &mut Stitched,
     ) -> bool {
-        let now: Vec<Option<[usize; 4]>> = submaps
-            .iter()
-            .map(|sm| (sm.grid.size()[0] > 0).then(|| global_box(sm, out)))
-            .collect();
+        let now: Vec<Option<[usize; 4]>> = submaps.iter().map(|sm| placed_box(sm, out)).collect();
         let regions: Vec<[usize; 4]> = (0..submaps.len())
             .filter(|&k| self.dirty[k])
             .filter_map(|k| union(self.boxes[k], now[k]))
             .collect();
         // Cells read: each region by every submap over it, against every
-        // submap's box and the whole grid's fill and finish.
+        // submap's box and the reset and finish of the covered cells.
         let partial: usize = regions
             .iter()
             .map(|r| {
@@ -111,12 +123,16 @@ impl Restitcher {
             })
             .sum();
         let whole =
-            now.iter().flatten().map(|b| area(*b)).sum::<usize>() + 2 * out.width * out.height;
-        if partial >= whole {
+            now.iter().flatten().map(|b| area(*b)).sum::<usize>() + 2 * self.covered.cells();
+        let forced = self.prefer_partial && !self.dirty.iter().all(|d| *d);
+        if partial >= whole && !forced {
             return false;
         }
         for r in &regions {
             stitch_region(submaps, layers, *r, out);
+        }
+        for (sm, _) in submaps.iter().zip(&self.dirty).filter(|(_, d)| **d) {
+            self.covered.add(sm, out);
         }
         self.boxes = now;
         self.dirty.fill(false);

@@ -4,6 +4,8 @@
 //! never from an earlier stitched grid, so a loop closure that moves the
 //! submaps moves their cells with them.
 
+use std::ops::Range;
+
 use super::grid::{Cell, Grid, LayerCells};
 use super::{Fuse, LayerInfo, MapSubmap};
 
@@ -192,27 +194,60 @@ pub fn stitch(submaps: &[MapSubmap], layers: &[LayerInfo], cell_m: f64, out: &mu
 /// a frame kept from one stitch to the next lets [`stitch_region`]
 /// re-stitch only what changed.
 pub fn stitch_in(submaps: &[MapSubmap], layers: &[LayerInfo], frame: Frame, out: &mut Stitched) {
-    let n = frame.width * frame.height;
-    out.cell_m = frame.cell_m;
-    out.origin = frame.origin;
-    out.width = frame.width;
-    out.height = frame.height;
-    out.layers.resize_with(layers.len(), StitchedLayer::default);
-    for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
-        l.name.clone_from(&info.name);
-        l.unit.clone_from(&info.unit);
-        l.value.clear();
-        l.count.clear();
-        l.last_s.clear();
-        if !observed(submaps, k) {
-            // Nothing to fuse: NaN values, and no counts to hold.
+    stitch_covered(submaps, layers, frame, out, &mut Covered::default(), false);
+}
+
+/// [`stitch_in`], also leaving in `covered` the cells the submaps may
+/// have placed samples on. With `kept`, `out` is already a stitch in
+/// `frame` with the same layers observed, whose placed cells lie within
+/// `covered`: then only those cells and the ones covered now are reset
+/// and finished, not the whole grid (after a loop closure the grid is
+/// mostly the frame's margin and the corners of rotated submaps, and
+/// resetting and finishing every cell of every layer was a third of a
+/// whole re-stitch).
+pub(super) fn stitch_covered(
+    submaps: &[MapSubmap],
+    layers: &[LayerInfo],
+    frame: Frame,
+    out: &mut Stitched,
+    covered: &mut Covered,
+    kept: bool,
+) {
+    let kept = kept && Frame::of(out) == frame && out.layers.len() == layers.len();
+    if !kept {
+        let n = frame.width * frame.height;
+        out.cell_m = frame.cell_m;
+        out.origin = frame.origin;
+        out.width = frame.width;
+        out.height = frame.height;
+        out.layers.resize_with(layers.len(), StitchedLayer::default);
+        for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
+            l.name.clone_from(&info.name);
+            l.unit.clone_from(&info.unit);
+            l.value.clear();
+            l.count.clear();
+            l.last_s.clear();
             l.value.resize(n, f32::NAN);
-            continue;
+            if observed(submaps, k) {
+                // What [`finish`] leaves in an unobserved cell, so that
+                // only the covered cells need resetting and finishing.
+                l.count.resize(n, 0);
+                l.last_s.resize(n, f32::NAN);
+            }
         }
-        l.value.resize(n, 0.0);
-        l.count.resize(n, 0);
-        l.last_s.resize(n, f32::NEG_INFINITY);
+        *covered = Covered::default();
     }
+    let mut now = Covered::new(out);
+    for sm in submaps.iter().filter(|s| s.grid.size()[0] > 0) {
+        now.add(sm, out);
+    }
+    let mut reset = now.clone();
+    reset.hull(covered);
+    reset.each(out, |l, span| {
+        l.value[span.clone()].fill(0.0);
+        l.count[span.clone()].fill(0);
+        l.last_s[span].fill(f32::NEG_INFINITY);
+    });
     // Submap by submap. Tiling the global grid (each tile's cells kept
     // in the cache while every submap over it is added) was measured
     // slower: 482 ms against 399 ms on the benchmark, 196 against 150 ms
@@ -223,7 +258,151 @@ pub fn stitch_in(submaps: &[MapSubmap], layers: &[LayerInfo], frame: Frame, out:
         let b = global_box(sm, out);
         place(sm, layers, out, b, b);
     }
-    finish(layers, out, [0, 0, frame.width, frame.height]);
+    let fuse: Vec<Fuse> = layers.iter().map(|l| l.fuse).collect();
+    reset.each_with(out, |k, l, span| finish_cells(fuse[k], l, span));
+    *covered = now;
+}
+
+/// Per layer and global row, the blocks of columns a stitch's submaps
+/// may place samples on (a superset: the rows of the rotated rectangle
+/// each layer reads, rounded out to whole blocks), one bit a block: a
+/// route that winds leaves most of a row's width between its submaps
+/// uncovered, which one span a row would cover; empty for a layer with
+/// no counts.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Covered {
+    /// Columns a block (a bit): the row's width over 64, at least 16.
+    block: usize,
+    rows: Vec<Vec<u64>>,
+}
+
+impl Covered {
+    /// Nothing covered, for the layers of `out`.
+    pub(super) fn new(out: &Stitched) -> Covered {
+        Covered {
+            block: out.width.div_ceil(64).max(16),
+            rows: out
+                .layers
+                .iter()
+                .map(|l| {
+                    if l.count.is_empty() {
+                        Vec::new()
+                    } else {
+                        vec![0; out.height]
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Adds what submap `sm` covers of `out`.
+    pub(super) fn add(&mut self, sm: &MapSubmap, out: &Stitched) {
+        let b = global_box(sm, out);
+        let frame = Frame::of(out);
+        let block = self.block.max(1);
+        for (l, rows) in sm.grid.layers.iter().zip(&mut self.rows) {
+            if l.observed == 0 || rows.is_empty() {
+                continue;
+            }
+            let Some((lo, hi)) = layer_part(sm, l) else {
+                continue;
+            };
+            let quad = rect_corners(sm, lo, hi);
+            let ylo = quad.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+            let yhi = quad.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+            let rlo = ((ylo - frame.origin[1]) / frame.cell_m).floor().max(0.0) as usize;
+            let rhi = ((yhi - frame.origin[1]) / frame.cell_m).ceil().max(0.0) as usize;
+            for r in rlo.max(b[1])..rhi.min(b[3]).min(rows.len()) {
+                let y = frame.origin[1] + r as f64 * frame.cell_m;
+                let Some((x0, x1)) = band(&quad, y, y + frame.cell_m) else {
+                    continue;
+                };
+                // A column more on each side for the rounding of the
+                // samples' positions.
+                let from = ((x0 - frame.origin[0]) / frame.cell_m).floor() - 1.0;
+                let to = ((x1 - frame.origin[0]) / frame.cell_m).ceil() + 1.0;
+                let from = (from.max(0.0) as usize).max(b[0]);
+                let to = (to.max(0.0) as usize).min(b[2]);
+                if from < to {
+                    let (first, last) = (from / block, ((to - 1) / block).min(63));
+                    rows[r] |= (u64::MAX >> (63 - last + first)) << first;
+                }
+            }
+        }
+    }
+
+    /// Covers also what `other` covers (same layers and frame, or
+    /// nothing).
+    pub(super) fn hull(&mut self, other: &Covered) {
+        for (a, b) in self.rows.iter_mut().zip(&other.rows) {
+            for (a, b) in a.iter_mut().zip(b) {
+                *a |= *b;
+            }
+        }
+    }
+
+    /// Cells covered in the layer that covers most.
+    pub(super) fn cells(&self) -> usize {
+        self.rows
+            .iter()
+            .map(|rows| rows.iter().map(|m| m.count_ones() as usize).sum::<usize>())
+            .max()
+            .unwrap_or(0)
+            * self.block
+    }
+
+    /// Calls `f(layer, cells)` for every run of covered blocks.
+    fn each(&self, out: &mut Stitched, mut f: impl FnMut(&mut StitchedLayer, Range<usize>)) {
+        self.each_with(out, |_, l, span| f(l, span));
+    }
+
+    /// [`Covered::each`], with the layer's index.
+    fn each_with(
+        &self,
+        out: &mut Stitched,
+        mut f: impl FnMut(usize, &mut StitchedLayer, Range<usize>),
+    ) {
+        let (width, block) = (out.width, self.block);
+        for (k, (l, rows)) in out.layers.iter_mut().zip(&self.rows).enumerate() {
+            for (r, &mask) in rows.iter().enumerate() {
+                let mut m = mask;
+                while m != 0 {
+                    let first = m.trailing_zeros() as usize;
+                    let run = (m >> first).trailing_ones() as usize;
+                    m &= !((u64::MAX >> (64 - run)) << first);
+                    let (from, to) = (first * block, ((first + run) * block).min(width));
+                    if from < to {
+                        f(k, l, r * width + from..r * width + to);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The x extent of convex quadrilateral `quad` (in [`rect_corners`]'
+/// order) between the lines y = `y0` and y = `y1`, if it reaches them.
+fn band(quad: &[[f64; 2]; 4], y0: f64, y1: f64) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (a, b) in [(0, 1), (1, 3), (3, 2), (2, 0)] {
+        let (p, q) = (quad[a], quad[b]);
+        if p[1].max(q[1]) < y0 || p[1].min(q[1]) > y1 {
+            continue;
+        }
+        let dy = q[1] - p[1];
+        let (t0, t1) = if dy.abs() < 1e-12 {
+            (0.0, 1.0)
+        } else {
+            let (a, b) = ((y0 - p[1]) / dy, (y1 - p[1]) / dy);
+            (a.min(b).clamp(0.0, 1.0), a.max(b).clamp(0.0, 1.0))
+        };
+        for t in [t0, t1] {
+            let x = p[0] + t * (q[0] - p[0]);
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
 }
 
 /// Whether any submap observed layer `k`.
@@ -287,24 +466,28 @@ fn finish(layers: &[LayerInfo], out: &mut Stitched, region: [usize; 4]) {
             continue;
         }
         for r in r0..r1 {
-            let span = r * width + c0..r * width + c1;
-            let cells = l.value[span.clone()]
-                .iter_mut()
-                .zip(&l.count[span.clone()])
-                .zip(&mut l.last_s[span]);
-            for ((v, &c), t) in cells {
-                if c == 0 {
-                    *v = f32::NAN;
-                    *t = f32::NAN;
-                    continue;
-                }
-                *v = match info.fuse {
-                    Fuse::LogOdds => 1.0 - 1.0 / (1.0 + v.exp()),
-                    Fuse::Latest => *v,
-                    Fuse::Mean => *v / c as f32,
-                };
-            }
+            finish_cells(info.fuse, l, r * width + c0..r * width + c1);
         }
+    }
+}
+
+/// [`finish`] of the cells `span` of one layer.
+fn finish_cells(fuse: Fuse, l: &mut StitchedLayer, span: Range<usize>) {
+    let cells = l.value[span.clone()]
+        .iter_mut()
+        .zip(&l.count[span.clone()])
+        .zip(&mut l.last_s[span]);
+    for ((v, &c), t) in cells {
+        if c == 0 {
+            *v = f32::NAN;
+            *t = f32::NAN;
+            continue;
+        }
+        *v = match fuse {
+            Fuse::LogOdds => 1.0 - 1.0 / (1.0 + v.exp()),
+            Fuse::Latest => *v,
+            Fuse::Mean => *v / c as f32,
+        };
     }
 }
 
@@ -341,6 +524,36 @@ fn inside(
 /// The global cells `[c0, r0, c1, r1)` a submap's used grid covers.
 pub(super) fn global_box(sm: &MapSubmap, out: &Stitched) -> [usize; 4] {
     corners_box(&corners(sm), &Frame::of(out))
+}
+
+/// The global cells `[c0, r0, c1, r1)` holding every sample a submap's
+/// layers place (the parts of its grid they are read from, within its
+/// box), if any layer observed anything.
+pub(super) fn placed_box(sm: &MapSubmap, out: &Stitched) -> Option<[usize; 4]> {
+    let frame = Frame::of(out);
+    let b = global_box(sm, out);
+    sm.grid
+        .layers
+        .iter()
+        .filter(|l| l.observed > 0)
+        .filter_map(|l| layer_part(sm, l))
+        .map(|(lo, hi)| corners_box(&rect_corners(sm, lo, hi), &frame))
+        .map(|p| {
+            [
+                p[0].max(b[0]),
+                p[1].max(b[1]),
+                p[2].min(b[2]),
+                p[3].min(b[3]),
+            ]
+        })
+        .reduce(|a, p| {
+            [
+                a[0].min(p[0]),
+                a[1].min(p[1]),
+                a[2].max(p[2]),
+                a[3].max(p[3]),
+            ]
+        })
 }
 
 /// The global grid's geometry.
@@ -475,27 +688,16 @@ fn place(
         if l.observed == 0 || o.count.is_empty() {
             continue;
         }
-        // Only the part of the grid the layer may have observed: its
-        // bounds with a margin of unobserved cells (so that a sample
-        // rounded onto the part's edge adds nothing, as one on the grid's
-        // edge), within the grid; and the global rows over that part.
-        let (x0, y0, x1, y1) = match l.bounds {
-            Some((lo, hi)) => (
-                (lo[0] - min[0] - BOUNDS_MARGIN).clamp(0, w as i32) as usize,
-                (lo[1] - min[1] - BOUNDS_MARGIN).clamp(0, h as i32) as usize,
-                (hi[0] - min[0] + 1 + BOUNDS_MARGIN).clamp(0, w as i32) as usize,
-                (hi[1] - min[1] + 1 + BOUNDS_MARGIN).clamp(0, h as i32) as usize,
-            ),
-            None => (0, 0, w, h),
-        };
-        if x1 <= x0 || y1 <= y0 {
+        // Only the part of the grid the layer may have observed, and the
+        // global rows over it.
+        let Some((lo, hi)) = layer_part(sm, l) else {
             continue;
-        }
+        };
+        let (x0, y0) = ((lo[0] - min[0]) as usize, (lo[1] - min[1]) as usize);
+        let (x1, y1) = ((hi[0] + 1 - min[0]) as usize, (hi[1] + 1 - min[1]) as usize);
         let (lr0, lr1) = if (x0, y0, x1, y1) == (0, 0, w, h) {
             (r0, r1)
         } else {
-            let lo = [min[0] + x0 as i32, min[1] + y0 as i32];
-            let hi = [min[0] + x1 as i32 - 1, min[1] + y1 as i32 - 1];
             let b = corners_box(&rect_corners(sm, lo, hi), &frame);
             (b[1].max(r0), b[3].min(r1))
         };
@@ -531,6 +733,30 @@ fn place(
     }
 }
 
+/// The cells `lo` to `hi` (inclusive, the grid's indices) of a submap's
+/// grid that layer `l` is read from: its bounds with a margin of
+/// unobserved cells (so that a sample rounded onto the part's edge adds
+/// nothing, as one on the grid's edge), within the grid; `None` if empty.
+fn layer_part(sm: &MapSubmap, l: &LayerCells) -> Option<([i32; 2], [i32; 2])> {
+    let (min, size) = (sm.grid.min(), sm.grid.size());
+    let (w, h) = (size[0] as i32, size[1] as i32);
+    let (x0, y0, x1, y1) = match l.bounds {
+        Some((lo, hi)) => (
+            (lo[0] - min[0] - BOUNDS_MARGIN).clamp(0, w),
+            (lo[1] - min[1] - BOUNDS_MARGIN).clamp(0, h),
+            (hi[0] - min[0] + 1 + BOUNDS_MARGIN).clamp(0, w),
+            (hi[1] - min[1] + 1 + BOUNDS_MARGIN).clamp(0, h),
+        ),
+        None => (0, 0, w, h),
+    };
+    (x1 > x0 && y1 > y0).then(|| {
+        (
+            [min[0] + x0, min[1] + y0],
+            [min[0] + x1 - 1, min[1] + y1 - 1],
+        )
+    })
+}
+
 /// The global rows a submap covers, and how to step through its cells
 /// along each of them.
 struct Rows<'a> {
@@ -558,9 +784,15 @@ struct Rows<'a> {
 /// enough for the lines of the rows between to stay in L2.
 const AHEAD: usize = 2;
 
+/// How many global rows ahead the global cells are prefetched.
+const OUT_AHEAD: usize = 1;
+
+/// Four-byte cells per cache line.
+const LINE: usize = 16;
+
 /// Asks for the cache line holding `p` without waiting for it.
 #[inline(always)]
-fn prefetch(p: *const Cell) {
+fn prefetch<T>(p: *const T) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: a prefetch is a hint: it never faults, whatever the
     // address (`p` is computed with wrapping arithmetic and never
@@ -675,6 +907,17 @@ impl Rows<'_> {
             let base = l.cells.as_ptr();
             let gw = self.grid[0];
             let row = r * self.width;
+            // The global cells the next rows will add into, asked for
+            // now: a row of a submap is a few dozen cache lines of each
+            // of the three arrays, too short a run for the hardware's
+            // prefetcher to find before it ends (perf put most of the
+            // as-built stitch's samples on those loads).
+            let next = row + OUT_AHEAD * self.width;
+            for i in (next + from.saturating_sub(LINE)..next + to + LINE).step_by(LINE) {
+                prefetch(o.value.as_ptr().wrapping_add(i));
+                prefetch(o.count.as_ptr().wrapping_add(i));
+                prefetch(o.last_s.as_ptr().wrapping_add(i));
+            }
             let span = row + from..row + to;
             let dst = o.value[span.clone()]
                 .iter_mut()

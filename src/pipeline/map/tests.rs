@@ -426,11 +426,29 @@ fn assert_same_bits(a: &Stitched, b: &Stitched) {
 
 /// Re-stitching only the cells of the submaps that changed (scans added
 /// to the newest, a submap moved, a new one begun, a layer first
-/// observed) gives, after every step, the map a whole stitch of the same
-/// frame gives, and most steps are partial.
+/// observed), or, after a loop closure that moves them all, only the
+/// cells they covered or cover, gives after every step the map a whole
+/// stitch of the same frame gives: with the re-stitcher's own choice of
+/// which, and taking the partial one whenever it can.
 #[test]
 fn restitching_what_changed_is_a_whole_restitch() {
+    let (whole, kept, partial) = restitch_steps(true);
+    assert!(partial >= 6, "{whole} whole, {partial} partial");
+    assert!(
+        whole >= 2,
+        "the first stitch and the first readings: {whole}"
+    );
+    assert!(kept >= 2, "the loop closures in the kept frame: {kept}");
+    let (whole, kept, _) = restitch_steps(false);
+    assert!(kept >= 2, "the loop closures in the kept frame: {kept}");
+    assert!(whole >= 3, "{whole} whole");
+}
+
+/// The steps of [`restitching_what_changed_is_a_whole_restitch`], each
+/// checked; the (whole, kept, partial) re-stitches done.
+fn restitch_steps(prefer_partial: bool) -> (u64, u64, u64) {
     let mut map = HazardMap::new(MapConfig::default());
+    map.restitcher.prefer_partial = prefer_partial;
     let smoke: Vec<SmokeBeam> = (0..60)
         .map(|b| SmokeBeam {
             bearing: b as f32 * 0.1 - 3.0,
@@ -511,13 +529,37 @@ fn restitching_what_changed_is_a_whole_restitch() {
             check(&mut map);
         }
     }
-    let (whole, partial) = map.restitch_kinds();
+    // A loop closure that moves every submap: a whole re-stitch in the
+    // kept frame, then another back (cells covered before, not now, must
+    // come out unobserved).
+    for (n, (dx, dyaw)) in [(0.8, 0.02), (-0.8, -0.02), (0.8, 0.02)]
+        .into_iter()
+        .enumerate()
+    {
+        let moved: Vec<(u64, Pose)> = map
+            .submaps()
+            .iter()
+            .map(|s| {
+                let p = s.pose;
+                (s.id, Pose::new(p.x + dx, p.y - dx, p.yaw + dyaw))
+            })
+            .collect();
+        map.sync_poses(moved.iter().map(|(id, p)| (*id, p)));
+        check(&mut map);
+        if n == 0 {
+            // Between closures, a submap grows (a partial re-stitch), so
+            // the next closure must reset what it added. (The room seen
+            // from 5 m further: walls where none was.)
+            let pts = room(&Pose::new(1.0, 1.0, 0.0));
+            let mut s = scan(Pose::new(6.0, 1.0, 0.0), &pts);
+            s.t_s = 20.0;
+            map.insert(0, map.submaps()[0].pose, &s);
+            check(&mut map);
+        }
+    }
+    let (whole, kept, partial) = map.restitch_kinds();
     assert_eq!(whole + partial, map.restitches());
-    assert!(partial >= 5, "{whole} whole, {partial} partial");
-    assert!(
-        whole >= 2,
-        "the first stitch and the first readings: {whole}"
-    );
+    (whole, kept, partial)
 }
 
 /// A scan's smoke beams count once in each cell they cross: next to the
