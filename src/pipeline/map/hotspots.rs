@@ -278,13 +278,7 @@ mod tests {
                 .map(|(_, m)| (m[0], m.len()))
                 .collect::<Vec<_>>()
         };
-        let mut seed = 11u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = super::super::regions::uniform(11);
         for case in 0..100 {
             let within = [1.0, 0.5, 0.0][case % 3];
             let regions: Vec<LayerHotspot> = (0..60)

@@ -172,6 +172,18 @@ impl Buckets {
     }
 }
 
+/// Uniform numbers in [0, 1) from `seed`, the same on every run: the
+/// bucketed matchers' tests draw their cases from it.
+#[cfg(test)]
+pub(super) fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -225,13 +237,7 @@ mod tests {
                 })
                 .collect::<Vec<u64>>()
         };
-        let mut seed = 7u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(7);
         for case in 0..200 {
             let r = [0.5, 1.0, 0.25, 0.0, f64::INFINITY][case % 5];
             // On a 0.25 m lattice (ties, bucket edges) or anywhere.
