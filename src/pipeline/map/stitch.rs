@@ -143,10 +143,14 @@ impl Stitched {
 /// Cells tested at once when looking for an observed (non-NaN) one.
 const BLOCK: usize = 16;
 
+/// Whether a block holds a non-NaN cell (no branch: it vectorises).
+fn any_observed(b: &[f32]) -> bool {
+    b.iter().fold(false, |a, v| a | !v.is_nan())
+}
+
 /// The first non-NaN cell of `row`.
 fn first_observed(row: &[f32]) -> Option<usize> {
-    let any = |b: &[f32]| b.iter().fold(false, |a, v| a | !v.is_nan());
-    let k = row.chunks(BLOCK).position(any)?;
+    let k = row.chunks(BLOCK).position(any_observed)?;
     let from = k * BLOCK;
     row[from..]
         .iter()
@@ -156,8 +160,7 @@ fn first_observed(row: &[f32]) -> Option<usize> {
 
 /// The last non-NaN cell of `row`.
 fn last_observed(row: &[f32]) -> Option<usize> {
-    let any = |b: &[f32]| b.iter().fold(false, |a, v| a | !v.is_nan());
-    let k = row.rchunks(BLOCK).position(any)?;
+    let k = row.rchunks(BLOCK).position(any_observed)?;
     let to = row.len() - k * BLOCK;
     row[..to].iter().rposition(|v| !v.is_nan())
 }
@@ -201,10 +204,10 @@ pub fn stitch_in(submaps: &[MapSubmap], layers: &[LayerInfo], frame: Frame, out:
 /// have placed samples on. With `kept`, `out` is already a stitch in
 /// `frame` with the same layers observed, whose placed cells lie within
 /// `covered`: then only those cells and the ones covered now are reset
-/// and finished, not the whole grid (after a loop closure the grid is
-/// mostly the frame's margin and the corners of rotated submaps, and
-/// resetting and finishing every cell of every layer was a third of a
-/// whole re-stitch).
+/// and finished, not the whole grid (the frame's margin, the corners of
+/// rotated submaps and the readings' layers away from the route: on the
+/// map bench's mission 29 % of the cells in the layers observed along
+/// the rays, 62 % in the readings').
 pub(super) fn stitch_covered(
     submaps: &[MapSubmap],
     layers: &[LayerInfo],
@@ -243,7 +246,7 @@ pub(super) fn stitch_covered(
     }
     let mut reset = now.clone();
     reset.hull(covered);
-    reset.each(out, |l, span| {
+    reset.each(out, |_, l, span| {
         l.value[span.clone()].fill(0.0);
         l.count[span.clone()].fill(0);
         l.last_s[span].fill(f32::NEG_INFINITY);
@@ -259,7 +262,7 @@ pub(super) fn stitch_covered(
         place(sm, layers, out, b, b);
     }
     let fuse: Vec<Fuse> = layers.iter().map(|l| l.fuse).collect();
-    reset.each_with(out, |k, l, span| finish_cells(fuse[k], l, span));
+    reset.each(out, |k, l, span| finish_cells(fuse[k], l, span));
     *covered = now;
 }
 
@@ -351,17 +354,9 @@ impl Covered {
             * self.block
     }
 
-    /// Calls `f(layer, cells)` for every run of covered blocks.
-    fn each(&self, out: &mut Stitched, mut f: impl FnMut(&mut StitchedLayer, Range<usize>)) {
-        self.each_with(out, |_, l, span| f(l, span));
-    }
-
-    /// [`Covered::each`], with the layer's index.
-    fn each_with(
-        &self,
-        out: &mut Stitched,
-        mut f: impl FnMut(usize, &mut StitchedLayer, Range<usize>),
-    ) {
+    /// Calls `f(layer's index, layer, cells)` for every run of covered
+    /// blocks.
+    fn each(&self, out: &mut Stitched, mut f: impl FnMut(usize, &mut StitchedLayer, Range<usize>)) {
         let (width, block) = (out.width, self.block);
         for (k, (l, rows)) in out.layers.iter_mut().zip(&self.rows).enumerate() {
             for (r, &mask) in rows.iter().enumerate() {
