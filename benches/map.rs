@@ -121,6 +121,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("restitch_100_submaps_20m_5cm", |b| {
         b.iter(|| stitch(black_box(&submaps), &layers, 0.05, &mut out))
     });
+    let mut full = Stitched {
+        observations: true,
+        ..Stitched::default()
+    };
+    g.bench_function("restitch_100_submaps_20m_5cm_with_observations", |b| {
+        b.iter(|| stitch(black_box(&submaps), &layers, 0.05, &mut full))
+    });
+    drop(full);
     // As a mission's submaps also hold them: the Wi-Fi level and the two
     // gases at the robot, a reading every 5 cm along a 10 m path per
     // submap, announced as the map's insertion does (LayerCells::widen),
@@ -221,6 +229,17 @@ fn bench(c: &mut Criterion) {
     g.bench_function("restitch_100_submaps_20m_5cm_as_built", |b| {
         b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
     });
+    // The same keeping every cell's observations and last time in the
+    // global map too (the daemon's map keeps values only).
+    let mut full = Stitched {
+        observations: true,
+        ..Stitched::default()
+    };
+    g.bench_function(
+        "restitch_100_submaps_20m_5cm_as_built_with_observations",
+        |b| b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut full)),
+    );
+    drop(full);
     // The daemon's tick between loop closures: one more rotation into the
     // newest submap, then the map brought up to date, only that submap's
     // cells re-stitched (`restitch`); against a whole re-stitch of the

@@ -112,6 +112,7 @@ impl MapAssembler {
                 origin: info.origin,
                 width: info.width,
                 height: info.height,
+                observations: false,
                 layers: info
                     .layers
                     .iter()

@@ -200,6 +200,7 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<PredictOut> {
             origin: [0.0, 0.0],
             width: w,
             height: h,
+            observations: false,
             layers: vec![StitchedLayer {
                 name: format!("h{}", k + 1),
                 unit: format!("at {} s", a.horizons_s[k]),
@@ -373,6 +374,7 @@ mod tests {
             origin: [0.0, 0.0],
             width: 3,
             height: 2,
+            observations: false,
             layers: vec![StitchedLayer {
                 name: "t".into(),
                 unit: "°C".into(),

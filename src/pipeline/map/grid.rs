@@ -45,6 +45,12 @@ pub struct LayerCells {
     /// anywhere in the grid. Stitching reads only this part: the Wi-Fi and
     /// gas layers hold a cell or two a scan, not the whole submap.
     pub bounds: Option<([i32; 2], [i32; 2])>,
+    /// The cells (indices as [`Grid::include`]'s) in the order first
+    /// observed, where every observation went through
+    /// [`LayerCells::observe_listed`] (the layers of readings at points:
+    /// a few cells a scan); stitching then places them without reading
+    /// the grid.
+    pub listed: Vec<[i32; 2]>,
 }
 
 impl LayerCells {
@@ -67,6 +73,17 @@ impl LayerCells {
         c.count = c.count.saturating_add(1);
         c.last_s = t;
         c.count
+    }
+
+    /// [`LayerCells::observe`] of cell `i`, at cell index `at`, listing
+    /// it when first observed ([`LayerCells::listed`]).
+    #[inline]
+    pub fn observe_listed(&mut self, i: usize, at: [i32; 2], t: f32) -> u16 {
+        let n = self.observe(i, t);
+        if n == 1 {
+            self.listed.push(at);
+        }
+        n
     }
 }
 

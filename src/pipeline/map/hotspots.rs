@@ -191,6 +191,7 @@ mod tests {
             origin,
             width: 20,
             height: 20,
+            observations: false,
             layers: vec![layer("temperature", temp), layer("hotspot", hot)],
         }
     }

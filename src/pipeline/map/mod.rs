@@ -30,9 +30,11 @@
 //!
 //! Pure: no tokio, no I/O. Buffers are reused across scans.
 
+mod covered;
 pub mod grid;
 pub mod hotspots;
 pub mod info;
+mod place;
 pub mod regions;
 pub mod restitch;
 pub mod rotation;
@@ -164,6 +166,15 @@ pub struct LayerInfo {
     pub unit: String,
     /// How submaps fuse.
     pub fuse: Fuse,
+    /// Readings at points (the robot's pose: Wi-Fi, gas): each observed
+    /// submap cell is placed on the one global cell its centre falls in,
+    /// where the layers observed along rays are sampled (every global
+    /// cell reads the submap cell under its centre). A rotated submap's
+    /// sampling would read a lone reading into no global cell or into
+    /// two; placed, every reading counts once, and a stitch reads a
+    /// hundred-odd cells a submap instead of every cell around the
+    /// robot's path.
+    pub points: bool,
 }
 
 /// The fixed layers' places; gas layers follow `WIFI`, then `hotspot`.
@@ -246,15 +257,15 @@ impl HazardMap {
     /// An empty map.
     pub fn new(cfg: MapConfig) -> HazardMap {
         let mut layers = vec![
-            info("occupancy", "probability", Fuse::LogOdds),
-            info("temperature", "°C", Fuse::Latest),
-            info("smoke", "LRR", Fuse::Mean),
-            info("wifi", "dBm", Fuse::Mean),
+            info("occupancy", "probability", Fuse::LogOdds, false),
+            info("temperature", "°C", Fuse::Latest, false),
+            info("smoke", "LRR", Fuse::Mean, false),
+            info("wifi", "dBm", Fuse::Mean, true),
         ];
         for g in &cfg.gas_species {
-            layers.push(info(g, "ppm", Fuse::Mean));
+            layers.push(info(g, "ppm", Fuse::Mean, true));
         }
-        layers.push(info("hotspot", "probability", Fuse::LogOdds));
+        layers.push(info("hotspot", "probability", Fuse::LogOdds, false));
         HazardMap {
             cfg,
             layers,
@@ -470,6 +481,19 @@ impl HazardMap {
         }
     }
 
+    /// Whether the stitched map also keeps each cell's observations and
+    /// last time ([`Stitched::observations`]); off in a new map: the
+    /// daemon's tasks and the exports read values only, and a whole
+    /// re-stitch then writes a third of the bytes. A change re-stitches
+    /// the whole map at the next [`HazardMap::stitched`].
+    pub fn keep_observations(&mut self, on: bool) {
+        if self.stitched.observations != on {
+            self.stitched.observations = on;
+            self.restitcher.invalidate();
+            self.stale = true;
+        }
+    }
+
     /// The global map, re-stitched from the submaps if anything changed
     /// since the last call: between loop closures only the cells of the
     /// submaps that changed ([`restitch`]), bit for bit as a whole
@@ -491,11 +515,12 @@ impl HazardMap {
     }
 }
 
-fn info(name: &str, unit: &str, fuse: Fuse) -> LayerInfo {
+fn info(name: &str, unit: &str, fuse: Fuse, points: bool) -> LayerInfo {
     LayerInfo {
         name: name.into(),
         unit: unit.into(),
         fuse,
+        points,
     }
 }
 
@@ -513,7 +538,7 @@ fn add_mean(g: &mut Grid, layer: usize, c: [i32; 2], v: f32, t: f32) {
     let Some(i) = g.index(c) else { return };
     let l = &mut g.layers[layer];
     l.widen(c, c);
-    let n = l.observe(i, t);
+    let n = l.observe_listed(i, c, t);
     if let Some(cell) = l.cells.get_mut(i) {
         cell.value += (v - cell.value) / n as f32;
     }

@@ -9,9 +9,8 @@
 //! a whole re-stitch takes a fifth of a second, which the daemon would
 //! otherwise spend twice a second.
 
-use super::stitch::{
-    Covered, Frame, Stitched, observed, placed_box, stitch_covered, stitch_region,
-};
+use super::covered::Covered;
+use super::stitch::{Frame, Stitched, observed, placed_box, stitch_covered, stitch_region};
 use super::{LayerInfo, MapSubmap};
 
 /// Margin, metres, added around the submaps when the global frame has to
@@ -54,6 +53,12 @@ impl Restitcher {
             self.dirty.resize(k + 1, true);
         }
         self.dirty[k] = true;
+    }
+
+    /// Forgets the last stitch: the next is a whole one in a new frame
+    /// (what the stitched map keeps changed).
+    pub fn invalidate(&mut self) {
+        self.valid = false;
     }
 
     /// Brings `out` (the last stitch of these submaps, or anything when
@@ -132,7 +137,7 @@ impl Restitcher {
             stitch_region(submaps, layers, *r, out);
         }
         for (sm, _) in submaps.iter().zip(&self.dirty).filter(|(_, d)| **d) {
-            self.covered.add(sm, out);
+            self.covered.add(sm, layers, out);
         }
         self.boxes = now;
         self.dirty.fill(false);

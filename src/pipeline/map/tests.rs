@@ -154,6 +154,7 @@ fn moving_a_submap_moves_its_cells_in_the_stitched_map() {
 #[test]
 fn temperature_is_the_latest_and_the_hotspot_layer_rises_and_falls() {
     let mut map = HazardMap::new(MapConfig::default());
+    map.keep_observations(true);
     let robot = Pose::default();
     let hot = [[2.05f32, 0.05, 0.5, 600.0], [2.05, 1.05, 0.5, 300.0]];
     let members = [0usize];
@@ -193,6 +194,7 @@ fn temperature_is_the_latest_and_the_hotspot_layer_rises_and_falls() {
 #[test]
 fn readings_at_the_robot_are_observation_weighted_means() {
     let mut map = HazardMap::new(MapConfig::default());
+    map.keep_observations(true);
     let robot = Pose::new(1.0, 1.0, 0.0);
     for v in [10.0f32, 20.0, 30.0] {
         let gas = [("acetone", v)];
@@ -208,6 +210,46 @@ fn readings_at_the_robot_are_observation_weighted_means() {
     assert!((st.layer("wifi").expect("layer").value[i] + 20.0).abs() < 1e-4);
     assert_eq!(st.layer("acetone").expect("layer").count[i], 3);
     assert!(st.layer("propanol").expect("layer").value[i].is_nan());
+}
+
+/// A reading is placed once in the global map however its submap is
+/// turned: in submaps at 37° and 90°, every reading along the robot's
+/// path is one observation of a global cell, weighing its value in the
+/// cell's mean (global cells sampling the submap's would read some
+/// readings twice and miss others).
+#[test]
+fn readings_count_once_in_a_turned_submap() {
+    for yaw in [0.65, std::f64::consts::FRAC_PI_2] {
+        let mut map = HazardMap::new(MapConfig::default());
+        map.keep_observations(true);
+        let at = Pose::new(0.33, -0.21, yaw);
+        let n = 60u32;
+        for k in 0..n {
+            let robot = at.compose(&Pose::new(
+                0.1 * k as f64 + 0.05,
+                0.05 + 0.01 * k as f64,
+                0.0,
+            ));
+            let gas = [("acetone", k as f32)];
+            let mut s = scan(robot, &[]);
+            s.gas_ppm = &gas;
+            map.insert(0, at, &s);
+        }
+        let st = map.stitched();
+        let l = st.layer("acetone").expect("layer");
+        assert_eq!(l.count.iter().sum::<u32>(), n, "yaw {yaw}");
+        // Every reading's weight in the means: a cell holding two holds
+        // their mean twice.
+        let total: f32 = l
+            .value
+            .iter()
+            .zip(&l.count)
+            .filter(|(_, c)| **c > 0)
+            .map(|(v, c)| v * *c as f32)
+            .sum();
+        let expected = (0..n).map(|k| k as f32).sum::<f32>();
+        assert!((total - expected).abs() < 1e-2, "yaw {yaw}: {total}");
+    }
 }
 
 #[test]
@@ -363,6 +405,7 @@ fn bad_values_add_nothing_and_grow_nothing() {
 #[test]
 fn stitching_within_the_layers_bounds_reads_every_observation() {
     let mut map = HazardMap::new(MapConfig::default());
+    map.keep_observations(true);
     for (k, (robot, at)) in [
         (Pose::new(2.0, 2.0, 0.3), Pose::new(0.0, 0.0, 0.0)),
         (Pose::new(4.0, 1.5, -1.0), Pose::new(0.2, -0.1, 0.7)),
@@ -399,7 +442,10 @@ fn stitching_within_the_layers_bounds_reads_every_observation() {
             l.bounds = None;
         }
     }
-    let mut every = Stitched::default();
+    let mut every = Stitched {
+        observations: true,
+        ..Stitched::default()
+    };
     stitch::stitch_in(&all, map.layers(), stitch::Frame::of(&bounded), &mut every);
     assert_same_bits(&bounded, &every);
 }
@@ -409,13 +455,22 @@ fn stitching_within_the_layers_bounds_reads_every_observation() {
 fn assert_same_bits(a: &Stitched, b: &Stitched) {
     assert_eq!(stitch::Frame::of(a), stitch::Frame::of(b));
     assert_eq!(a.layers.len(), b.layers.len());
+    assert_eq!(a.observations, b.observations);
     let same = |a: &[f32], b: &[f32]| {
         a.len() == b.len()
             && a.iter()
                 .zip(b)
                 .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
     };
+    let kept = a.observations;
     for (a, b) in a.layers.iter().zip(&b.layers) {
+        let observed = a.value.iter().any(|v| !v.is_nan());
+        if kept && observed {
+            assert_eq!(a.count.len(), a.value.len(), "{}: no counts", a.name);
+        }
+        if !kept {
+            assert!(a.count.is_empty() && a.last_s.is_empty(), "{}", a.name);
+        }
         assert_eq!(a.count.len(), b.count.len(), "{}", a.name);
         let differs = a.count.iter().zip(&b.count).position(|(x, y)| x != y);
         assert_eq!(differs, None, "{}: counts differ", a.name);
@@ -432,22 +487,27 @@ fn assert_same_bits(a: &Stitched, b: &Stitched) {
 /// which, and taking the partial one whenever it can.
 #[test]
 fn restitching_what_changed_is_a_whole_restitch() {
-    let (whole, kept, partial) = restitch_steps(true);
+    let (whole, kept, partial) = restitch_steps(true, true);
     assert!(partial >= 6, "{whole} whole, {partial} partial");
     assert!(
         whole >= 2,
         "the first stitch and the first readings: {whole}"
     );
     assert!(kept >= 2, "the loop closures in the kept frame: {kept}");
-    let (whole, kept, _) = restitch_steps(false);
+    let (whole, kept, _) = restitch_steps(false, true);
     assert!(kept >= 2, "the loop closures in the kept frame: {kept}");
     assert!(whole >= 3, "{whole} whole");
+    // And a map of values only (the daemon's).
+    let (_, kept, partial) = restitch_steps(true, false);
+    assert!(kept >= 2 && partial >= 6, "{kept} kept, {partial} partial");
 }
 
 /// The steps of [`restitching_what_changed_is_a_whole_restitch`], each
-/// checked; the (whole, kept, partial) re-stitches done.
-fn restitch_steps(prefer_partial: bool) -> (u64, u64, u64) {
+/// checked, with the observations and times kept or values only; the
+/// (whole, kept, partial) re-stitches done.
+fn restitch_steps(prefer_partial: bool, observations: bool) -> (u64, u64, u64) {
     let mut map = HazardMap::new(MapConfig::default());
+    map.keep_observations(observations);
     map.restitcher.prefer_partial = prefer_partial;
     let smoke: Vec<SmokeBeam> = (0..60)
         .map(|b| SmokeBeam {
@@ -458,14 +518,29 @@ fn restitch_steps(prefer_partial: bool) -> (u64, u64, u64) {
         .collect();
     let check = |map: &mut HazardMap| {
         let got = map.stitched().clone();
-        let mut whole = Stitched::default();
-        stitch::stitch_in(
-            map.submaps(),
-            map.layers(),
-            stitch::Frame::of(&got),
-            &mut whole,
-        );
+        let frame = stitch::Frame::of(&got);
+        let mut whole = Stitched {
+            observations,
+            ..Stitched::default()
+        };
+        stitch::stitch_in(map.submaps(), map.layers(), frame, &mut whole);
         assert_same_bits(&got, &whole);
+        // Keeping the observations changes no value.
+        let mut other = Stitched {
+            observations: !observations,
+            ..Stitched::default()
+        };
+        stitch::stitch_in(map.submaps(), map.layers(), frame, &mut other);
+        let values = |st: &Stitched| {
+            let mut st = st.clone();
+            st.observations = false;
+            for l in &mut st.layers {
+                l.count.clear();
+                l.last_s.clear();
+            }
+            st
+        };
+        assert_same_bits(&values(&got), &values(&other));
     };
     // Submap k at `at`, the robot at `robot`: scans along the room.
     let steps: [(u64, Pose, Pose, bool); 9] = [
@@ -567,6 +642,7 @@ fn restitch_steps(prefer_partial: bool) -> (u64, u64, u64) {
 #[test]
 fn a_scans_smoke_counts_once_a_cell() {
     let mut map = HazardMap::new(MapConfig::default());
+    map.keep_observations(true);
     let robot = Pose::new(1.0, 1.0, 0.0);
     let smoke: Vec<SmokeBeam> = (0..90)
         .map(|b| SmokeBeam {

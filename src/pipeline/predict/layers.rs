@@ -46,6 +46,7 @@ pub fn predict_map(st: &Stitched, cfg: &PredictConfig) -> PredictedMap {
             origin: st.origin,
             width: st.width,
             height: st.height,
+            observations: false,
             layers: Vec::new(),
         },
         ..PredictedMap::default()
@@ -357,6 +358,7 @@ mod tests {
             origin: [-1.0, 2.0],
             width: w,
             height: h,
+            observations: false,
             layers: vec![layer("occupancy", occ), layer("acetone", gas)],
         }
     }
@@ -462,12 +464,14 @@ mod tests {
             origin: [0.0, 0.0],
             width: 2,
             height: 2,
+            observations: false,
             layers: Vec::new(),
         };
         let to = Stitched {
             origin: [-0.1, 0.0],
             width: 3,
             height: 1,
+            observations: false,
             ..from.clone()
         };
         let out = regrid(&from, &[1.0, 2.0, 3.0, 4.0], &to);
