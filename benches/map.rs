@@ -4,7 +4,9 @@
 //! and re-stitching 100 submaps of 20 m × 20 m at 5 cm cells (issue
 //! targets: under 1 ms and under 50 ms on one core): dense (every cell of
 //! two layers observed), with readings, and as a mission builds them
-//! (each layer holding only what the robot observed).
+//! (each layer holding only what the robot observed); values only, as
+//! the daemon's map stitches, and keeping every cell's observations and
+//! last time (`_with_observations`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::map::grid::{Cell, Grid};

@@ -12,8 +12,7 @@ use super::{LayerInfo, MapSubmap};
 /// each layer reads, rounded out to whole blocks; for readings at points
 /// the blocks of the cells they are placed on), one bit a block: a
 /// route that winds leaves most of a row's width between its submaps
-/// uncovered, which one span a row would cover; empty for a layer with
-/// no counts.
+/// uncovered, which one span a row would cover.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Covered {
     /// Columns a block (a bit): the row's width over 64, at least 16.
@@ -37,7 +36,7 @@ impl Covered {
         let block = self.block.max(1);
         // The layers observed along the rays mostly read the same part of
         // the grid: its rows' blocks are found once.
-        let mut parts: Vec<(([i32; 2], [i32; 2]), Vec<(usize, u64)>)> = Vec::new();
+        let mut parts: Vec<(Part, Vec<(usize, u64)>)> = Vec::new();
         let mut splat = Vec::new();
         let layers = sm.grid.layers.iter().zip(layers).zip(&mut self.rows);
         for ((l, info), rows) in layers {
@@ -113,13 +112,16 @@ impl Covered {
     }
 }
 
+/// A part of a submap's grid: its lowest and highest cell indices.
+type Part = ([i32; 2], [i32; 2]);
+
 /// Per global row of `frame` (below `height`, within the submap's box
 /// `b`), the blocks of `block` columns the part `lo`–`hi` of `sm`'s grid
 /// covers, with a column more on each side for the rounding of the
 /// samples' positions.
 fn blocks(
     sm: &MapSubmap,
-    (lo, hi): ([i32; 2], [i32; 2]),
+    (lo, hi): Part,
     frame: &Frame,
     b: [usize; 4],
     block: usize,

@@ -109,11 +109,11 @@ pub(super) fn splats(sm: &MapSubmap, l: &LayerCells, frame: &Frame, out: &mut Ve
         return;
     };
     let g = &sm.grid;
+    let (gcell, (s, c)) = (g.cell_m(), sm.pose.yaw.sin_cos());
     let mut add = |at: [i32; 2], cell: &Cell| {
-        let gcell = g.cell_m();
-        let p = sm
-            .pose
-            .apply([(at[0] as f64 + 0.5) * gcell, (at[1] as f64 + 0.5) * gcell]);
+        // The cell's centre through the submap's pose ([`Pose::apply`]).
+        let (x, y) = ((at[0] as f64 + 0.5) * gcell, (at[1] as f64 + 0.5) * gcell);
+        let p = [sm.pose.x + c * x - s * y, sm.pose.y + s * x + c * y];
         let c = ((p[0] - frame.origin[0]) / frame.cell_m).floor();
         let r = ((p[1] - frame.origin[1]) / frame.cell_m).floor();
         if c >= 0.0 && r >= 0.0 && (c as usize) < frame.width && (r as usize) < frame.height {
@@ -306,44 +306,31 @@ impl<'a> Placer<'a> {
             (self.step[1] * one).round() as i64,
         );
         let [x0, y0, pw, ph] = self.part;
-        let whole = self.part == [0, 0, self.grid[0], self.grid[1]];
+        let inv = self
+            .step
+            .map(|d| if d.abs() < 1e-12 { 0.0 } else { 1.0 / d });
         let rows = rows.start.max(self.rows.start)..rows.end.min(self.rows.end);
         for r in rows {
             let p0 = self.row_start(r);
-            // The row's columns on the grid, as if the whole grid were
-            // read, then those on the part: the samples' positions are
-            // the whole grid's to the bit, so reading a part changes
-            // nothing but what is skipped.
-            let (first, last) = inside(
-                p0,
+            // The row's columns whose samples fall on the part read.
+            let (from, to) = inside(
+                [p0[0] - x0 as f64, p0[1] - y0 as f64],
                 self.step,
+                inv,
                 self.c0,
                 self.c1,
-                self.grid[0] as f64,
-                self.grid[1] as f64,
+                [pw as f64, ph as f64],
             );
-            let (from, to) = if whole {
-                (first, last)
-            } else {
-                let (a, b) = inside(
-                    [p0[0] - x0 as f64, p0[1] - y0 as f64],
-                    self.step,
-                    self.c0,
-                    self.c1,
-                    pw as f64,
-                    ph as f64,
-                );
-                (a.max(first), b.min(last))
-            };
             let (from, to) = (from.max(cols[0]), to.min(cols[1]));
             if from >= to {
                 continue;
             }
-            let k0 = (first - self.c0) as f64;
-            let skip = (from - first) as i64;
-            // Fixed-point positions in the whole grid's cells.
-            let mut fx = ((p0[0] + k0 * self.step[0]) * one) as i64 + skip * dx;
-            let mut fy = ((p0[1] + k0 * self.step[1]) * one) as i64 + skip * dy;
+            // Fixed-point positions in the whole grid's cells, stepped from
+            // the box's first column: a sample's position is the same
+            // whichever part, band or region it is placed for.
+            let skip = (from - self.c0) as i64;
+            let mut fx = (p0[0] * one) as i64 + skip * dx;
+            let mut fy = (p0[1] * one) as i64 + skip * dy;
             // The samples are linear in the column, so if the first and
             // the last lie on the part, all do, and the inner loop needs
             // no clamp; `inside` found the span in floating point, so a
@@ -415,26 +402,29 @@ impl<'a> Placer<'a> {
 }
 
 /// The columns `[from, to)` of a row whose samples `p0 + k × step`
-/// (k = column − first) lie within `[0, w) × [0, h)`.
+/// (k = column − first) lie within `[0, size[0]) × [0, size[1])`; `inv`
+/// is `1 / step` (0 where the step is 0): a row is set up with no
+/// division (the setup of the rows was a tenth of a stitch).
 fn inside(
     p0: [f64; 2],
     step: [f64; 2],
+    inv: [f64; 2],
     first: usize,
     last: usize,
-    w: f64,
-    h: f64,
+    size: [f64; 2],
 ) -> (usize, usize) {
     let (mut lo, mut hi) = (first as f64, last as f64);
-    for (p, d, n) in [(p0[0], step[0], w), (p0[1], step[1], h)] {
-        if d.abs() < 1e-12 {
-            if !(p >= 0.0 && p < n) {
+    for d in 0..2 {
+        let p = p0[d];
+        if step[d].abs() < 1e-12 {
+            if !(p >= 0.0 && p < size[d]) {
                 return (first, first);
             }
             continue;
         }
-        // 0 <= p + (col - first) d < n.
-        let (a, b) = ((0.0 - p) / d, (n - p) / d);
-        let (a, b) = if d > 0.0 { (a, b) } else { (b, a) };
+        // 0 <= p + (col - first) step < size.
+        let (a, b) = ((0.0 - p) * inv[d], (size[d] - p) * inv[d]);
+        let (a, b) = if step[d] > 0.0 { (a, b) } else { (b, a) };
         lo = lo.max(first as f64 + a.ceil());
         hi = hi.min(first as f64 + b.ceil());
     }

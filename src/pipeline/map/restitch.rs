@@ -6,8 +6,8 @@
 //! ([`super::stitch::stitch_in`]),
 //! resetting only the cells the submaps covered before or cover now.
 //! Beyond the deliverable (the issue welcomes it): with a hundred submaps
-//! a whole re-stitch takes a fifth of a second, which the daemon would
-//! otherwise spend twice a second.
+//! a whole re-stitch takes about 50 ms, a tick's partial one about 1 ms,
+//! and the daemon brings its map up to date twice a second.
 
 use super::covered::Covered;
 use super::stitch::{Frame, Stitched, observed, placed_box, stitch_covered, stitch_region};

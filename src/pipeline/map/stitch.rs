@@ -215,8 +215,8 @@ pub fn stitch_in(submaps: &[MapSubmap], layers: &[LayerInfo], frame: Frame, out:
 /// `covered`: then only those cells and the ones covered now are
 /// re-made, the others already hold an unobserved cell (the frame's
 /// margin, the corners of rotated submaps and the readings' layers away
-/// from the route: on the map bench's mission 29 % of the cells in the
-/// layers observed along the rays, 62 % in the readings').
+/// from the readings: on the map bench's mission 29 % of the cells in
+/// the layers observed along the rays, nearly all in the readings').
 pub(super) fn stitch_covered(
     submaps: &[MapSubmap],
     layers: &[LayerInfo],
@@ -321,14 +321,20 @@ fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cel
     let width = out.width;
     let band = (SUMS_BYTES / (12 * width.max(1))).clamp(1, 256);
     let mut sums = Sums::new(band, width);
-    let boxes: Vec<Option<[usize; 4]>> = submaps
-        .iter()
-        .map(|sm| (sm.grid.size()[0] > 0).then(|| global_box(sm, out)))
-        .collect();
     let (rows, cols) = match cells {
         Cells::Region(r) => (r[1]..r[3], r[0]..r[2]),
         Cells::Covered(..) => (0..out.height, 0..width),
     };
+    // The submaps over the cells (a region's are a few of them).
+    let boxes: Vec<Option<[usize; 4]>> = submaps
+        .iter()
+        .map(|sm| (sm.grid.size()[0] > 0).then(|| global_box(sm, out)))
+        .map(|b| {
+            b.filter(|b| {
+                b[0] < cols.end && cols.start < b[2] && b[1] < rows.end && rows.start < b[3]
+            })
+        })
+        .collect();
     let keep = out.observations;
     for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
         let fill = matches!(cells, Cells::Covered(_, true));
