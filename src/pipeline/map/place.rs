@@ -3,7 +3,8 @@
 //! under it (the inverse transform stepped along the row, the row's
 //! columns on the grid found first, so the inner loop has no bounds to
 //! test), and adds the sample to the sums of a band of global rows
-//! ([`Sums`]).
+//! ([`Sums`]); a layer of readings at points is placed cell by cell
+//! instead ([`splats`]).
 
 use std::ops::Range;
 

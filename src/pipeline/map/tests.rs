@@ -671,3 +671,23 @@ fn a_scans_smoke_counts_once_a_cell() {
         .expect("cell");
     assert!((l.value[r * st.width + c] - 0.8).abs() < 1e-6);
 }
+
+/// The stitch's own exp is libm's to a few ulp over every log-odds a
+/// map holds, and saturates (a probability of 0 or 1) beyond ±87.
+#[test]
+fn the_stitchs_exp_is_libms_to_a_few_ulp() {
+    let mut worst = 0.0f64;
+    for k in -870_000..=870_000 {
+        let x = k as f32 * 1e-4;
+        let want = (x as f64).exp();
+        let got = stitch::exp(x) as f64;
+        worst = worst.max((got - want).abs() / want);
+    }
+    assert!(
+        worst < 4.0 * f32::EPSILON as f64,
+        "relative error {worst:e}"
+    );
+    let p = |l: f32| 1.0 - 1.0 / (1.0 + stitch::exp(l));
+    assert_eq!((p(-1e4), p(1e4)), (0.0, 1.0));
+    assert!((p(0.0) - 0.5).abs() < 1e-7);
+}
