@@ -6,13 +6,15 @@
 //! two layers observed), with readings, and as a mission builds them
 //! (each layer holding only what the robot observed); values only, as
 //! the daemon's map stitches, and keeping every cell's observations and
-//! last time (`_with_observations`).
+//! last time (`_with_observations`); the foggy workshop's mission and a
+//! clear warehouse's (`_clear`: rays to the far walls).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, criterion_group, criterion_main};
 use hazardd::pipeline::map::grid::{Cell, Grid};
 use hazardd::pipeline::map::hotspots::HotspotRegions;
 use hazardd::pipeline::map::stitch::{Frame, Stitched, stitch, stitch_in};
-use hazardd::pipeline::map::{HazardMap, MapConfig, MapScan, MapSubmap, SmokeBeam};
+use hazardd::pipeline::map::{HazardMap, LayerInfo, MapConfig, MapScan, MapSubmap, SmokeBeam};
 use hazardd::pipeline::slam::{PointKind, ScanPoint};
 use hazardd::pipeline::virtual_scan::{Scan2d, VirtualScanConfig, virtual_scan};
 use hazardd::pose::Pose;
@@ -20,54 +22,164 @@ use hazardd::sim::samples;
 use hazardd::sim::scenario::Scenario;
 use std::hint::black_box;
 
+/// One VLP-16 rotation of a scenario as the map takes it: its 720-bin
+/// virtual scan's returns, a tempered scan of the same points at a few
+/// hundred kelvin with a hot patch among them, one smoke beam per bin at
+/// the wall's range.
+struct Rotation {
+    points: Vec<ScanPoint>,
+    tempered: Vec<[f32; 4]>,
+    hot: Vec<usize>,
+    smoke: Vec<SmokeBeam>,
+    robot: Pose,
+    mount: Pose,
+}
+
+impl Rotation {
+    fn of(scenario: &str) -> Rotation {
+        let s = Scenario::load(std::path::Path::new(scenario)).unwrap();
+        let rots = samples::rotations(&s, 1, 2);
+        let mut v = Scan2d::default();
+        virtual_scan(&rots[1], &VirtualScanConfig::default(), &mut v);
+        let n = v.len();
+        let points: Vec<ScanPoint> = (0..n)
+            .filter(|&b| !v.no_return[b])
+            .map(|b| ScanPoint {
+                x: v.point[b][0],
+                y: v.point[b][1],
+                kind: PointKind::Lidar,
+            })
+            .collect();
+        let tempered: Vec<[f32; 4]> = (0..n)
+            .filter(|&b| !v.no_return[b])
+            .map(|b| {
+                let p = v.point[b];
+                [p[0], p[1], p[2], if b % 97 < 4 { 500.0 } else { 293.0 }]
+            })
+            .collect();
+        let hot: Vec<usize> = (0..tempered.len())
+            .filter(|&i| tempered[i][3] > 400.0)
+            .collect();
+        let smoke: Vec<SmokeBeam> = (0..n)
+            .filter(|&b| !v.no_return[b])
+            .map(|b| SmokeBeam {
+                bearing: (b as f32 + 0.5) / n as f32 * std::f32::consts::TAU - std::f32::consts::PI,
+                range_m: v.range[b],
+                lrr: 0.8,
+            })
+            .collect();
+        Rotation {
+            points,
+            tempered,
+            hot,
+            smoke,
+            robot: hazardd::sim::sensors::pose_at(&s, 0.1),
+            mount: s.sensors.lidar.mount.pose(),
+        }
+    }
+
+    fn scan<'a>(&'a self, gas: &'a [(&'a str, f32)]) -> MapScan<'a> {
+        MapScan {
+            t_s: 1.0,
+            robot: self.robot,
+            lidar_mount: self.mount,
+            slam_points: &self.points,
+            tempered: &self.tempered,
+            hotspot_points: &self.hot,
+            hotspot_threshold_k: 373.15,
+            smoke: &self.smoke,
+            wifi_dbm: Some(-55.0),
+            gas_ppm: gas,
+        }
+    }
+}
+
+/// 100 submaps of (at least) 20 m × 20 m at 5 cm along a winding route,
+/// each `scan` inserted from ten poses along 9 m of it, turning as it
+/// goes, so each layer holds what a robot observes (occupancy and smoke
+/// along the rays, temperature and the hotspot layer on the walls, the
+/// readings on the path).
+fn build_mission(cfg: &MapConfig, scan: &MapScan) -> HazardMap {
+    let mut mission = HazardMap::new(cfg.clone());
+    for k in 0..100u64 {
+        let a = k as f64 * 0.3;
+        let at = Pose::new(8.0 * (k / 10) as f64, 8.0 * (k % 10) as f64 + a.sin(), a);
+        for j in 0..10 {
+            let robot = at.compose(&Pose::new(j as f64 - 4.5, (j as f64).sin(), j as f64 * 0.6));
+            let s = MapScan {
+                t_s: (k * 10 + j) as f64 * 0.1,
+                robot,
+                ..*scan
+            };
+            mission.insert(k, at, &s);
+        }
+    }
+    mission
+}
+
+/// The submaps of `mission`, each grown to at least 20 m × 20 m.
+fn grown(mission: &HazardMap) -> Vec<MapSubmap> {
+    let mut built = mission.submaps().to_vec();
+    for sm in &mut built {
+        sm.grid.include([-200, -200], [199, 199]);
+    }
+    built
+}
+
+/// Prints how much of the submaps' cells each layer observed, its bounds
+/// hold (what stitching read before the tiles) and its marked tiles hold
+/// (what it reads).
+fn describe(name: &str, built: &[MapSubmap], layers: &[LayerInfo]) {
+    let cells: usize = built
+        .iter()
+        .map(|s| s.grid.size()[0] * s.grid.size()[1])
+        .sum();
+    for (k, l) in layers.iter().enumerate() {
+        let (mut seen, mut bounded, mut tiled) = (0usize, 0usize, 0usize);
+        for sm in built {
+            let lc = &sm.grid.layers[k];
+            seen += lc.observed;
+            if let Some((lo, hi)) = lc.bounds {
+                bounded += ((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1)) as usize;
+            }
+            lc.tiles.each(|_| tiled += 64);
+        }
+        let pc = |n: usize| 100.0 * n as f64 / cells as f64;
+        eprintln!(
+            "{name} mission: {} observed in {:.1} % of {cells} cells, bounds {:.1} %, marked tiles {:.1} %",
+            l.name,
+            pc(seen),
+            pc(bounded),
+            pc(tiled)
+        );
+    }
+}
+
+/// A loop closure: the SLAM corrects every submap's pose of `mission`
+/// (the route turned by a third of a degree about its start and shifted
+/// 5 cm, as a closure after drift does), and the map re-stitches them
+/// all, in the frame it kept; alternately back, so every iteration is
+/// one.
+fn loop_closure(g: &mut BenchmarkGroup<WallTime>, name: &str, mission: &mut HazardMap) {
+    let poses: Vec<(u64, Pose)> = mission.submaps().iter().map(|s| (s.id, s.pose)).collect();
+    let fix = Pose::new(0.05, -0.05, 0.006);
+    let corrected: Vec<(u64, Pose)> = poses.iter().map(|(id, p)| (*id, fix.compose(p))).collect();
+    let mut flip = false;
+    g.bench_function(name, |b| {
+        b.iter(|| {
+            flip = !flip;
+            let to = if flip { &corrected } else { &poses };
+            mission.sync_poses(to.iter().map(|(id, p)| (*id, p)));
+            black_box(mission.stitched().width)
+        })
+    });
+}
+
 fn bench(c: &mut Criterion) {
-    let s = Scenario::load(std::path::Path::new("config/scenarios/foggy-workshop.toml")).unwrap();
-    let rots = samples::rotations(&s, 1, 2);
-    let mut v = Scan2d::default();
-    virtual_scan(&rots[1], &VirtualScanConfig::default(), &mut v);
-    let n = v.len();
-    let points: Vec<ScanPoint> = (0..n)
-        .filter(|&b| !v.no_return[b])
-        .map(|b| ScanPoint {
-            x: v.point[b][0],
-            y: v.point[b][1],
-            kind: PointKind::Lidar,
-        })
-        .collect();
-    // S_Temp: the same returns at a few hundred kelvin, a hot patch among
-    // them; one smoke beam per bin at the wall's range.
-    let tempered: Vec<[f32; 4]> = (0..n)
-        .filter(|&b| !v.no_return[b])
-        .map(|b| {
-            let p = v.point[b];
-            [p[0], p[1], p[2], if b % 97 < 4 { 500.0 } else { 293.0 }]
-        })
-        .collect();
-    let hot: Vec<usize> = (0..tempered.len())
-        .filter(|&i| tempered[i][3] > 400.0)
-        .collect();
-    let smoke: Vec<SmokeBeam> = (0..n)
-        .filter(|&b| !v.no_return[b])
-        .map(|b| SmokeBeam {
-            bearing: (b as f32 + 0.5) / n as f32 * std::f32::consts::TAU - std::f32::consts::PI,
-            range_m: v.range[b],
-            lrr: 0.8,
-        })
-        .collect();
+    let workshop = Rotation::of("config/scenarios/foggy-workshop.toml");
     let gas = [("acetone", 12.0f32), ("propanol", 3.0)];
-    let robot = hazardd::sim::sensors::pose_at(&s, 0.1);
-    let scan = MapScan {
-        t_s: 1.0,
-        robot,
-        lidar_mount: s.sensors.lidar.mount.pose(),
-        slam_points: &points,
-        tempered: &tempered,
-        hotspot_points: &hot,
-        hotspot_threshold_k: 373.15,
-        smoke: &smoke,
-        wifi_dbm: Some(-55.0),
-        gas_ppm: &gas,
-    };
+    let scan = workshop.scan(&gas);
+    let (points, tempered, smoke) = (&workshop.points, &workshop.tempered, &workshop.smoke);
     let mut map = HazardMap::new(MapConfig::default());
     map.insert(0, Pose::default(), &scan);
     eprintln!(
@@ -168,66 +280,12 @@ fn bench(c: &mut Criterion) {
         "restitch_100_submaps_20m_5cm_with_readings_whole_grids",
         |b| b.iter(|| stitch(black_box(&unannounced), &layers, 0.05, &mut out)),
     );
-    // As a mission builds them: 100 submaps of (at least) 20 m × 20 m at
-    // 5 cm along the same winding route, each the workshop rotation
-    // inserted from ten poses along 9 m of it, turning as it goes, so
-    // each layer holds what a robot observes (occupancy and smoke along
-    // the rays, temperature and the hotspot layer on the walls, the
-    // readings on the path) and stitching reads only that. The fog
-    // shortens the rays: sparser than a clear building (the scenarios'
-    // submaps observe 20 to 38 % of their occupancy cells at 10 cm).
-    let mut mission = HazardMap::new(cfg.clone());
-    for k in 0..100u64 {
-        let a = k as f64 * 0.3;
-        let at = Pose::new(8.0 * (k / 10) as f64, 8.0 * (k % 10) as f64 + a.sin(), a);
-        for j in 0..10 {
-            let robot = at.compose(&Pose::new(j as f64 - 4.5, (j as f64).sin(), j as f64 * 0.6));
-            let s = MapScan {
-                t_s: (k * 10 + j) as f64 * 0.1,
-                robot,
-                ..scan
-            };
-            mission.insert(k, at, &s);
-        }
-    }
-    let mut built = mission.submaps().to_vec();
-    for sm in &mut built {
-        sm.grid.include([-200, -200], [199, 199]);
-    }
-    let cells: usize = built
-        .iter()
-        .map(|s| s.grid.size()[0] * s.grid.size()[1])
-        .sum();
-    for (k, l) in layers.iter().enumerate() {
-        let seen: usize = built.iter().map(|s| s.grid.layers[k].observed).sum();
-        // Within the layers' bounds (what stitching reads), and in 16 × 16
-        // tiles holding an observation (what a tile index would read).
-        let (mut bounded, mut tiled) = (0usize, 0usize);
-        for sm in &built {
-            let [w, h] = sm.grid.size();
-            let lc = &sm.grid.layers[k];
-            if let Some((lo, hi)) = lc.bounds {
-                bounded += ((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1)) as usize;
-            }
-            for ty in (0..h).step_by(16) {
-                for tx in (0..w).step_by(16) {
-                    let any = (ty..(ty + 16).min(h))
-                        .any(|y| (tx..(tx + 16).min(w)).any(|x| lc.cells[y * w + x].count > 0));
-                    if any {
-                        tiled += ((ty + 16).min(h) - ty) * ((tx + 16).min(w) - tx);
-                    }
-                }
-            }
-        }
-        eprintln!(
-            "mission submaps: {} observed in {:.1} % of {} cells, bounds {:.1} %, 16-cell tiles {:.1} %",
-            l.name,
-            100.0 * seen as f64 / cells as f64,
-            cells,
-            100.0 * bounded as f64 / cells as f64,
-            100.0 * tiled as f64 / cells as f64
-        );
-    }
+    // As a mission builds them ([`build_mission`]), so stitching reads only
+    // what each layer observed. The workshop's fog shortens the rays:
+    // sparser than a clear building (`_clear` below).
+    let mut mission = build_mission(&cfg, &scan);
+    let built = grown(&mission);
+    describe("workshop", &built, &layers);
     g.bench_function("restitch_100_submaps_20m_5cm_as_built", |b| {
         b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
     });
@@ -287,27 +345,34 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "mission map: {whole} whole ({kept} in a kept frame) and {partial} partial re-stitches"
     );
-    // A loop closure: the SLAM corrects every submap's pose (the route
-    // turned by a third of a degree about its start and shifted 5 cm, as
-    // a closure after drift does), and the map re-stitches them all, in
-    // the frame it kept; alternately back, so every iteration is one.
-    let poses: Vec<(u64, Pose)> = mission.submaps().iter().map(|s| (s.id, s.pose)).collect();
-    let fix = Pose::new(0.05, -0.05, 0.006);
-    let corrected: Vec<(u64, Pose)> = poses.iter().map(|(id, p)| (*id, fix.compose(p))).collect();
-    let mut flip = false;
-    g.bench_function("loop_closure_restitch_100_submaps_20m_5cm_as_built", |b| {
-        b.iter(|| {
-            flip = !flip;
-            let to = if flip { &corrected } else { &poses };
-            mission.sync_poses(to.iter().map(|(id, p)| (*id, p)));
-            black_box(mission.stitched().width)
-        })
-    });
+    loop_closure(
+        &mut g,
+        "loop_closure_restitch_100_submaps_20m_5cm_as_built",
+        &mut mission,
+    );
     let (whole_after, kept_after, _) = mission.restitch_kinds();
     eprintln!(
         "loop closures: {} whole re-stitches, {} in the kept frame",
         whole_after - whole,
         kept_after - kept
+    );
+    drop(mission);
+    // A clear building's: the warehouse's rays reach its far walls, so
+    // its submaps observe three times the workshop's cells, within bounds
+    // that are most of each submap.
+    let warehouse = Rotation::of("config/scenarios/warehouse-racks.toml");
+    let mut clear = build_mission(&cfg, &warehouse.scan(&gas));
+    let built = grown(&clear);
+    describe("warehouse", &built, &layers);
+    g.bench_function("restitch_100_submaps_20m_5cm_as_built_clear", |b| {
+        b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
+    });
+    drop(built);
+    black_box(clear.stitched().width);
+    loop_closure(
+        &mut g,
+        "loop_closure_restitch_100_submaps_20m_5cm_as_built_clear",
+        &mut clear,
     );
     g.finish();
 }

@@ -3,6 +3,8 @@
 //! every layer's value, observation count and last-observed time per
 //! cell, so a stale value can be told from a fresh one.
 
+use super::tiles::Tiles;
+
 /// One cell of one layer: its value, observations and when last
 /// observed, side by side, so that an update (a ray's every cell) or a
 /// stitching sample (a submap read along a slant) touches one cache line,
@@ -51,6 +53,12 @@ pub struct LayerCells {
     /// a few cells a scan); stitching then places them without reading
     /// the grid.
     pub listed: Vec<[i32; 2]>,
+    /// The tiles that may hold an observation, when every observation
+    /// was announced: by [`LayerCells::widen`], or by
+    /// [`LayerCells::widen_bounds`] and a [`Tiles::mark`] of each cell
+    /// (the map's insertion does it). Stitching places only the samples on
+    /// them where `bounds` is set.
+    pub tiles: Tiles,
 }
 
 impl LayerCells {
@@ -59,6 +67,15 @@ impl LayerCells {
     /// (the map's insertion does it), else leave `bounds` `None`.
     #[inline]
     pub fn widen(&mut self, lo: [i32; 2], hi: [i32; 2]) {
+        self.widen_bounds(lo, hi);
+        self.tiles.mark_box(lo, hi);
+    }
+
+    /// [`LayerCells::widen`]'s bounds only, for a caller that marks the
+    /// tiles of the cells it observes itself ([`Tiles::mark`]): a ray's
+    /// box holds many more tiles than the ray crosses.
+    #[inline]
+    pub fn widen_bounds(&mut self, lo: [i32; 2], hi: [i32; 2]) {
         self.bounds = Some(union(self.bounds, lo, hi));
     }
 
@@ -243,6 +260,7 @@ impl Grid {
                 }
             }
             l.cells = cells;
+            l.tiles.regrid(nmin, nmax);
         }
         self.min = nmin;
         self.size = nsize;
@@ -252,7 +270,7 @@ impl Grid {
     pub fn bytes(&self) -> usize {
         self.layers
             .iter()
-            .map(|l| l.cells.capacity() * std::mem::size_of::<Cell>())
+            .map(|l| l.cells.capacity() * std::mem::size_of::<Cell>() + l.tiles.bytes())
             .sum::<usize>()
             + self.smoke_scan.capacity() * 4
     }

@@ -39,6 +39,7 @@ pub mod regions;
 pub mod restitch;
 pub mod rotation;
 pub mod stitch;
+pub mod tiles;
 
 use crate::pipeline::slam::ScanPoint;
 use crate::pose::Pose;
@@ -46,6 +47,7 @@ use crate::pose::Pose;
 use self::grid::{Grid, LayerCells};
 use self::restitch::Restitcher;
 use self::stitch::Stitched;
+use self::tiles::TILE_SHIFT;
 
 /// `[map]`
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -579,7 +581,7 @@ fn walk_ray(
     let Some(l) = layers.get_mut(layer) else {
         return;
     };
-    l.widen(
+    l.widen_bounds(
         [c[0].min(end[0]), c[1].min(end[1])],
         [c[0].max(end[0]), c[1].max(end[1])],
     );
@@ -610,16 +612,29 @@ fn walk_ray(
         (end[1] - c[1]).unsigned_abs(),
     );
     let (mut tx, mut ty) = (t_max[0], t_max[1]);
+    // Every tile walked is marked (`skip`'s too: a superset is safe), so
+    // stitching can pass over the tiles no ray crossed; once each time the
+    // walk enters it (marking every cell was half of inserting a scan).
+    let mut at = c;
+    let tile = |at: [i32; 2]| [at[0] >> TILE_SHIFT, at[1] >> TILE_SHIFT];
+    let mut last = tile(at);
+    l.tiles.mark(at);
     if i != skip {
         f(l, smoke_scan, i);
     }
     for _ in 0..nx + ny {
         let x = ny == 0 || (nx != 0 && tx <= ty);
         i = i.wrapping_add_signed(if x { step_index[0] } else { step_index[1] });
+        at[0] += if x { step[0] } else { 0 };
+        at[1] += if x { 0 } else { step[1] };
         tx += if x { t_delta[0] } else { 0.0 };
         ty += if x { 0.0 } else { t_delta[1] };
         nx -= u32::from(x);
         ny -= u32::from(!x);
+        if tile(at) != last {
+            last = tile(at);
+            l.tiles.mark(at);
+        }
         if i != skip {
             f(l, smoke_scan, i);
         }

@@ -3,13 +3,16 @@
 //! under it (the inverse transform stepped along the row, the row's
 //! columns on the grid found first, so the inner loop has no bounds to
 //! test), and adds the sample to the sums of a band of global rows
-//! ([`Sums`]); a layer of readings at points is placed cell by cell
-//! instead ([`splats`]).
+//! ([`Sums`]); only the columns over the layer's marked tiles are
+//! sampled ([`Mask`]: the others would read cells never observed). A
+//! layer of readings at points is placed cell by cell instead
+//! ([`splats`]).
 
 use std::ops::Range;
 
 use super::grid::{Cell, LayerCells};
 use super::stitch::{Frame, corners_box, rect_corners};
+use super::tiles::TILE;
 use super::{Fuse, MapSubmap};
 
 /// The sums of a band of global rows while the submaps over it are
@@ -88,6 +91,146 @@ pub(super) struct Placer<'a> {
     /// A layer of readings at points: its observed cells, each on one
     /// global cell, by row (and nothing sampled).
     splats: Option<Vec<Splat>>,
+    /// Where the layer's marked tiles fall on the global grid, if it
+    /// keeps them ([`super::tiles::Tiles`]).
+    mask: Option<Mask>,
+}
+
+/// Per group of [`GROUP`] of a placer's global rows (from its first),
+/// the blocks of [`BLOCK`] columns (from its box's first) on which a
+/// sample may fall on one of the layer's marked tiles, one bit a block: a
+/// superset, each tile's turned square rounded out to whole blocks and
+/// groups, with a cell more on every side for the samples' rounding. The
+/// other samples read cells never observed, which add nothing: skipping
+/// them leaves every sum as it was, bit for bit.
+#[derive(Debug, Clone)]
+struct Mask {
+    /// Words a group.
+    words: usize,
+    bits: Vec<u64>,
+}
+
+/// Global rows a [`Mask`] group.
+const GROUP: usize = 2;
+
+/// Global columns a [`Mask`] block.
+const BLOCK: usize = 8;
+
+impl Mask {
+    /// Where the marked tiles of `l`, a layer of `sm`, fall on `frame`'s
+    /// rows `rows` and columns `[c0, c1)`; `None` if the layer does not
+    /// keep them (its observations were not all announced).
+    fn new(
+        sm: &MapSubmap,
+        l: &LayerCells,
+        frame: &Frame,
+        rows: &Range<usize>,
+        c0: usize,
+        c1: usize,
+    ) -> Option<Mask> {
+        if l.bounds.is_none() || l.tiles.all() || c1 <= c0 || rows.is_empty() {
+            return None;
+        }
+        let words = (c1 - c0).div_ceil(BLOCK).div_ceil(64);
+        let groups = rows.len().div_ceil(GROUP);
+        let mut bits = vec![0u64; groups * words];
+        let (s, c) = sm.pose.yaw.sin_cos();
+        let (gcell, cell) = (sm.grid.cell_m(), frame.cell_m);
+        let half = f64::from(TILE) / 2.0;
+        // A tile's turned square lies within `h` global cells of its
+        // centre along either axis; one more for the samples' rounding.
+        let h = half * gcell / cell * (c.abs() + s.abs()) + 1.0;
+        // The global cell (u, v) of a tile's centre, affine in the tile's
+        // index.
+        let to_u = |x: f64, y: f64| (sm.pose.x + c * x - s * y - frame.origin[0]) / cell - 0.5;
+        let to_v = |x: f64, y: f64| (sm.pose.y + s * x + c * y - frame.origin[1]) / cell - 0.5;
+        let side = f64::from(TILE) * gcell;
+        let (u0, v0) = (
+            to_u(half * gcell, half * gcell),
+            to_v(half * gcell, half * gcell),
+        );
+        let (ux, vx) = (c * side / cell, s * side / cell);
+        let (uy, vy) = (-s * side / cell, c * side / cell);
+        let (cmax, rmax) = ((c1 - c0 - 1) as i64, (rows.len() - 1) as i64);
+        let (fc, fr) = (c0 as f64, rows.start as f64);
+        l.tiles.each(|t| {
+            let (tx, ty) = (f64::from(t[0]), f64::from(t[1]));
+            let u = u0 + tx * ux + ty * uy - fc;
+            let v = v0 + tx * vx + ty * vy - fr;
+            // The global cells whose centres lie within h of (u, v), from
+            // the box's first column and the placer's first row; the
+            // conversions truncate, which only widens the span (a superset
+            // is all a mask needs), and need no libm call.
+            let (ca, cb) = (((u - h) as i64).max(0), ((u + h) as i64).min(cmax));
+            let (ra, rb) = (((v - h) as i64).max(0), ((v + h) as i64).min(rmax));
+            if ca > cb || ra > rb {
+                return;
+            }
+            let (ba, bb) = (ca as usize / BLOCK, cb as usize / BLOCK);
+            let groups = ra as usize / GROUP..=rb as usize / GROUP;
+            let (ka, kb) = (ba / 64, bb / 64);
+            if ka == kb {
+                // Nearly always: the tile's blocks in one word of each
+                // group, one OR a group.
+                let m = (u64::MAX >> (63 - bb % 64 + ba % 64)) << (ba % 64);
+                for g in groups {
+                    if let Some(w) = bits.get_mut(g * words + ka) {
+                        *w |= m;
+                    }
+                }
+            } else {
+                for g in groups {
+                    if let Some(row) = bits.get_mut(g * words..(g + 1) * words) {
+                        set_bits(row, ba, bb);
+                    }
+                }
+            }
+        });
+        Some(Mask { words, bits })
+    }
+
+    /// Calls `f(from, to)` for every run of blocks of group `g`, as
+    /// columns from the box's first, left to right.
+    #[inline]
+    fn runs(&self, g: usize, mut f: impl FnMut(usize, usize)) {
+        let Some(row) = self.bits.get(g * self.words..(g + 1) * self.words) else {
+            return;
+        };
+        let n = row.len() * 64;
+        let mut b = 0;
+        while let Some(a) = next_bit(row, b, true) {
+            let e = next_bit(row, a, false).unwrap_or(n);
+            f(a * BLOCK, e * BLOCK);
+            b = e;
+        }
+    }
+}
+
+/// Sets the bits `a` to `b` (inclusive) of the bit string `row`.
+#[inline]
+fn set_bits(row: &mut [u64], a: usize, b: usize) {
+    for k in a / 64..=b / 64 {
+        let lo = if k == a / 64 { a % 64 } else { 0 };
+        let hi = if k == b / 64 { b % 64 } else { 63 };
+        if let Some(w) = row.get_mut(k) {
+            *w |= (u64::MAX >> (63 - hi + lo)) << lo;
+        }
+    }
+}
+
+/// The first bit from `from` of the bit string `row` that is `set`.
+#[inline]
+fn next_bit(row: &[u64], from: usize, set: bool) -> Option<usize> {
+    let flip = if set { 0 } else { u64::MAX };
+    let mut k = from / 64;
+    let mut w = (row.get(k)? ^ flip) & (u64::MAX << (from % 64));
+    loop {
+        if w != 0 {
+            return Some(k * 64 + w.trailing_zeros() as usize);
+        }
+        k += 1;
+        w = row.get(k)? ^ flip;
+    }
 }
 
 /// An observed cell of a layer of readings at points, on the global cell
@@ -197,6 +340,11 @@ impl<'a> Placer<'a> {
             Some(v) => v.first()?.at[0]..v.last()?.at[0] + 1,
             None => lr0..lr1,
         };
+        let mask = if points {
+            None
+        } else {
+            Mask::new(sm, l, frame, &rows, c0, c1)
+        };
         Some(Placer {
             cells: &l.cells,
             rows,
@@ -211,6 +359,7 @@ impl<'a> Placer<'a> {
             gcell,
             min,
             splats,
+            mask,
         })
     }
 
@@ -326,77 +475,132 @@ impl<'a> Placer<'a> {
             if from >= to {
                 continue;
             }
-            // Fixed-point positions in the whole grid's cells, stepped from
-            // the box's first column: a sample's position is the same
-            // whichever part, band or region it is placed for.
-            let skip = (from - self.c0) as i64;
-            let mut fx = (p0[0] * one) as i64 + skip * dx;
-            let mut fy = (p0[1] * one) as i64 + skip * dy;
-            // The samples are linear in the column, so if the first and
-            // the last lie on the part, all do, and the inner loop needs
-            // no clamp; `inside` found the span in floating point, so a
-            // sample within rounding of the part's edge may lie off it:
-            // such a one is dropped (it would have read an unobserved
-            // margin cell, or the grid's own edge cell by a hair).
-            let on = |x: i64, y: i64| {
-                let (cx, cy) = (x >> FRAC, y >> FRAC);
-                cx >= x0 as i64 && cx < (x0 + pw) as i64 && cy >= y0 as i64 && cy < (y0 + ph) as i64
-            };
-            let (mut from, mut to) = (from, to);
-            while from < to && !on(fx, fy) {
-                fx += dx;
-                fy += dy;
-                from += 1;
-            }
-            while from < to
-                && !on(
-                    fx + (to - from - 1) as i64 * dx,
-                    fy + (to - from - 1) as i64 * dy,
-                )
-            {
-                to -= 1;
-            }
-            if from >= to {
-                continue;
-            }
             // The same columns `AHEAD` rows on, to be prefetched: a
             // rotated submap is read along a slant, a new cache line every
             // few samples, and with no hint the loop waits on each in turn
             // (perf: 39 % of the stitch's samples on the source loads;
             // with the hint 25 % faster on a rotated submap, and no clamp
-            // another 10 %).
+            // another 10 %). Rows are parallel, so the cell `AHEAD` rows on
+            // is this one's plus a step the same all along the row (to a
+            // cell's rounding, which a hint can afford).
             let pa = self.row_start(r + AHEAD);
-            let mut ax = ((pa[0] + (from - self.c0) as f64 * self.step[0]) * one) as i64;
-            let mut ay = ((pa[1] + (from - self.c0) as f64 * self.step[1]) * one) as i64;
-            let base = self.cells.as_ptr();
-            let gw = self.grid[0];
-            let span = sums.span(r, from..to);
-            let dst = sums.value[span.clone()]
-                .iter_mut()
-                .zip(&mut sums.count[span.clone()])
-                .zip(&mut sums.last_s[span]);
+            let ahead = ((pa[1] - p0[1]).round() as isize)
+                .wrapping_mul(self.grid[0] as isize)
+                .wrapping_add((pa[0] - p0[0]).round() as isize);
+            // Every run of the row on marked tiles, or all of it.
+            let mut run = |from: usize, to: usize| {
+                // Fixed-point positions in the whole grid's cells, stepped from
+                // the box's first column: a sample's position is the same
+                // whichever part, band or region it is placed for.
+                let skip = (from - self.c0) as i64;
+                let mut fx = (p0[0] * one) as i64 + skip * dx;
+                let mut fy = (p0[1] * one) as i64 + skip * dy;
+                // The samples are linear in the column, so if the first and
+                // the last lie on the part, all do, and the inner loop needs
+                // no clamp; `inside` found the span in floating point, so a
+                // sample within rounding of the part's edge may lie off it:
+                // such a one is dropped (it would have read an unobserved
+                // margin cell, or the grid's own edge cell by a hair).
+                let on = |x: i64, y: i64| {
+                    let (cx, cy) = (x >> FRAC, y >> FRAC);
+                    cx >= x0 as i64
+                        && cx < (x0 + pw) as i64
+                        && cy >= y0 as i64
+                        && cy < (y0 + ph) as i64
+                };
+                let (mut from, mut to) = (from, to);
+                while from < to && !on(fx, fy) {
+                    fx += dx;
+                    fy += dy;
+                    from += 1;
+                }
+                while from < to
+                    && !on(
+                        fx + (to - from - 1) as i64 * dx,
+                        fy + (to - from - 1) as i64 * dy,
+                    )
+                {
+                    to -= 1;
+                }
+                if from >= to {
+                    return;
+                }
+                self.samples::<TIMES>(sums, r, from..to, [fx, fy], [dx, dy], ahead, &fuse);
+            };
+            match &self.mask {
+                None => run(from, to),
+                Some(m) => m.runs((r - self.rows.start) / GROUP, |a, b| {
+                    let (a, b) = ((self.c0 + a).max(from), (self.c0 + b).min(to));
+                    if a < b {
+                        run(a, b);
+                    }
+                }),
+            }
+        }
+    }
+}
+
+impl Placer<'_> {
+    /// Adds the samples of global row `r`'s columns `cols`, the first at
+    /// fixed-point grid position `f` and each next `d` on, all on the
+    /// part read, to `sums` (see [`Placer::each`]); `ahead` is the offset
+    /// of the cell prefetched for each.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn samples<const TIMES: bool>(
+        &self,
+        sums: &mut Sums,
+        r: usize,
+        cols: Range<usize>,
+        f: [i64; 2],
+        d: [i64; 2],
+        ahead: isize,
+        fuse: &impl Fn(&mut f32, f32, f32, f32, f32),
+    ) {
+        // Locals, not the captures of a closure: the loop keeps them in
+        // registers (perf: reloaded from the stack every sample).
+        let ([mut fx, mut fy], [dx, dy]) = (f, d);
+        let cells: &[Cell] = self.cells;
+        let (gw, base) = (self.grid[0], cells.as_ptr());
+        let span = sums.span(r, cols);
+        let Sums {
+            value,
+            count,
+            last_s,
+            ..
+        } = sums;
+        let (value, count) = (&mut value[span.clone()], &mut count[span.clone()]);
+        // The sample `k` on is at its column's cell; every one lies on the
+        // part read (the caller checked the first and the last, and a
+        // sample's cell is monotonic in k along either axis).
+        let mut at = || {
+            let src = (fy >> FRAC) as usize * gw + (fx >> FRAC) as usize;
+            fx += dx;
+            fy += dy;
             // One prefetch a sample: every other was measured 20-30 %
             // slower, every fourth 70 %.
+            prefetch(base.wrapping_offset(ahead.wrapping_add(src as isize)));
+            src
+        };
+        if TIMES {
+            let dst = value.iter_mut().zip(count).zip(&mut last_s[span]);
             for ((ov, oc), ot) in dst {
-                let ahead = ((ay >> FRAC) as usize)
-                    .wrapping_mul(gw)
-                    .wrapping_add((ax >> FRAC) as usize);
-                ax += dx;
-                ay += dy;
-                prefetch(base.wrapping_add(ahead));
-                let src = (fy >> FRAC) as usize * gw + (fx >> FRAC) as usize;
-                fx += dx;
-                fy += dy;
                 let Cell {
                     value: v,
                     count: n,
                     last_s: t,
-                } = self.cells[src];
+                } = cells[at()];
                 fuse(ov, v, n as f32, t, *ot);
                 *oc += n as u32;
-                if TIMES {
-                    *ot = ot.max(t);
-                }
+                *ot = ot.max(t);
+            }
+        } else {
+            for (ov, oc) in value.iter_mut().zip(count) {
+                let Cell {
+                    value: v, count: n, ..
+                } = cells[at()];
+                fuse(ov, v, n as f32, f32::NEG_INFINITY, f32::NEG_INFINITY);
+                *oc += n as u32;
             }
         }
     }

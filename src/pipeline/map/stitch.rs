@@ -319,12 +319,15 @@ const SUMS_BYTES: usize = 768 << 10;
 fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cells: Cells) {
     let frame = Frame::of(out);
     let width = out.width;
-    let band = (SUMS_BYTES / (12 * width.max(1))).clamp(1, 256);
-    let mut sums = Sums::new(band, width);
     let (rows, cols) = match cells {
         Cells::Region(r) => (r[1]..r[3], r[0]..r[2]),
         Cells::Covered(..) => (0..out.height, 0..width),
     };
+    // No taller than the rows re-made: a tick's region is a few dozen.
+    let band = (SUMS_BYTES / (12 * width.max(1)))
+        .clamp(1, 256)
+        .min(rows.len().max(1));
+    let mut sums = Sums::new(band, width);
     // The submaps over the cells (a region's are a few of them).
     let boxes: Vec<Option<[usize; 4]>> = submaps
         .iter()

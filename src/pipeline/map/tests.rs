@@ -450,6 +450,89 @@ fn stitching_within_the_layers_bounds_reads_every_observation() {
     assert_same_bits(&bounded, &every);
 }
 
+/// Placing only the samples on each sampled layer's marked tiles
+/// ([`tiles::Tiles`]) gives the same stitched map, bit for bit, as
+/// placing every sample within the layers' bounds: submaps turned every
+/// which way (a quarter turn's half included), global cells of the
+/// submaps' size and of others, and beams sparse enough that most tiles
+/// within the bounds are left unmarked.
+#[test]
+fn stitching_only_the_marked_tiles_reads_every_observation() {
+    // Tiles of 20 cm: a star of 10 beams crosses few of a room's.
+    let cfg = MapConfig {
+        cell_m: 0.025,
+        ..MapConfig::default()
+    };
+    let mut map = HazardMap::new(cfg.clone());
+    let yaws = [0.0, 0.3, std::f64::consts::FRAC_PI_4, 2.0, -2.5, 3.1];
+    for (k, yaw) in yaws.iter().enumerate() {
+        let at = Pose::new(0.3 * k as f64, -0.2 * k as f64, *yaw);
+        for j in 0..3 {
+            let robot = Pose::new(1.5 + j as f64, 1.0 + 0.5 * j as f64, 0.4 * j as f64 + yaw);
+            let pts: Vec<ScanPoint> = room(&robot).into_iter().step_by(36).collect();
+            let tempered: Vec<[f32; 4]> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| [p.x, p.y, 0.0, if i % 5 == 0 { 500.0 } else { 293.0 }])
+                .collect();
+            let hot: Vec<usize> = (0..tempered.len()).filter(|i| i % 5 == 0).collect();
+            let smoke: Vec<SmokeBeam> = pts
+                .iter()
+                .map(|p| SmokeBeam {
+                    bearing: p.y.atan2(p.x),
+                    range_m: p.x.hypot(p.y),
+                    lrr: 0.7,
+                })
+                .collect();
+            let mut s = scan(robot, &pts);
+            s.t_s = (k * 3 + j) as f64;
+            s.tempered = &tempered;
+            s.hotspot_points = &hot;
+            s.smoke = &smoke;
+            map.insert(k as u64, at, &s);
+        }
+    }
+    let marked = map.submaps().to_vec();
+    // Not a vacuous comparison: most of the bounds' tiles unmarked in
+    // the layers sampled (the others are placed cell by cell).
+    for sm in &marked {
+        for name in ["occupancy", "smoke"] {
+            let k = map.layers().iter().position(|l| l.name == name);
+            let l = &sm.grid.layers[k.expect("layer")];
+            let (lo, hi) = l.bounds.expect("announced");
+            let within = ((hi[0] >> 3) - (lo[0] >> 3) + 1) * ((hi[1] >> 3) - (lo[1] >> 3) + 1);
+            let mut n = 0;
+            l.tiles.each(|_| n += 1);
+            assert!(
+                !l.tiles.all() && 0 < n && n * 2 < within,
+                "{name}: {n} of {within}"
+            );
+        }
+    }
+    let mut every = marked.clone();
+    for sm in &mut every {
+        for l in &mut sm.grid.layers {
+            // A cell off the tiles: any tile may hold an observation.
+            l.tiles.mark([i32::MAX / 2, 0]);
+            assert!(l.tiles.all());
+        }
+    }
+    for cell in [cfg.cell_m, 0.03, 0.07] {
+        let mut a = Stitched {
+            observations: true,
+            ..Stitched::default()
+        };
+        let mut b = a.clone();
+        stitch::stitch(&marked, map.layers(), cell, &mut a);
+        stitch::stitch(&every, map.layers(), cell, &mut b);
+        assert_same_bits(&a, &b);
+        for name in ["occupancy", "smoke", "temperature", "hotspot"] {
+            let l = a.layer(name).expect("layer");
+            assert!(l.value.iter().any(|v| !v.is_nan()), "{name} at {cell} m");
+        }
+    }
+}
+
 /// Two stitched maps of one frame hold the same bits in every cell of
 /// every layer (NaN equal to NaN).
 fn assert_same_bits(a: &Stitched, b: &Stitched) {
