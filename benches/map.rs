@@ -368,6 +368,8 @@ fn bench(c: &mut Criterion) {
         b.iter(|| stitch(black_box(&built), &layers, 0.05, &mut out))
     });
     drop(built);
+    // Stitched once, so every iteration below is a closure's re-stitch in
+    // the kept frame, not the first stitch.
     black_box(clear.stitched().width);
     loop_closure(
         &mut g,

@@ -439,9 +439,10 @@ impl<'a> Placer<'a> {
 
     /// Calls `fuse(sum, value, count, time, latest time)` for every
     /// global cell on a source cell, then adds the count and (`TIMES`)
-    /// keeps the latest time. Unobserved source cells hold value 0, count 0 and a
-    /// time of −∞: they add nothing, so no branch skips them (a branch per
-    /// sample the predictor cannot guess cost more than the adds).
+    /// keeps the latest time. Unobserved source cells hold value 0, count
+    /// 0 and a time of −∞: they add nothing, so no branch skips them (a
+    /// branch per sample the predictor cannot guess cost more than the
+    /// adds).
     #[inline(always)]
     fn each<const TIMES: bool>(
         &self,
@@ -538,9 +539,7 @@ impl<'a> Placer<'a> {
             }
         }
     }
-}
 
-impl Placer<'_> {
     /// Adds the samples of global row `r`'s columns `cols`, the first at
     /// fixed-point grid position `f` and each next `d` on, all on the
     /// part read, to `sums` (see [`Placer::each`]); `ahead` is the offset
