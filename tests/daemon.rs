@@ -34,6 +34,9 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
         other => panic!("{other:?}"),
     }
     wait_for(&mut c, T, |m| matches!(m, ServerMsg::Subscribed { .. })).await;
+    // Healths with the internal monitor up: a health sent before its
+    // first sample says `Starting`, truthfully (seen when CI is loaded);
+    // once up it must stay up.
     let mut healths = 0;
     let mut heartbeats = 0;
     let start = Instant::now();
@@ -42,7 +45,6 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
             ServerMsg::Health {
                 components, system, ..
             } => {
-                healths += 1;
                 let names: Vec<&str> = components.iter().map(|c| c.name.as_str()).collect();
                 for n in [
                     "hub",
@@ -57,8 +59,12 @@ async fn hello_health_and_heartbeat_arrive_without_any_hazard() {
                     .iter()
                     .find(|c| c.name == "monitor.internal")
                     .unwrap();
+                if healths == 0 && internal.state == State::Starting {
+                    continue;
+                }
                 assert_eq!(internal.state, State::Ok, "{internal:?}");
                 assert_eq!(system.cpu_temp_c, Some(45.0));
+                healths += 1;
             }
             ServerMsg::Heartbeat { .. } => heartbeats += 1,
             _ => {}
