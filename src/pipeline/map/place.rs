@@ -102,7 +102,12 @@ pub(super) struct Placer<'a> {
 /// superset, each tile's turned square rounded out to whole blocks and
 /// groups, with a cell more on every side for the samples' rounding. The
 /// other samples read cells never observed, which add nothing: skipping
-/// them leaves every sum as it was, bit for bit.
+/// them leaves every sum as it was, bit for bit. Finer was slower on
+/// the bench's clear warehouse mission (2026-12-25): each tile's exact
+/// turned square, row by row, one bit a column, sampled 27 % fewer cells
+/// but took 137–146 ms against 117–120 ms (the masks' building doubled,
+/// the runs grew by 70 %); the same at 8 columns a bit, 13 % fewer
+/// samples and 5 % slower.
 #[derive(Debug, Clone)]
 struct Mask {
     /// Words a group.
@@ -327,6 +332,11 @@ impl<'a> Placer<'a> {
         if lr1 <= lr0 {
             return None;
         }
+        // A layer observed on the walls only (temperature, the hotspot
+        // layer) was also placed from its observed cells, each one's few
+        // candidate global cells tested (the same sums): 50 % slower on
+        // the clear warehouse mission (2026-12-25), every observed cell a
+        // cache miss even taken in row order; its tiles are sampled.
         let splats = if points {
             let mut v = Vec::new();
             splats(sm, l, frame, &mut v);
@@ -442,7 +452,13 @@ impl<'a> Placer<'a> {
     /// keeps the latest time. Unobserved source cells hold value 0, count
     /// 0 and a time of −∞: they add nothing, so no branch skips them (a
     /// branch per sample the predictor cannot guess cost more than the
-    /// adds).
+    /// adds). Tried and dropped on 2026-12-25 (the bench's clear
+    /// warehouse mission; the same sums bit for bit): eight samples at a
+    /// time with AVX2 gathers, no faster (120–130 ms against 117–148 ms;
+    /// with every source read made a hit in L1 the stitch was only a
+    /// quarter faster, so the gathers' own throughput is the floor);
+    /// the scalar loop on huge pages, no faster either (the TLB is not
+    /// what it waits on).
     #[inline(always)]
     fn each<const TIMES: bool>(
         &self,
