@@ -31,8 +31,9 @@ pub struct Tiles {
 }
 
 impl Tiles {
-    /// No tile marked, over the tiles of the cells `lo` to `hi`
-    /// (inclusive), keeping the marks of `self` that lie within.
+    /// Spans the tiles of the cells `lo` to `hi` (inclusive) instead,
+    /// keeping the marks of `self`: one that falls off the new tiles
+    /// marks them all ([`Tiles::all`]), as a cell off them would.
     pub fn regrid(&mut self, lo: [i32; 2], hi: [i32; 2]) {
         let min = lo.map(|v| v >> TILE_SHIFT);
         let max = hi.map(|v| v >> TILE_SHIFT);
