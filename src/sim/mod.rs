@@ -11,6 +11,7 @@ pub mod samples;
 pub mod scenario;
 pub mod scene;
 pub mod sensors;
+pub mod source;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

@@ -376,20 +376,14 @@ async fn run_pcap(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
 /// pose of the scenario becomes the daemon's pose (until SLAM provides one).
 async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
     let sim_cfg = ctx.config().sim.clone();
-    let scenario = crate::sim::scenario::Scenario::load(&sim_cfg.scenario)?;
-    let seed = sim_cfg.seed.unwrap_or(scenario.seed);
-    let mut sim = crate::sim::sensors::LidarSim::new(&scenario, seed).keep_truth(1);
-    let mut odometry = crate::sim::sensors::Odometry::new(&scenario, seed);
-    let mut gas = crate::sim::gas::GasField::new(&scenario);
-    let mut next_gas = 0.0;
+    let scenario = crate::sim::source::scenario(&sim_cfg.scenario)?;
+    let mut sim = crate::sim::source::Lidar::new(&scenario, sim_cfg.seed);
     let mut d = Driver::new(cfg)?;
     let from: SocketAddr = "192.168.1.201:2368".parse()?;
     let start = tokio::time::Instant::now();
-    let mut pos = [0u8; 512];
-    let mut next_pos = 0.0;
     let mut last_report = Instant::now();
     loop {
-        let t = sim.packets as f64 * crate::sim::sensors::PACKET_US * 1e-6;
+        let t = sim.next_s();
         let due = start + Duration::from_secs_f64(t / sim_cfg.rate);
         tokio::select! {
             _ = tokio::time::sleep_until(due) => {}
@@ -397,15 +391,11 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
         }
         ctx.health.beat();
         let host_ns = now_ns();
-        let (_, bytes) = sim.next_packet();
-        let bytes = *bytes;
+        let bytes = *sim.data();
         d.data(ctx, from, &bytes, host_ns);
-        if t >= next_pos {
-            crate::sim::sensors::position_packet(t, &mut pos);
-            d.position(ctx, from, &pos, host_ns);
-            next_pos += 0.1;
-            let truth = crate::sim::sensors::pose_at(&scenario, t);
-            let odom = odometry.update(&truth);
+        if let Some((pos, tick)) = sim.position(t) {
+            d.position(ctx, from, pos, host_ns);
+            let (truth, odom) = (tick.truth, tick.odometry);
             // With the SLAM on, the simulator gives it odometry (when
             // `[sim] pose = "odometry"`) and nothing else: the SLAM owns
             // the pose. Off, the simulator's pose is the daemon's.
@@ -421,26 +411,21 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
                     ctx.hub.set_pose_from(odom, host_ns, "sim_odometry")
                 }
             }
-            if sim_cfg.gas_hz > 0.0 && t >= next_gas && !gas.species.is_empty() {
-                next_gas += 1.0 / sim_cfg.gas_hz;
-                gas.advance_to(t);
-                // Measured where the robot truly is.
+            if let Some(gas) = sim.gas(&tick, sim_cfg.gas_hz) {
+                // The simulated sensors' one clock: the LiDAR's device
+                // time (scenario time past the hour), resolved to the
+                // Unix epoch as rotations are.
+                let sensor_s =
+                    vlp16::time::resolve(((t * 1e6) as u64 % 3_600_000_000) as u32, host_ns) as f64
+                        * 1e-9;
                 let readings = gas
-                    .species
-                    .iter()
-                    .map(|sp| crate::feed::protocol::Reading {
+                    .into_iter()
+                    .map(|(sp, ppm)| crate::feed::protocol::Reading {
                         sensor: "sim-gas".into(),
-                        species: Some(sp.clone()),
-                        ppm: Some(gas.ppm(sp, truth.x, truth.y)),
+                        species: Some(sp),
+                        ppm: Some(ppm),
                         position: None,
-                        // The simulated sensors' one clock: the LiDAR's
-                        // device time (scenario time past the hour),
-                        // resolved to the Unix epoch as rotations are.
-                        sensor_time_s: Some(
-                            vlp16::time::resolve(((t * 1e6) as u64 % 3_600_000_000) as u32, host_ns)
-                                as f64
-                                * 1e-9,
-                        ),
+                        sensor_time_s: Some(sensor_s),
                     })
                     .collect();
                 ctx.hub.push_readings(readings);

@@ -35,8 +35,7 @@ fn age_ms(host_ns: i64) -> u64 {
 fn effective(ctx: &TaskCtx) -> anyhow::Result<PerceptionConfig> {
     let c = ctx.config();
     if c.perception.extrinsics_from_sim {
-        let s = crate::sim::scenario::Scenario::load(&c.sim.scenario)?;
-        return Ok(crate::sim::extrinsics::perception_config(&s, &c.perception));
+        return crate::sim::source::mounts(&c.sim.scenario, &c.perception);
     }
     Ok(c.perception.clone())
 }

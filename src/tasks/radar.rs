@@ -15,7 +15,7 @@ use crate::config::RadarSource;
 use crate::hazard::{Detection, HazardKind, LevelBands};
 use crate::health::State;
 use crate::monitors::Plausible;
-use crate::sim::scenario::Scenario;
+use crate::sim::source::Scenario;
 use crate::supervisor::TaskCtx;
 use crate::tasks::SilenceWatch;
 
@@ -28,7 +28,7 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
     // The simulated radar borrows its scenario: it lives in this task's
     // frame, dropped with it on a restart (no leak per restart).
     let scenario = match cfg.source {
-        RadarSource::Sim => Some(Scenario::load(&ctx.config().sim.scenario)?),
+        RadarSource::Sim => Some(crate::sim::source::scenario(&ctx.config().sim.scenario)?),
         RadarSource::Serial => None,
     };
     let mut src = match &scenario {
@@ -206,8 +206,7 @@ impl Source<'_> {
 
 /// The simulator's MPR byte stream, paced at `sim.rate` × real time.
 struct SimSource<'s> {
-    scenario: &'s Scenario,
-    sim: crate::sim::sensors::RadarSim<'s>,
+    sim: crate::sim::source::Radar<'s>,
     codec: mpr::MprCodec,
     buf: bytes::BytesMut,
     next_sweep: usize,
@@ -219,10 +218,8 @@ struct SimSource<'s> {
 impl<'s> SimSource<'s> {
     fn new(ctx: &TaskCtx, scenario: &'s Scenario) -> SimSource<'s> {
         let c = ctx.config().sim.clone();
-        let seed = c.seed.unwrap_or(scenario.seed);
         SimSource {
-            scenario,
-            sim: crate::sim::sensors::RadarSim::new(scenario, seed),
+            sim: crate::sim::source::Radar::new(scenario, c.seed),
             codec: mpr::MprCodec::default(),
             buf: bytes::BytesMut::new(),
             next_sweep: 0,
@@ -243,7 +240,7 @@ impl<'s> SimSource<'s> {
                 return Event::Frame(f);
             }
             // Sweep k covers [k, k + 1) periods and is sent when complete.
-            let t = (self.next_sweep + 1) as f64 / self.scenario.sensors.radar.sweep_rate_hz;
+            let t = (self.next_sweep + 1) as f64 / self.sim.sweep_rate_hz();
             let due = self.start + Duration::from_secs_f64(t / self.rate);
             if due > tokio::time::Instant::now() + timeout {
                 tokio::time::sleep(timeout).await;

@@ -34,8 +34,7 @@ fn start_pose(ctx: &TaskCtx, device_s: f64) -> anyhow::Result<Pose> {
 /// [`start_pose`] for a config (`hazardd replay` starts its SLAM so too).
 pub(crate) fn start_pose_for(c: &crate::config::Config, device_s: f64) -> anyhow::Result<Pose> {
     if c.lidar.source == crate::config::LidarSource::Sim {
-        let s = crate::sim::scenario::Scenario::load(&c.sim.scenario)?;
-        return Ok(crate::sim::sensors::pose_at(&s, device_s));
+        return crate::sim::source::start_pose(&c.sim.scenario, device_s);
     }
     let [x, y, yaw_deg] = c.slam.initial_pose;
     Ok(Pose::new(x, y, yaw_deg.to_radians()))

@@ -26,8 +26,8 @@ pub async fn run(ctx: TaskCtx) -> anyhow::Result<()> {
 
 async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
     let sim = ctx.config().sim.clone();
-    let scenario = Arc::new(crate::sim::scenario::Scenario::load(&sim.scenario)?);
-    let rate = scenario.sensors.thermal.rate_hz.max(0.1);
+    let camera = crate::sim::source::Thermal::load(&sim.scenario)?;
+    let rate = camera.rate_hz();
     let start = tokio::time::Instant::now();
     let mut k = 0u64;
     loop {
@@ -38,11 +38,8 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
         }
         ctx.health.beat();
         // Rendering is CPU work: keep it off the async workers.
-        let s = scenario.clone();
-        let r =
-            tokio::task::spawn_blocking(move || crate::sim::camera::render_thermal(&s, t)).await?;
-        let th = &scenario.sensors.thermal;
-        let mut f = thermal::ThermalFrame::from_centikelvin(th.width, th.height, &r.centikelvin);
+        let c = camera.clone();
+        let mut f = tokio::task::spawn_blocking(move || c.frame(t)).await?;
         // Stamped when published, as a camera's frame is when received:
         // the pipeline's age limit (max_thermal_age_ms) then also covers a
         // render that ran late on a loaded machine.
@@ -54,8 +51,8 @@ async fn run_sim(ctx: &TaskCtx) -> anyhow::Result<()> {
         ctx.hub.thermal_frame.send_replace(Some(f));
         ctx.health.set_expected_hz(rate);
         ctx.health.data(1);
-        ctx.health
-            .set(State::Ok, format!("sim: {}×{} frames", th.width, th.height));
+        let (w, h) = camera.size();
+        ctx.health.set(State::Ok, format!("sim: {w}×{h} frames"));
         k += 1;
     }
 }

@@ -182,8 +182,7 @@ impl Replay {
     /// message's receive time).
     pub fn new(cfg: Config, t0_ns: i64) -> anyhow::Result<Replay> {
         let pcfg = if cfg.perception.extrinsics_from_sim {
-            let s = crate::sim::scenario::Scenario::load(&cfg.sim.scenario)?;
-            crate::sim::extrinsics::perception_config(&s, &cfg.perception)
+            crate::sim::source::mounts(&cfg.sim.scenario, &cfg.perception)?
         } else {
             cfg.perception.clone()
         };
