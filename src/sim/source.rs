@@ -4,8 +4,9 @@
 //! odometry, gas readings — stepped by the task's clock, and nothing of
 //! the simulator's models; so the tasks stay the daemon's, and the models
 //! can change under them (or be swapped for a recording) without a task
-//! knowing. Pacing, decoding and the hub stay in the tasks: this module
-//! does no I/O and keeps no time of its own.
+//! knowing. Pacing, decoding and the hub stay in the tasks: past loading
+//! the scenario file, this module does no I/O and keeps no time of its
+//! own.
 
 use std::path::Path;
 use std::sync::Arc;
