@@ -7,7 +7,7 @@
 use std::ops::Range;
 
 use super::covered::Covered;
-use super::place::{Placer, Sums, layer_part};
+use super::place::{Pair, Placer, Sums, layer_part};
 use super::{Fuse, LayerInfo, MapSubmap};
 
 /// A stitched layer: per cell of the global grid, row-major, row 0 at
@@ -324,10 +324,9 @@ fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cel
         Cells::Covered(..) => (0..out.height, 0..width),
     };
     // No taller than the rows re-made: a tick's region is a few dozen.
-    let band = (SUMS_BYTES / (12 * width.max(1)))
-        .clamp(1, 256)
-        .min(rows.len().max(1));
-    let mut sums = Sums::new(band, width);
+    let band = (SUMS_BYTES / (12 * width.max(1))).clamp(1, 256);
+    let tallest = band.min(rows.len().max(1));
+    let mut sums = [Sums::new(tallest, width), Sums::new(tallest, width)];
     // The submaps over the cells (a region's are a few of them).
     let boxes: Vec<Option<[usize; 4]>> = submaps
         .iter()
@@ -339,58 +338,170 @@ fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cel
         })
         .collect();
     let keep = out.observations;
-    for (k, (l, info)) in out.layers.iter_mut().zip(layers).enumerate() {
-        let fill = matches!(cells, Cells::Covered(_, true));
-        if !observed(submaps, k) {
-            if fill {
+    let fill = matches!(cells, Cells::Covered(_, true));
+    let spans = |k: usize, r: usize, f: &mut dyn FnMut(Range<usize>)| match cells {
+        Cells::Covered(c, _) => c.spans(k, r, width, f),
+        Cells::Region(_) => f(cols.clone()),
+    };
+    for group in pairs(submaps, layers) {
+        let ks = group.as_slice();
+        if let [k] = ks
+            && !observed(submaps, *k)
+        {
+            if fill && let Some(l) = out.layers.get_mut(*k) {
                 l.value.fill(f32::NAN);
             }
             continue;
         }
-        let placers: Vec<Placer> = submaps
-            .iter()
-            .zip(&boxes)
-            .filter_map(|(sm, b)| Placer::new(sm, k, &frame, (*b)?, info.points))
-            .filter(|p| p.c0 < cols.end && cols.start < p.c1)
-            .collect();
-        let spans = |r: usize, f: &mut dyn FnMut(Range<usize>)| match cells {
-            Cells::Covered(c, _) => c.spans(k, r, width, f),
-            Cells::Region(_) => f(cols.clone()),
-        };
-        for b0 in rows.clone().step_by(band) {
-            let b1 = (b0 + band).min(rows.end);
-            sums.r0 = b0;
-            let mut any = false;
-            for r in b0..b1 {
-                spans(r, &mut |span| {
-                    sums.reset(r, span);
-                    any = true;
-                });
+        // Both layers' bands in the cache at once: half as tall.
+        let band = (band / ks.len()).clamp(1, tallest);
+        let mut placed = Vec::new();
+        for (sm, b) in submaps.iter().zip(&boxes) {
+            let Some(b) = *b else { continue };
+            if let [ka, kb] = ks
+                && let Some(p) = Pair::new(sm, [*ka, *kb], &frame, b)
+            {
+                placed.push(Placed::Two(p));
+                continue;
             }
-            if any {
-                for p in placers
-                    .iter()
-                    .filter(|p| p.rows.start < b1 && b0 < p.rows.end)
-                {
-                    p.add(info.fuse, keep, &mut sums, b0..b1, [cols.start, cols.end]);
+            for (j, &k) in ks.iter().enumerate() {
+                let points = layers.get(k).is_some_and(|i| i.points);
+                if let Some(p) = Placer::new(sm, k, &frame, b, points) {
+                    placed.push(Placed::One(j, p));
                 }
             }
-            for r in b0..b1 {
-                let mut done = 0;
-                spans(r, &mut |span| {
-                    if fill {
-                        unobserved(l, r * width + done..r * width + span.start);
+        }
+        placed.retain(|p| {
+            let (c0, c1) = p.cols();
+            c0 < cols.end && cols.start < c1
+        });
+
+        let fuse = ks.iter().map(|&k| layers.get(k).map(|i| i.fuse));
+        let fuse: Vec<Fuse> = fuse.collect::<Option<_>>().unwrap_or_default();
+        for b0 in rows.clone().step_by(band) {
+            let b1 = (b0 + band).min(rows.end);
+            let mut any = false;
+            for (&k, sums) in ks.iter().zip(&mut sums) {
+                sums.r0 = b0;
+                for r in b0..b1 {
+                    spans(k, r, &mut |span| {
+                        sums.reset(r, span);
+                        any = true;
+                    });
+                }
+            }
+            if any {
+                for p in placed.iter().filter(|p| {
+                    let r = p.rows();
+                    r.start < b1 && b0 < r.end
+                }) {
+                    let cs = [cols.start, cols.end];
+                    match p {
+                        Placed::One(j, p) => {
+                            if let (Some(s), Some(&f)) = (sums.get_mut(*j), fuse.get(*j)) {
+                                p.add(f, keep, s, b0..b1, cs);
+                            }
+                        }
+                        Placed::Two(p) => {
+                            if let ([sa, sb], [fa, fb]) = (&mut sums, fuse.as_slice()) {
+                                p.add([*fa, *fb], keep, [sa, sb], b0..b1, cs);
+                            }
+                        }
                     }
-                    done = span.end;
-                    finish(info.fuse, keep, &sums, r, span, l);
-                });
-                if fill {
-                    unobserved(l, r * width + done..r * width + width);
+                }
+            }
+            for (&k, sums) in ks.iter().zip(&sums) {
+                let (Some(l), Some(info)) = (out.layers.get_mut(k), layers.get(k)) else {
+                    continue;
+                };
+                for r in b0..b1 {
+                    let mut done = 0;
+                    spans(k, r, &mut |span| {
+                        if fill {
+                            unobserved(l, r * width + done..r * width + span.start);
+                        }
+                        done = span.end;
+                        finish(info.fuse, keep, sums, r, span, l);
+                    });
+                    if fill {
+                        unobserved(l, r * width + done..r * width + width);
+                    }
                 }
             }
         }
     }
 }
+
+/// One submap's placing in a [`restitch`] of a group of layers: one of
+/// them (its place in the group) alone, or the two together.
+enum Placed<'a> {
+    One(usize, Placer<'a>),
+    Two(Pair<'a>),
+}
+
+impl Placed<'_> {
+    /// The global rows its samples may land on.
+    fn rows(&self) -> &Range<usize> {
+        match self {
+            Placed::One(_, p) => &p.rows,
+            Placed::Two(p) => p.rows(),
+        }
+    }
+
+    /// The global columns `[c0, c1)` of its submap's box.
+    fn cols(&self) -> (usize, usize) {
+        match self {
+            Placed::One(_, p) => (p.c0, p.c1),
+            Placed::Two(p) => p.cols(),
+        }
+    }
+}
+
+/// The layers of a stitch in the groups they are stitched in: the
+/// sampled layers (not [`LayerInfo::points`]) two by two where a pair
+/// marks nearly as many tiles over all the submaps (then likely the same
+/// ones: the rays' layers, the walls'; [`Pair`] checks each submap's), the
+/// others one by one; every layer once, in a group in ascending order.
+pub(super) fn pairs(submaps: &[MapSubmap], layers: &[LayerInfo]) -> Vec<Vec<usize>> {
+    // Per sampled layer that keeps its tiles in every submap, how many
+    // it marks in all.
+    let mut tiles: Vec<(usize, usize)> = Vec::new();
+    let mut groups = Vec::new();
+    for (k, info) in layers.iter().enumerate() {
+        let mut n = Some(0usize);
+        for l in submaps.iter().filter_map(|s| s.grid.layers.get(k)) {
+            if l.observed > 0 {
+                n = n
+                    .filter(|_| l.bounds.is_some() && !l.tiles.all())
+                    .map(|n| n + l.tiles.count());
+            }
+        }
+        match n {
+            Some(n) if !info.points && n > 0 => tiles.push((n, k)),
+            _ => groups.push(vec![k]),
+        }
+    }
+    tiles.sort_unstable();
+    let mut i = 0;
+    while i < tiles.len() {
+        match (tiles.get(i), tiles.get(i + 1)) {
+            (Some(&(na, a)), Some(&(nb, b))) if na as f64 >= PAIR_TILES * nb as f64 => {
+                groups.push(vec![a.min(b), a.max(b)]);
+                i += 2;
+            }
+            (Some(&(_, a)), _) => {
+                groups.push(vec![a]);
+                i += 1;
+            }
+            _ => break,
+        }
+    }
+    groups
+}
+
+/// The share of another layer's marked tiles a layer's must have, over
+/// all the submaps, for the two to be stitched together ([`pairs`]).
+const PAIR_TILES: f64 = 0.8;
 
 /// Sets the cells `span` of layer `l` unobserved.
 fn unobserved(l: &mut StitchedLayer, span: Range<usize>) {

@@ -526,6 +526,26 @@ fn stitching_only_the_marked_tiles_reads_every_observation() {
         stitch::stitch(&marked, map.layers(), cell, &mut a);
         stitch::stitch(&every, map.layers(), cell, &mut b);
         assert_same_bits(&a, &b);
+        // Both ways of placing: `marked`'s with two layers in one pass
+        // over the union of their tiles (`every`'s mark every tile, and
+        // each layer is placed alone).
+        let frame = stitch::Frame::of(&a);
+        let paired = stitch::pairs(&marked, map.layers())
+            .into_iter()
+            .filter_map(|g| <[usize; 2]>::try_from(g).ok())
+            .filter(|&k| {
+                marked.iter().any(|sm| {
+                    let b = stitch::global_box(sm, &a);
+                    place::Pair::new(sm, k, &frame, b).is_some()
+                })
+            })
+            .count();
+        assert!(paired > 0, "no layers placed together at {cell} m");
+        assert!(
+            stitch::pairs(&every, map.layers())
+                .iter()
+                .all(|g| g.len() == 1)
+        );
         for name in ["occupancy", "smoke", "temperature", "hotspot"] {
             let l = a.layer(name).expect("layer");
             assert!(l.value.iter().any(|v| !v.is_nan()), "{name} at {cell} m");

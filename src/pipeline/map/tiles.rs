@@ -110,6 +110,38 @@ impl Tiles {
     pub fn bytes(&self) -> usize {
         self.bits.capacity() * 8
     }
+
+    /// How many tiles are marked.
+    pub fn count(&self) -> usize {
+        self.bits.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    /// Whether tile `t` is marked (or, [`Tiles::all`], may hold an
+    /// observation).
+    pub fn marked(&self, t: [i32; 2]) -> bool {
+        if self.all {
+            return true;
+        }
+        let (x, y) = (
+            t[0].wrapping_sub(self.min[0]),
+            t[1].wrapping_sub(self.min[1]),
+        );
+        if x < 0 || y < 0 || x as usize >= self.size[0] || y as usize >= self.size[1] {
+            return false;
+        }
+        let (x, y) = (x as usize, y as usize);
+        self.bits
+            .get(y * self.stride + x / 64)
+            .is_some_and(|w| w & (1 << (x % 64)) != 0)
+    }
+
+    /// How many tiles `self` or `other` marks (both over the same grid's
+    /// tiles).
+    pub fn union_count(&self, other: &Tiles) -> usize {
+        let mut both = 0;
+        self.each(|t| both += usize::from(other.marked(t)));
+        self.count() + other.count() - both
+    }
 }
 
 #[cfg(test)]
@@ -144,5 +176,22 @@ mod tests {
         t.regrid([-100, -5], [3000, 40]);
         assert!(t.all(), "kept through a regrid");
         assert!(Tiles::default().bits.is_empty());
+    }
+
+    #[test]
+    fn the_union_of_two_layers_tiles_counts_each_tile_once() {
+        let (mut a, mut b) = (Tiles::default(), Tiles::default());
+        a.regrid([-20, -20], [19, 19]);
+        b.regrid([-40, 0], [19, 39]);
+        a.mark_box([-16, -16], [7, 7]);
+        b.mark_box([0, 0], [15, 15]);
+        b.mark([-33, 30]);
+        assert_eq!((a.count(), b.count()), (9, 5));
+        assert!(a.marked([0, 0]) && b.marked([0, 0]) && !a.marked([1, 1]));
+        assert!(!a.marked([-5, 0]) && !b.marked([100, 100]));
+        assert_eq!(a.union_count(&b), 9 + 5 - 1);
+        assert_eq!(b.union_count(&a), 13);
+        a.mark([1000, 0]);
+        assert!(a.marked([100, 100]), "all: any tile may be");
     }
 }
