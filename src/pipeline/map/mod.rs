@@ -31,6 +31,7 @@
 //! Pure: no tokio, no I/O. Buffers are reused across scans.
 
 mod covered;
+mod finish;
 pub mod grid;
 pub mod hotspots;
 pub mod info;

@@ -7,6 +7,7 @@
 use std::ops::Range;
 
 use super::covered::Covered;
+use super::finish::{finish, unobserved};
 use super::place::{Pair, Placer, Sums, layer_part};
 use super::{Fuse, LayerInfo, MapSubmap};
 
@@ -502,85 +503,6 @@ pub(super) fn pairs(submaps: &[MapSubmap], layers: &[LayerInfo]) -> Vec<Vec<usiz
 /// The share of another layer's marked tiles a layer's must have, over
 /// all the submaps, for the two to be stitched together ([`pairs`]).
 const PAIR_TILES: f64 = 0.8;
-
-/// Sets the cells `span` of layer `l` unobserved.
-fn unobserved(l: &mut StitchedLayer, span: Range<usize>) {
-    l.value[span.clone()].fill(f32::NAN);
-    if !l.count.is_empty() {
-        l.count[span.clone()].fill(0);
-        l.last_s[span].fill(f32::NAN);
-    }
-}
-
-/// Turns the sums of row `r`'s columns `cols` into layer `l`'s exported
-/// cells: NaN where unobserved, probabilities from log-odds, means from
-/// weighted sums; with `keep`, the observations and times too.
-fn finish(
-    fuse: Fuse,
-    keep: bool,
-    sums: &Sums,
-    r: usize,
-    cols: Range<usize>,
-    l: &mut StitchedLayer,
-) {
-    let s = sums.span(r, cols.clone());
-    let o = r * sums.width + cols.start..r * sums.width + cols.end;
-    let (sv, sc) = (&sums.value[s.clone()], &sums.count[s.clone()]);
-    let value = l.value[o.clone()].iter_mut().zip(sv.iter().zip(sc));
-    // Without a branch: the loops vectorise (the log-odds' with an exp
-    // of their own; libm's, a call a cell, was a tenth of a stitch).
-    match fuse {
-        Fuse::LogOdds => {
-            for (v, (&sv, &sc)) in value {
-                let p = 1.0 - 1.0 / (1.0 + exp(sv));
-                *v = if sc == 0 { f32::NAN } else { p };
-            }
-        }
-        Fuse::Latest => {
-            for (v, (&sv, &sc)) in value {
-                *v = if sc == 0 { f32::NAN } else { sv };
-            }
-        }
-        Fuse::Mean => {
-            for (v, (&sv, &sc)) in value {
-                let m = sv / sc as f32;
-                *v = if sc == 0 { f32::NAN } else { m };
-            }
-        }
-    }
-    if keep && !l.count.is_empty() {
-        l.count[o.clone()].copy_from_slice(sc);
-        let times = l.last_s[o].iter_mut().zip(&sums.last_s[s]).zip(sc);
-        for ((t, &st), &sc) in times {
-            *t = if sc == 0 { f32::NAN } else { st };
-        }
-    }
-}
-
-/// e^`x` to a few ulp of libm's (a test bounds it by 4), for `x`
-/// clamped to ±87 (e^±87 turns a log-odds into a probability of 0 or 1
-/// to f32's precision), in operations that vectorise: Cephes' `expf`
-/// (x = n ln 2 + r, |r| ≤ ln 2 / 2, a degree-5 minimax polynomial for
-/// e^r, 2^n put in the exponent bits), with n rounded by adding
-/// 1.5 × 2²³.
-#[inline(always)]
-pub(super) fn exp(x: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0;
-    let x = x.clamp(-87.0, 87.0);
-    let t = x * std::f32::consts::LOG2_E + ROUND;
-    let n = t - ROUND;
-    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
-    let p = 1.987_569_2e-4;
-    let p = p * r + 1.398_199_9e-3;
-    let p = p * r + 8.333_452e-3;
-    let p = p * r + 4.166_579_6e-2;
-    let p = p * r + 1.666_666_5e-1;
-    let p = p * r + 0.5;
-    let e = p * r * r + r + 1.0;
-    // n is the low bits of t's mantissa.
-    let n = t.to_bits() as i32 - ROUND.to_bits() as i32;
-    e * f32::from_bits(((n + 127) << 23) as u32)
-}
 
 /// The global cells `[c0, r0, c1, r1)` a submap's used grid covers.
 pub(super) fn global_box(sm: &MapSubmap, out: &Stitched) -> [usize; 4] {

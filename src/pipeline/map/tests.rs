@@ -783,14 +783,14 @@ fn the_stitchs_exp_is_libms_to_a_few_ulp() {
     for k in -870_000..=870_000 {
         let x = k as f32 * 1e-4;
         let want = (x as f64).exp();
-        let got = stitch::exp(x) as f64;
+        let got = finish::exp(x) as f64;
         worst = worst.max((got - want).abs() / want);
     }
     assert!(
         worst < 4.0 * f32::EPSILON as f64,
         "relative error {worst:e}"
     );
-    let p = |l: f32| 1.0 - 1.0 / (1.0 + stitch::exp(l));
+    let p = |l: f32| 1.0 - 1.0 / (1.0 + finish::exp(l));
     assert_eq!((p(-1e4), p(1e4)), (0.0, 1.0));
     assert!((p(0.0) - 0.5).abs() < 1e-7);
 }
