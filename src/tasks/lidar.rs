@@ -391,8 +391,7 @@ async fn run_sim(ctx: &TaskCtx, cfg: LidarConfig) -> anyhow::Result<()> {
         }
         ctx.health.beat();
         let host_ns = now_ns();
-        let bytes = *sim.data();
-        d.data(ctx, from, &bytes, host_ns);
+        d.data(ctx, from, sim.data(), host_ns);
         if let Some((pos, tick)) = sim.position(t) {
             d.position(ctx, from, pos, host_ns);
             let (truth, odom) = (tick.truth, tick.odometry);

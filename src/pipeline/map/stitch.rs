@@ -324,8 +324,8 @@ fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cel
         Cells::Region(r) => (r[1]..r[3], r[0]..r[2]),
         Cells::Covered(..) => (0..out.height, 0..width),
     };
-    // No taller than the rows re-made: a tick's region is a few dozen.
     let band = (SUMS_BYTES / (12 * width.max(1))).clamp(1, 256);
+    // No taller than the rows re-made: a tick's region is a few dozen.
     let tallest = band.min(rows.len().max(1));
     let mut sums = [Sums::new(tallest, width), Sums::new(tallest, width)];
     // The submaps over the cells (a region's are a few of them).
@@ -376,9 +376,11 @@ fn restitch(submaps: &[MapSubmap], layers: &[LayerInfo], out: &mut Stitched, cel
             let (c0, c1) = p.cols();
             c0 < cols.end && cols.start < c1
         });
-
-        let fuse = ks.iter().map(|&k| layers.get(k).map(|i| i.fuse));
-        let fuse: Vec<Fuse> = fuse.collect::<Option<_>>().unwrap_or_default();
+        let fuse: Vec<Fuse> = ks
+            .iter()
+            .filter_map(|&k| layers.get(k))
+            .map(|i| i.fuse)
+            .collect();
         for b0 in rows.clone().step_by(band) {
             let b1 = (b0 + band).min(rows.end);
             let mut any = false;
@@ -469,6 +471,10 @@ pub(super) fn pairs(submaps: &[MapSubmap], layers: &[LayerInfo]) -> Vec<Vec<usiz
     let mut tiles: Vec<(usize, usize)> = Vec::new();
     let mut groups = Vec::new();
     for (k, info) in layers.iter().enumerate() {
+        if info.points {
+            groups.push(vec![k]);
+            continue;
+        }
         let mut n = Some(0usize);
         for l in submaps.iter().filter_map(|s| s.grid.layers.get(k)) {
             if l.observed > 0 {
@@ -478,7 +484,7 @@ pub(super) fn pairs(submaps: &[MapSubmap], layers: &[LayerInfo]) -> Vec<Vec<usiz
             }
         }
         match n {
-            Some(n) if !info.points && n > 0 => tiles.push((n, k)),
+            Some(n) if n > 0 => tiles.push((n, k)),
             _ => groups.push(vec![k]),
         }
     }

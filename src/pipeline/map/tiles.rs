@@ -71,18 +71,27 @@ impl Tiles {
     /// Marks tile `t` (off the tiles: every tile, [`Tiles::all`]).
     #[inline]
     fn mark_tile(&mut self, t: [i32; 2]) {
+        let Some((i, bit)) = self.bit(t) else {
+            self.all = true;
+            return;
+        };
+        if let Some(w) = self.bits.get_mut(i) {
+            *w |= bit;
+        }
+    }
+
+    /// The word and the bit in it of tile `t`; `None` off the tiles.
+    #[inline]
+    fn bit(&self, t: [i32; 2]) -> Option<(usize, u64)> {
         let (x, y) = (
             t[0].wrapping_sub(self.min[0]),
             t[1].wrapping_sub(self.min[1]),
         );
         if x < 0 || y < 0 || x as usize >= self.size[0] || y as usize >= self.size[1] {
-            self.all = true;
-            return;
+            return None;
         }
         let (x, y) = (x as usize, y as usize);
-        if let Some(w) = self.bits.get_mut(y * self.stride + x / 64) {
-            *w |= 1 << (x % 64);
-        }
+        Some((y * self.stride + x / 64, 1 << (x % 64)))
     }
 
     /// Whether any tile may hold an observation (a cell off the tiles was
@@ -119,20 +128,10 @@ impl Tiles {
     /// Whether tile `t` is marked (or, [`Tiles::all`], may hold an
     /// observation).
     pub fn marked(&self, t: [i32; 2]) -> bool {
-        if self.all {
-            return true;
-        }
-        let (x, y) = (
-            t[0].wrapping_sub(self.min[0]),
-            t[1].wrapping_sub(self.min[1]),
-        );
-        if x < 0 || y < 0 || x as usize >= self.size[0] || y as usize >= self.size[1] {
-            return false;
-        }
-        let (x, y) = (x as usize, y as usize);
-        self.bits
-            .get(y * self.stride + x / 64)
-            .is_some_and(|w| w & (1 << (x % 64)) != 0)
+        self.all
+            || self
+                .bit(t)
+                .is_some_and(|(i, bit)| self.bits.get(i).is_some_and(|w| w & bit != 0))
     }
 
     /// How many tiles `self` or `other` marks (both over the same grid's
